@@ -1,0 +1,322 @@
+"""Aero database: tables of ``c1..c7`` over Mach and cone angle, their fit and binding.
+
+File format (CSV, one row per (Mach, cone angle)):
+
+    # key: value          metadata lines (source, gamma, fit errors, ...)
+    mach,cone_deg,c1,c2,c3,c4,c5,c6,c7
+
+Rows of one cone angle list the same strictly increasing Mach grid (at least
+four points); every cone angle has every Mach. The coefficients take the total
+angle of attack in radians. See ``docs/aero_database.md``.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.interpolate import CubicSpline
+
+from cevkf.core.cpseries import COEFF_NAMES, N_COEFFS, series_basis, splines_from_table
+from cevkf.core.flow import GAMMA_AIR, cp_max
+from cevkf.core.types import FloatArray
+from cevkf.errors import InputError
+from cevkf.layouts import TapLayout
+from cevkf.pressure import SeriesPressureModel
+from cevkf.resources import data_path
+from cevkf.tables import atomic_path, read_csv_table
+
+DB_COLUMNS = ("mach", "cone_deg", *COEFF_NAMES)
+DEFAULT_DATABASE_FILE = ("aero", "newtonian_default.csv")
+_CONE_MATCH_RAD = np.radians(1e-6)
+# Coefficients that break regularity at alpha_t = 0 (see cevkf.core.cpseries).
+IRREGULAR = (1, 5)
+
+
+@dataclass(frozen=True)
+class AeroDatabase:
+    """Seven-term coefficients on a (Mach, cone angle) grid.
+
+    Attributes
+    ----------
+    mach : ndarray, shape (K,)
+        Strictly increasing Mach grid.
+    cone_rad : ndarray, shape (L,)
+        Strictly increasing cone angles (rad).
+    coeffs : ndarray, shape (K, L, 7)
+        ``c1..c7`` (total angle of attack in rad).
+    gamma : float
+        Ratio of specific heats the table assumes.
+    metadata : dict
+        Free-form provenance (source, fit error, anchoring history).
+    """
+
+    mach: FloatArray
+    cone_rad: FloatArray
+    coeffs: FloatArray
+    gamma: float = GAMMA_AIR
+    metadata: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n_m, n_c = self.mach.shape[0], self.cone_rad.shape[0]
+        if self.coeffs.shape != (n_m, n_c, N_COEFFS):
+            raise ValueError(f"coeffs shape {self.coeffs.shape}, expected {(n_m, n_c, N_COEFFS)}")
+        if n_m < 4 or np.any(np.diff(self.mach) <= 0):
+            raise ValueError("Mach grid must be strictly increasing with at least 4 points")
+        if np.any(np.diff(self.cone_rad) <= 0):
+            raise ValueError("cone angles must be strictly increasing")
+
+    @property
+    def regular(self) -> bool:
+        """True when ``c2 = c6 = 0`` everywhere: the model is C1 through ``alpha_t = 0``."""
+        return bool(np.all(self.coeffs[..., IRREGULAR] == 0.0))
+
+    def cone_coefficients(self, cone_rad: FloatArray) -> FloatArray:
+        """Coefficients ``(K, n, 7)`` at cone angles ``cone_rad`` (C2 spline across cone).
+
+        A cone angle on the grid takes its column exactly. Off the grid a
+        not-a-knot cubic spline across cone angle is used, which needs at least
+        four tabulated cone angles and no extrapolation.
+        """
+        lam = np.asarray(cone_rad, dtype=float).reshape(-1)
+        out = np.empty((self.mach.shape[0], lam.shape[0], N_COEFFS))
+        spline: CubicSpline | None = None
+        for j, x in enumerate(lam):
+            hit = np.flatnonzero(np.abs(self.cone_rad - x) <= _CONE_MATCH_RAD)
+            if hit.size:
+                out[:, j] = self.coeffs[:, hit[0]]
+                continue
+            lo, hi = self.cone_rad[0], self.cone_rad[-1]
+            if not lo <= x <= hi:
+                raise InputError(
+                    f"cone angle {np.degrees(x):.4g} deg is outside the database's "
+                    f"[{np.degrees(lo):.4g}, {np.degrees(hi):.4g}] deg"
+                )
+            if self.cone_rad.shape[0] < 4:
+                raise InputError(
+                    f"cone angle {np.degrees(x):.4g} deg is not tabulated and the database "
+                    "has fewer than 4 cone angles to interpolate across"
+                )
+            if spline is None:
+                spline = CubicSpline(self.cone_rad, self.coeffs, axis=1, bc_type="not-a-knot")
+            out[:, j] = spline(x)
+        return out
+
+
+def bind(db: AeroDatabase, layout: TapLayout) -> SeriesPressureModel:
+    """The series pressure model of ``layout`` from database ``db``."""
+    values = db.cone_coefficients(layout.cone_rad)
+    splines = splines_from_table(db.mach, values)
+    return SeriesPressureModel(layout, splines, db.gamma, source=db.metadata.get("source", "db"))
+
+
+def database_to_frame(db: AeroDatabase) -> pd.DataFrame:
+    """Long-format table with units in the column names."""
+    n_m, n_c = db.mach.shape[0], db.cone_rad.shape[0]
+    cone_deg = np.degrees(db.cone_rad)
+    data: dict[str, FloatArray] = {
+        "mach": np.tile(db.mach, n_c),
+        "cone_deg": np.repeat(cone_deg, n_m),
+    }
+    for q, name in enumerate(COEFF_NAMES):
+        data[name] = db.coeffs[:, :, q].T.reshape(-1)
+    return pd.DataFrame(data)
+
+
+def write_database(db: AeroDatabase, path: str | Path) -> None:
+    """Write the database CSV atomically, metadata as ``# key: value`` lines."""
+    df = database_to_frame(db)
+    meta = {"gamma": repr(db.gamma), **db.metadata}
+    with atomic_path(path) as tmp, tmp.open("w") as fh:
+        for key, value in meta.items():
+            fh.write(f"# {key}: {value}\n")
+        df.to_csv(fh, index=False, float_format="%.17g")
+
+
+def _read_metadata(path: Path) -> dict[str, str]:
+    meta: dict[str, str] = {}
+    with path.open() as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                break
+            body = line[1:].strip()
+            if ":" in body:
+                key, value = body.split(":", 1)
+                meta[key.strip()] = value.strip()
+    return meta
+
+
+def read_database(path: str | Path) -> AeroDatabase:
+    """Read and validate an aero database CSV.
+
+    Raises
+    ------
+    InputError
+        Missing column, NaN, fewer than four Mach points, a Mach grid that is
+        not strictly increasing within a cone angle, a cone angle missing at
+        some Mach, a bad ``gamma``.
+    """
+    p = Path(path)
+    df = read_csv_table(p, required=DB_COLUMNS, numeric=DB_COLUMNS, what="aero database")
+    meta = _read_metadata(p)
+    gamma = GAMMA_AIR
+    if "gamma" in meta:
+        try:
+            gamma = float(meta.pop("gamma"))
+        except ValueError:
+            raise InputError("metadata 'gamma' is not a number", path=p, column="gamma") from None
+        if not 1.0 < gamma < 2.0:
+            raise InputError(f"gamma {gamma} outside (1, 2)", path=p, column="gamma")
+    cone_sorted = np.unique(df["cone_deg"].to_numpy(dtype=float))
+    mach_ref: FloatArray | None = None
+    ref_cone = 0.0
+    blocks: list[FloatArray] = []
+    for cone in cone_sorted:
+        rows = np.flatnonzero(df["cone_deg"].to_numpy() == cone)
+        mach = df["mach"].to_numpy()[rows]
+        steps = np.diff(mach)
+        if np.any(steps <= 0):
+            i = int(np.flatnonzero(steps <= 0)[0]) + 1
+            raise InputError(
+                f"Mach grid of cone angle {cone:g} deg is not strictly increasing "
+                f"({mach[i - 1]:g} then {mach[i]:g})",
+                path=p,
+                column="mach",
+                row=int(rows[i]) + 1,
+            )
+        if mach[0] <= 0.0:
+            raise InputError("Mach must be positive", path=p, column="mach", row=int(rows[0]) + 1)
+        if mach_ref is None:
+            if mach.shape[0] < 4:
+                raise InputError(
+                    f"cone angle {cone:g} deg has {mach.shape[0]} Mach points; at least 4 needed",
+                    path=p,
+                    column="mach",
+                )
+            mach_ref, ref_cone = mach, cone
+        elif mach.shape != mach_ref.shape or np.any(mach != mach_ref):
+            missing = np.setdiff1d(mach_ref, mach)
+            extra = np.setdiff1d(mach, mach_ref)
+            what = (
+                f"has no row at Mach {missing[0]:g}"
+                if missing.size
+                else f"has a row at Mach {extra[0]:g} that cone {ref_cone:g} deg lacks"
+            )
+            raise InputError(
+                f"cone angle {cone:g} deg {what}: every cone angle needs the same Mach grid",
+                path=p,
+                column="cone_deg",
+                row=int(rows[0]) + 1,
+            )
+        blocks.append(df[list(COEFF_NAMES)].to_numpy(dtype=float)[rows])
+    assert mach_ref is not None
+    coeffs = np.stack(blocks, axis=1)
+    if np.any((cone_sorted < 0) | (cone_sorted > 90)):
+        raise InputError("cone angles must lie in [0, 90] deg", path=p, column="cone_deg")
+    return AeroDatabase(mach_ref.astype(float), np.radians(cone_sorted), coeffs, gamma, meta)
+
+
+@functools.cache
+def default_database() -> AeroDatabase:
+    """The bundled modified-Newtonian database (``data/aero/newtonian_default.csv``)."""
+    return read_database(data_path(*DEFAULT_DATABASE_FILE))
+
+
+def load_database(spec: str | Path | None) -> AeroDatabase:
+    """``None`` or ``"default"`` for the bundled table, else a database file path."""
+    if spec is None or spec == "default":
+        return default_database()
+    return read_database(spec)
+
+
+# --- fitting the series to an exact model -----------------------------------------------------
+
+CpExact = Callable[[FloatArray, FloatArray, FloatArray, FloatArray], FloatArray]
+"""``cp(mach, alpha_t_rad, delta_clock_rad, cone_rad)``, broadcasting."""
+
+
+@dataclass(frozen=True)
+class FitReport:
+    """Fit error of a series table against the exact model it was fitted to.
+
+    ``max_error`` and ``rms_error`` are ``|Cp_fit - Cp_exact|`` divided by
+    ``Cp_max(M)``, over the sampled ``alpha_t`` and clock angles, shape (K, L).
+    """
+
+    mach: FloatArray
+    cone_rad: FloatArray
+    max_error: FloatArray
+    rms_error: FloatArray
+    alpha_t_max_rad: float
+
+    def to_frame(self) -> pd.DataFrame:
+        """Long table ``mach, cone_deg, max_error_pct_cpmax, rms_error_pct_cpmax``."""
+        n_m, n_c = self.max_error.shape
+        return pd.DataFrame(
+            {
+                "mach": np.repeat(self.mach, n_c),
+                "cone_deg": np.tile(np.degrees(self.cone_rad), n_m),
+                "max_error_pct_cpmax": 100.0 * self.max_error.reshape(-1),
+                "rms_error_pct_cpmax": 100.0 * self.rms_error.reshape(-1),
+            }
+        )
+
+
+def fit_series_table(
+    exact_cp: CpExact,
+    mach_grid: FloatArray,
+    cone_grid_rad: FloatArray,
+    *,
+    alpha_t_max_rad: float = np.radians(40.0),
+    n_alpha_t: int = 41,
+    n_clock: int = 36,
+    regular: bool = True,
+    gamma: float = GAMMA_AIR,
+    metadata: dict[str, str] | None = None,
+) -> tuple[AeroDatabase, FitReport]:
+    """Least-squares fit of ``c1..c7`` to an exact ``Cp`` at every (Mach, cone angle).
+
+    Parameters
+    ----------
+    exact_cp : callable
+        The model to fit, ``cp(mach, alpha_t, delta_clock, cone)``.
+    mach_grid, cone_grid_rad : ndarray
+        Table grid.
+    alpha_t_max_rad : float
+        Fit range of total angle of attack, ``[0, alpha_t_max]``.
+    n_alpha_t, n_clock : int
+        Uniform samples in total angle of attack and clock angle.
+    regular : bool
+        Fit with ``c2 = c6 = 0`` so that the model is C1 through ``alpha_t = 0``
+        (the physically regular form); otherwise all seven terms are free.
+    """
+    at = np.linspace(0.0, alpha_t_max_rad, n_alpha_t)
+    dd = np.linspace(0.0, 2.0 * np.pi, n_clock, endpoint=False)
+    A_t, D = np.meshgrid(at, dd, indexing="ij")
+    basis = series_basis(A_t.ravel(), D.ravel())  # (P, 7)
+    free = [q for q in range(N_COEFFS) if not (regular and q in IRREGULAR)]
+    X = basis[:, free]
+    m = np.asarray(mach_grid, dtype=float)
+    lam = np.asarray(cone_grid_rad, dtype=float)
+    coeffs = np.zeros((m.shape[0], lam.shape[0], N_COEFFS))
+    max_err = np.empty((m.shape[0], lam.shape[0]))
+    rms_err = np.empty_like(max_err)
+    cmax = cp_max(m, gamma)
+    for j, x in enumerate(lam):
+        y = exact_cp(m[None, :], A_t.ravel()[:, None], D.ravel()[:, None], np.full(1, x))
+        sol, *_ = np.linalg.lstsq(X, y, rcond=None)  # (n_free, K)
+        coeffs[:, j, free] = sol.T
+        err = np.abs(X @ sol - y) / cmax[None, :]
+        max_err[:, j] = err.max(axis=0)
+        rms_err[:, j] = np.sqrt(np.mean(err * err, axis=0))
+    meta = dict(metadata or {})
+    meta.setdefault("fit_alpha_t_max_deg", f"{np.degrees(alpha_t_max_rad):g}")
+    meta.setdefault("fit_regular", str(regular).lower())
+    meta["fit_max_error_of_cpmax"] = f"{max_err.max():.6g}"
+    meta["fit_rms_error_of_cpmax"] = f"{np.sqrt(np.mean(rms_err**2)):.6g}"
+    db = AeroDatabase(m.copy(), lam.copy(), coeffs, gamma, meta)
+    return db, FitReport(m.copy(), lam.copy(), max_err, rms_err, alpha_t_max_rad)

@@ -1,0 +1,183 @@
+"""Anchoring a fitted table to wind-tunnel points (thesis eq. 5.4).
+
+At each wind-tunnel Mach ``M_w`` the coefficients at the points' cone angle are
+corrected by the least-squares solution of
+
+    B dc = Cp_WT - Cp_model,     B = dCp/dc (the seven basis functions)
+
+(the thesis writes it with the pseudo-inverse of the partials; the model is
+linear in ``c``, so one step is exact). Corrections are interpolated linearly
+in Mach between wind-tunnel Machs and held below the first. Above the last
+wind-tunnel Mach the thesis applies half of the correction found there; we
+blend from the full to the half correction with a C1 smoothstep over
+``blend_mach`` so that the table stays C1 in Mach (a step would ring in the
+cubic spline). Coefficients the table holds at zero for regularity
+(``c2, c6``) stay zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.interpolate import CubicSpline
+
+from cevkf.aerodb import IRREGULAR, AeroDatabase
+from cevkf.core.cpseries import N_COEFFS, series_basis
+from cevkf.core.types import FloatArray
+from cevkf.errors import InputError
+from cevkf.tables import read_csv_table
+
+WT_COLUMNS = ("mach", "cone_deg", "alpha_t_deg", "clock_deg", "cp")
+_MACH_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class WindTunnelPoints:
+    """Wind-tunnel pressure coefficients at one cone angle.
+
+    ``clock_rad`` is the tap's clock angle relative to the wind, ``phi - phi_w``
+    (the sting pitches the model, so the windward ray is at 0).
+    """
+
+    mach: FloatArray
+    cone_rad: float
+    alpha_t_rad: FloatArray
+    clock_rad: FloatArray
+    cp: FloatArray
+
+
+@dataclass(frozen=True)
+class AnchorReport:
+    """Corrections found at the wind-tunnel Machs and the residuals before/after."""
+
+    mach: FloatArray
+    correction: FloatArray  # (n_wt_mach, 7)
+    rms_before: FloatArray
+    rms_after: FloatArray
+
+
+def read_wind_tunnel_points(path: str | Path) -> list[WindTunnelPoints]:
+    """Read wind-tunnel points (``mach, cone_deg, alpha_t_deg, clock_deg, cp``).
+
+    Returns one :class:`WindTunnelPoints` per cone angle.
+    """
+    p = Path(path)
+    df = read_csv_table(p, required=WT_COLUMNS, numeric=WT_COLUMNS, what="wind-tunnel points")
+    out = []
+    cones = df["cone_deg"].to_numpy(dtype=float)
+    for cone in np.unique(cones):
+        grp = df[cones == cone]
+        out.append(
+            WindTunnelPoints(
+                grp["mach"].to_numpy(dtype=float),
+                float(np.radians(cone)),
+                np.radians(grp["alpha_t_deg"].to_numpy(dtype=float)),
+                np.radians(grp["clock_deg"].to_numpy(dtype=float)),
+                grp["cp"].to_numpy(dtype=float),
+            )
+        )
+    return out
+
+
+def _smoothstep(x: FloatArray) -> FloatArray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def anchor(
+    db: AeroDatabase,
+    points: WindTunnelPoints,
+    *,
+    blend_mach: float = 0.25,
+    high_mach_fraction: float = 0.5,
+) -> tuple[AeroDatabase, AnchorReport]:
+    """Correct ``db`` at ``points.cone_rad`` so that the model passes through the points.
+
+    Parameters
+    ----------
+    db : AeroDatabase
+        Table to anchor (e.g. the CFD- or Newtonian-fitted one).
+    points : WindTunnelPoints
+        Wind-tunnel Cp at one cone angle, at one or more Mach numbers. Each
+        Mach needs enough points to determine the free coefficients (three
+        total angles of attack and three clock angles suffice).
+    blend_mach : float
+        Width in Mach of the blend from the full to the partial correction
+        above the last wind-tunnel Mach.
+    high_mach_fraction : float
+        Fraction of the last correction applied far above it (thesis: 1/2).
+
+    Returns
+    -------
+    AeroDatabase
+        Anchored copy; if the cone angle is not on the grid it is inserted.
+    AnchorReport
+    """
+    lam = float(points.cone_rad)
+    free = [q for q in range(N_COEFFS) if not (db.regular and q in IRREGULAR)]
+    # Insert the cone angle into the grid if needed (values from the cone spline).
+    hit = np.flatnonzero(np.abs(db.cone_rad - lam) <= np.radians(1e-6))
+    if hit.size:
+        j = int(hit[0])
+        cone = db.cone_rad
+        coeffs = db.coeffs.copy()
+    else:
+        col = db.cone_coefficients(np.array([lam]))
+        j = int(np.searchsorted(db.cone_rad, lam))
+        cone = np.insert(db.cone_rad, j, lam)
+        coeffs = np.insert(db.coeffs, j, col[:, 0], axis=1)
+    wt_mach = np.unique(np.round(points.mach, 9))
+    corrections = np.zeros((wt_mach.shape[0], N_COEFFS))
+    rms_before = np.empty(wt_mach.shape[0])
+    rms_after = np.empty(wt_mach.shape[0])
+    base = replace(db, cone_rad=cone, coeffs=coeffs)
+    for w, mw in enumerate(wt_mach):
+        sel = np.abs(points.mach - mw) <= 1e-6
+        B = series_basis(points.alpha_t_rad[sel], points.clock_rad[sel])
+        c_here = base.cone_coefficients(np.array([lam]))
+        # The table at the WT Mach, through the same C2 spline the model uses.
+        c_model = CubicSpline(db.mach, c_here[:, 0, :], axis=0)(mw)
+        resid = points.cp[sel] - B @ c_model
+        X = B[:, free]
+        if np.linalg.matrix_rank(X) < len(free):
+            raise InputError(
+                f"wind-tunnel points at Mach {mw:g}, cone {np.degrees(lam):g} deg cannot "
+                f"determine the {len(free)} free coefficients: add total angles of attack "
+                "or clock angles"
+            )
+        dc, *_ = np.linalg.lstsq(X, resid, rcond=None)
+        corrections[w, free] = dc
+        rms_before[w] = float(np.sqrt(np.mean(resid**2)))
+        rms_after[w] = float(np.sqrt(np.mean((resid - X @ dc) ** 2)))
+    # Corrections on the table's Mach grid.
+    m = db.mach
+    delta = np.empty((m.shape[0], N_COEFFS))
+    for q in range(N_COEFFS):
+        delta[:, q] = np.interp(m, wt_mach, corrections[:, q])  # held outside
+    last = wt_mach[-1]
+    above = m > last + _MACH_TOL
+    w_full = 1.0 - (1.0 - high_mach_fraction) * _smoothstep((m - last) / blend_mach)
+    delta[above] *= w_full[above, None]
+    coeffs[:, j, :] += delta
+    meta = dict(db.metadata)
+    prev = meta.get("anchored", "")
+    entry = f"cone {np.degrees(lam):g} deg at Mach {', '.join(f'{x:g}' for x in wt_mach)}"
+    meta["anchored"] = f"{prev}; {entry}" if prev else entry
+    anchored = AeroDatabase(m.copy(), cone.copy(), coeffs, db.gamma, meta)
+    return anchored, AnchorReport(wt_mach, corrections, rms_before, rms_after)
+
+
+def points_frame(points: WindTunnelPoints) -> pd.DataFrame:
+    """Wind-tunnel points as a table in file units."""
+    return pd.DataFrame(
+        {
+            "mach": points.mach,
+            "cone_deg": np.full(points.mach.shape, np.degrees(points.cone_rad)),
+            "alpha_t_deg": np.degrees(points.alpha_t_rad),
+            "clock_deg": np.degrees(points.clock_rad),
+            "cp": points.cp,
+        }
+    )

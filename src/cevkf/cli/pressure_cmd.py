@@ -1,0 +1,126 @@
+"""``cevkf pressure``: tap pressures at one flight condition, for people and scripts."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cevkf.aerodb import bind, load_database
+from cevkf.atmosphere import StandardAtmosphere, read_sounding
+from cevkf.errors import InputError
+from cevkf.layouts import load_layout
+from cevkf.pressure import NewtonianPressureModel, PressureModel, fads_model, tap_pressures
+
+
+def register(sub: Any) -> None:
+    """Add the ``pressure`` sub-command."""
+    p = sub.add_parser(
+        "pressure",
+        help="tap pressures at one Mach, angle of attack and sideslip",
+        description="Print one row per tap: tap, cone_deg, clock_deg, cp, p_pa (CSV), "
+        "or a JSON document with --json.",
+    )
+    p.add_argument("--mach", type=float, required=True, help="free-stream Mach number")
+    p.add_argument("--alpha-deg", type=float, default=0.0, help="angle of attack (deg)")
+    p.add_argument("--beta-deg", type=float, default=0.0, help="sideslip angle (deg)")
+    p.add_argument("--layout", default="9tap", help="5tap, 9tap or a layout CSV file")
+    amb = p.add_mutually_exclusive_group()
+    amb.add_argument("--altitude-m", type=float, help="altitude for the standard atmosphere (m)")
+    amb.add_argument("--p-inf-pa", type=float, help="ambient static pressure (Pa)")
+    p.add_argument(
+        "--sounding",
+        help="sounding CSV (altitude_m, p_pa, t_k) used with "
+        "--altitude-m instead of the standard atmosphere",
+    )
+    p.add_argument(
+        "--model",
+        choices=["series", "newtonian", "fads"],
+        default="series",
+        help="series: eq. 5.3 with the aero database (default); newtonian, fads: "
+        "exact (epsilon-)Newtonian",
+    )
+    p.add_argument("--database", default="default", help="aero database CSV (series model)")
+    p.add_argument(
+        "--derivatives",
+        action="store_true",
+        help="add dp_dmach_pa, dp_dalpha_pa_per_deg, dp_dbeta_pa_per_deg",
+    )
+    p.add_argument("--json", action="store_true", help="JSON output")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate and print."""
+    if not np.isfinite(args.mach) or args.mach <= 0:
+        raise InputError(f"argument --mach: must be a positive number, got {args.mach}")
+    layout = load_layout(args.layout)
+    model: PressureModel
+    if args.model == "series":
+        db = load_database(args.database)
+        model = bind(db, layout)
+        lo, hi = float(db.mach[0]), float(db.mach[-1])
+        if not lo <= args.mach <= hi:
+            raise InputError(
+                f"argument --mach: {args.mach} is outside the database's [{lo:g}, {hi:g}]"
+            )
+    elif args.model == "newtonian":
+        model = NewtonianPressureModel(layout)
+    else:
+        model = fads_model(layout)
+    if args.p_inf_pa is not None:
+        if not args.p_inf_pa > 0:
+            raise InputError("argument --p-inf-pa: ambient pressure must be positive")
+        p_inf, source = args.p_inf_pa, "given"
+    else:
+        h = 0.0 if args.altitude_m is None else args.altitude_m
+        try:
+            atm = read_sounding(args.sounding) if args.sounding else StandardAtmosphere()
+            p_inf = float(atm.at(h).p_pa)
+        except ValueError as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"argument --altitude-m: {exc}") from None
+        source = f"{'sounding' if args.sounding else 'standard atmosphere'} at {h:g} m"
+    alpha = np.radians(args.alpha_deg)
+    beta = np.radians(args.beta_deg)
+    res = tap_pressures(model, args.mach, alpha, beta, p_inf)
+    frame = layout.to_frame()[["tap", "cone_deg", "clock_deg"]].copy()
+    frame["cp"] = res.cp
+    frame["p_pa"] = res.p_pa
+    if args.derivatives:
+        frame["dp_dmach_pa"] = res.dp_dmach_pa
+        frame["dp_dalpha_pa_per_deg"] = np.radians(res.dp_dalpha_pa_per_rad)
+        frame["dp_dbeta_pa_per_deg"] = np.radians(res.dp_dbeta_pa_per_rad)
+    at_deg = float(np.degrees(np.arccos(np.cos(alpha) * np.cos(beta))))
+    if args.model == "series" and at_deg > 40.0:
+        print(
+            f"warning: total angle of attack {at_deg:.1f} deg is beyond the 40 deg the "
+            "default table was fitted over",
+            file=sys.stderr,
+        )
+    if args.json:
+        doc = {
+            "mach": args.mach,
+            "alpha_deg": args.alpha_deg,
+            "beta_deg": args.beta_deg,
+            "alpha_t_deg": at_deg,
+            "p_inf_pa": p_inf,
+            "p_inf_source": source,
+            "model": args.model,
+            "layout": layout.name,
+            "taps": frame.to_dict(orient="records"),
+        }
+        json.dump(doc, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        _write_csv(frame)
+    return 0
+
+
+def _write_csv(frame: pd.DataFrame) -> None:
+    frame.to_csv(sys.stdout, index=False, float_format="%.10g")

@@ -1,0 +1,351 @@
+"""The thesis's seven-term pressure-coefficient series (eq. 5.3) and its derivatives.
+
+    Cp = c1 + aT (c2 + aT c3) + aT (c4 + aT c5) cos D + aT (c6 + aT c7) cos 2D
+
+with ``D = phi - phi_w`` (the thesis writes ``phi + psi``, ``psi = -phi_w``) and
+``c1..c7`` piecewise-cubic functions of Mach for each tap.
+
+Regularity at ``aT = 0``. ``Cp`` must be a smooth function of the cross-flow
+vector ``(sin b, sin a cos b)``. Terms ``c1, c3, c4, c7`` are smooth, ``c5``
+is C1, but ``c2 aT`` (a cone) and ``c6 aT cos 2D`` have no derivative at the
+origin. The default database is therefore fitted with ``c2 = c6 = 0``; for
+user tables that carry them, the derivative at exactly ``aT = 0`` is the
+symmetric limit (what a central difference gives), and is exact elsewhere.
+
+The kernel is written in terms of the cross-flow components, which are smooth
+everywhere, so nothing is singular at ``aT = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike
+
+from cevkf.core.types import FloatArray
+
+N_COEFFS = 7
+COEFF_NAMES = ("c1", "c2", "c3", "c4", "c5", "c6", "c7")
+
+# Below this sin(aT) the ratios aT/sin aT and its derivative use their Taylor
+# series (error ~ x^4 ~ 1e-16 there).
+_SMALL = 1e-4
+
+
+@dataclass(frozen=True)
+class MachSplines:
+    """Per-tap coefficient splines over Mach, evaluated by one compiled kernel.
+
+    Attributes
+    ----------
+    knots : ndarray, shape (K,)
+        Strictly increasing Mach knots.
+    poly : ndarray, shape (K - 1, 4, n_taps, 7)
+        Coefficients of ``a0 + a1 t + a2 t^2 + a3 t^3`` with ``t = M - knots[i]``
+        on interval ``i``. Outside ``[knots[0], knots[-1]]`` the splines are
+        extended linearly (value and slope of the end point), so they stay C1.
+    """
+
+    knots: FloatArray
+    poly: FloatArray
+
+    @property
+    def n_taps(self) -> int:
+        """Number of taps."""
+        return int(self.poly.shape[2])
+
+    @property
+    def mach_range(self) -> tuple[float, float]:
+        """Tabulated Mach interval ``(min, max)``."""
+        return float(self.knots[0]), float(self.knots[-1])
+
+
+@numba.njit(cache=True, inline="always")
+def _locate(knots: FloatArray, m: float) -> tuple[int, float, bool, bool]:
+    """Interval index, local abscissa and below/above-range flags for Mach ``m``."""
+    k = knots.shape[0]
+    if m <= knots[0]:
+        return 0, m - knots[0], True, False
+    if m >= knots[k - 1]:
+        return k - 2, m - knots[k - 2], False, True
+    i = int(np.searchsorted(knots, m, side="right")) - 1
+    return i, m - knots[i], False, False
+
+
+@numba.njit(cache=True, inline="always")
+def _spline_value(
+    poly: FloatArray, knots: FloatArray, i: int, t: float, low: bool, high: bool, j: int, c: int
+) -> tuple[float, float]:
+    """Value and Mach derivative of coefficient ``c`` of tap ``j``."""
+    a0 = poly[i, 0, j, c]
+    a1 = poly[i, 1, j, c]
+    if low:
+        # Linear extension below the first knot: t = m - knots[0].
+        return a0 + a1 * t, a1
+    a2 = poly[i, 2, j, c]
+    a3 = poly[i, 3, j, c]
+    if high:
+        h = knots[i + 1] - knots[i]
+        v_end = a0 + h * (a1 + h * (a2 + h * a3))
+        d_end = a1 + h * (2.0 * a2 + 3.0 * h * a3)
+        return v_end + d_end * (t - h), d_end
+    return a0 + t * (a1 + t * (a2 + t * a3)), a1 + t * (2.0 * a2 + 3.0 * t * a3)
+
+
+@numba.njit(cache=True)
+def _cp_series_chunk(
+    lo: int,
+    hi: int,
+    mach: FloatArray,
+    alpha: FloatArray,
+    beta: FloatArray,
+    cos_phi: FloatArray,
+    sin_phi: FloatArray,
+    knots: FloatArray,
+    poly: FloatArray,
+    out: FloatArray,
+) -> None:
+    """Instants ``lo:hi``; ``out`` is ``(4, n, n_taps)``: Cp, dCp/dM, dCp/da, dCp/db."""
+    n_taps = cos_phi.shape[0]
+    basis = np.empty(N_COEFFS)
+    ga = np.empty(N_COEFFS)
+    gb = np.empty(N_COEFFS)
+    for k in range(lo, hi):
+        ca = np.cos(alpha[k])
+        sa = np.sin(alpha[k])
+        cb = np.cos(beta[k])
+        sb = np.sin(beta[k])
+        # Cross-flow components (v/V, w/V) and their gradients in (alpha, beta).
+        xi = sb
+        zeta = sa * cb
+        xi_a, xi_b = 0.0, cb
+        zeta_a, zeta_b = ca * cb, -sa * sb
+        c0 = ca * cb
+        s2 = xi * xi + zeta * zeta
+        s = np.sqrt(s2)
+        at = np.arctan2(s, c0)
+        # grad(aT) * sin(aT) = (sa cb, ca sb): smooth, zero at the origin.
+        wa = sa * cb
+        wb = ca * sb
+        if s < _SMALL:
+            g = 1.0 + at * at / 6.0
+            h = 1.0 / 3.0 + 2.0 * at * at / 15.0
+        else:
+            g = at / s
+            h = (s - at * c0) / (s2 * s)
+        # g = aT / sin aT; grad g = h * (wa, wb).
+        g_a = h * wa
+        g_b = h * wb
+        if s > 0.0:
+            at_a = wa / s
+            at_b = wb / s
+            s2_a = 2.0 * (xi * xi_a + zeta * zeta_a)
+            s2_b = 2.0 * (xi * xi_b + zeta * zeta_b)
+        else:
+            at_a = 0.0  # symmetric limit of the cone aT at the origin
+            at_b = 0.0
+            s2_a = 0.0
+            s2_b = 0.0
+        i, t, low, high = _locate(knots, mach[k])
+        for j in range(n_taps):
+            cf = cos_phi[j]
+            sf = sin_phi[j]
+            c2f = cf * cf - sf * sf
+            s2f = 2.0 * sf * cf
+            # c = sin aT cos D ; d = sin^2 aT cos 2D ; both polynomial in (xi, zeta).
+            c = xi * cf + zeta * sf
+            c_a = xi_a * cf + zeta_a * sf
+            c_b = xi_b * cf + zeta_b * sf
+            d = (xi * xi - zeta * zeta) * c2f + 2.0 * xi * zeta * s2f
+            d_a = 2.0 * (xi * xi_a - zeta * zeta_a) * c2f + 2.0 * (xi_a * zeta + xi * zeta_a) * s2f
+            d_b = 2.0 * (xi * xi_b - zeta * zeta_b) * c2f + 2.0 * (xi_b * zeta + xi * zeta_b) * s2f
+            if s > 0.0:
+                cos_d = c / s
+                cos2_d = d / s2
+            else:
+                cos_d = 0.0
+                cos2_d = 0.0
+            basis[0] = 1.0
+            ga[0] = 0.0
+            gb[0] = 0.0
+            # aT
+            basis[1] = at
+            ga[1] = at_a
+            gb[1] = at_b
+            # aT^2, grad = 2 aT grad aT = 2 g (wa, wb)
+            basis[2] = at * at
+            ga[2] = 2.0 * g * wa
+            gb[2] = 2.0 * g * wb
+            # aT cos D = g c
+            basis[3] = g * c
+            ga[3] = g_a * c + g * c_a
+            gb[3] = g_b * c + g * c_b
+            # aT^2 cos D = aT g c ; (g c grad aT) = g cos D (wa, wb)
+            basis[4] = at * g * c
+            ga[4] = g * cos_d * wa + at * ga[3]
+            gb[4] = g * cos_d * wb + at * gb[3]
+            # aT cos 2D = aT d / s^2 ; grad = cos2D grad aT + g (grad d - cos2D grad s^2) / s
+            basis[5] = at * cos2_d
+            if s > 0.0:
+                ga[5] = cos2_d * at_a + g * (d_a - cos2_d * s2_a) / s
+                gb[5] = cos2_d * at_b + g * (d_b - cos2_d * s2_b) / s
+            else:
+                ga[5] = 0.0
+                gb[5] = 0.0
+            # aT^2 cos 2D = g^2 d
+            basis[6] = g * g * d
+            ga[6] = 2.0 * g * d * g_a + g * g * d_a
+            gb[6] = 2.0 * g * d * g_b + g * g * d_b
+            v = 0.0
+            vm = 0.0
+            va = 0.0
+            vb = 0.0
+            for q in range(N_COEFFS):
+                cq, dq = _spline_value(poly, knots, i, t, low, high, j, q)
+                v += cq * basis[q]
+                vm += dq * basis[q]
+                va += cq * ga[q]
+                vb += cq * gb[q]
+            out[0, k, j] = v
+            out[1, k, j] = vm
+            out[2, k, j] = va
+            out[3, k, j] = vb
+
+
+@numba.njit(cache=True, parallel=True)
+def _cp_series_kernel(
+    mach: FloatArray,
+    alpha: FloatArray,
+    beta: FloatArray,
+    cos_phi: FloatArray,
+    sin_phi: FloatArray,
+    knots: FloatArray,
+    poly: FloatArray,
+    out: FloatArray,
+) -> None:
+    n = mach.shape[0]
+    # Chunks so that each thread allocates its scratch once.
+    n_chunks = max(1, min(n // 256, 64))
+    for c in numba.prange(n_chunks):
+        lo = c * n // n_chunks
+        hi = (c + 1) * n // n_chunks
+        _cp_series_chunk(lo, hi, mach, alpha, beta, cos_phi, sin_phi, knots, poly, out)
+
+
+def cp_series(
+    splines: MachSplines,
+    clock_rad: ArrayLike,
+    mach: ArrayLike,
+    alpha_rad: ArrayLike,
+    beta_rad: ArrayLike,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Pressure coefficient of every tap and its partial derivatives.
+
+    Parameters
+    ----------
+    splines : MachSplines
+        Per-tap coefficient splines (``n_taps`` taps).
+    clock_rad : array_like, shape (n_taps,)
+        Tap clock angles (rad).
+    mach, alpha_rad, beta_rad : array_like
+        Flight condition; broadcast together to shape ``S``.
+
+    Returns
+    -------
+    cp, dcp_dmach, dcp_dalpha, dcp_dbeta : ndarray, shape S + (n_taps,)
+        ``Cp`` and its derivatives (per unit Mach, per rad).
+    """
+    m, a, b = np.broadcast_arrays(
+        np.asarray(mach, dtype=float),
+        np.asarray(alpha_rad, dtype=float),
+        np.asarray(beta_rad, dtype=float),
+    )
+    shape = m.shape
+    phi = np.asarray(clock_rad, dtype=float).reshape(-1)
+    if phi.shape[0] != splines.n_taps:
+        raise ValueError(f"{phi.shape[0]} clock angles for {splines.n_taps} taps")
+    mf = np.ascontiguousarray(m, dtype=float).reshape(-1)
+    af = np.ascontiguousarray(a, dtype=float).reshape(-1)
+    bf = np.ascontiguousarray(b, dtype=float).reshape(-1)
+    n = mf.shape[0]
+    out = np.empty((4, n, phi.shape[0]))
+    _cp_series_kernel(mf, af, bf, np.cos(phi), np.sin(phi), splines.knots, splines.poly, out)
+    full = (*shape, phi.shape[0])
+    return (out[0].reshape(full), out[1].reshape(full), out[2].reshape(full), out[3].reshape(full))
+
+
+def series_basis(alpha_t_rad: ArrayLike, delta_clock_rad: ArrayLike) -> FloatArray:
+    """The seven basis functions of eq. 5.3, ``(..., 7)``: ``dCp/dc_k``.
+
+    Parameters
+    ----------
+    alpha_t_rad : array_like
+        Total angle of attack (rad).
+    delta_clock_rad : array_like
+        Tap clock angle relative to the wind, ``phi - phi_w`` (rad).
+    """
+    at = np.asarray(alpha_t_rad, dtype=float)
+    dd = np.asarray(delta_clock_rad, dtype=float)
+    at, dd = np.broadcast_arrays(at, dd)
+    c1 = np.cos(dd)
+    c2 = np.cos(2.0 * dd)
+    return np.stack(
+        [np.ones_like(at), at, at * at, at * c1, at * at * c1, at * c2, at * at * c2], axis=-1
+    )
+
+
+def evaluate_coefficients(splines: MachSplines, mach: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Coefficients ``c1..c7`` of every tap at Mach ``mach`` and their Mach derivatives.
+
+    Returns
+    -------
+    coeffs, dcoeffs_dmach : ndarray, shape mach.shape + (n_taps, 7)
+    """
+    m = np.asarray(mach, dtype=float)
+    flat = m.reshape(-1)
+    knots = splines.knots
+    idx = np.clip(np.searchsorted(knots, flat, side="right") - 1, 0, knots.shape[0] - 2)
+    t = flat - knots[idx]
+    p = splines.poly[idx]  # (N, 4, T, 7)
+    val = p[:, 0] + t[:, None, None] * (
+        p[:, 1] + t[:, None, None] * (p[:, 2] + t[:, None, None] * p[:, 3])
+    )
+    der = p[:, 1] + t[:, None, None] * (2.0 * p[:, 2] + 3.0 * t[:, None, None] * p[:, 3])
+    # Linear extension outside the knots, as in the kernel.
+    lo = flat < knots[0]
+    if np.any(lo):
+        p0 = splines.poly[0]
+        der[lo] = p0[1]
+        val[lo] = p0[0] + (flat[lo] - knots[0])[:, None, None] * p0[1]
+    hi = flat > knots[-1]
+    if np.any(hi):
+        pl = splines.poly[-1]
+        h = knots[-1] - knots[-2]
+        v_end = pl[0] + h * (pl[1] + h * (pl[2] + h * pl[3]))
+        d_end = pl[1] + h * (2.0 * pl[2] + 3.0 * h * pl[3])
+        der[hi] = d_end
+        val[hi] = v_end + (flat[hi] - knots[-1])[:, None, None] * d_end
+    tail = (splines.n_taps, N_COEFFS)
+    return val.reshape(*m.shape, *tail), der.reshape(*m.shape, *tail)
+
+
+def splines_from_table(mach_knots: ArrayLike, values: ArrayLike) -> MachSplines:
+    """Build C2 cubic splines (not-a-knot) through tabulated coefficients.
+
+    Parameters
+    ----------
+    mach_knots : array_like, shape (K,)
+        Strictly increasing Mach grid, ``K >= 4``.
+    values : array_like, shape (K, n_taps, 7)
+        Coefficients at the grid.
+    """
+    from scipy.interpolate import CubicSpline
+
+    x = np.asarray(mach_knots, dtype=float)
+    y = np.asarray(values, dtype=float)
+    cs = CubicSpline(x, y, axis=0, bc_type="not-a-knot", extrapolate=True)
+    # scipy stores c[k, i] for (x - x_i)^(3-k); reorder to ascending powers.
+    poly = np.ascontiguousarray(np.moveaxis(cs.c[::-1], 0, 1))
+    return MachSplines(knots=np.ascontiguousarray(x), poly=poly)

@@ -1,0 +1,57 @@
+"""Errors that explain bad input precisely, and the exit codes the CLI maps them to."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_USAGE = 2
+EXIT_BAD_INPUT = 3
+EXIT_NOT_CONVERGED = 4
+
+
+class CevkfError(Exception):
+    """Base class of cevkf's own errors."""
+
+    exit_code = EXIT_INTERNAL
+
+
+class InputError(CevkfError, ValueError):
+    """A file or argument is malformed; the message names file, column and row.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong.
+    path : str or Path, optional
+        The offending file.
+    column : str, optional
+        The offending column or field.
+    row : int, optional
+        1-based data row (the header is row 0), or the record/packet number.
+    """
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: str | Path | None = None,
+        column: str | None = None,
+        row: int | None = None,
+    ) -> None:
+        self.message = message
+        self.path = None if path is None else Path(path)
+        self.column = column
+        self.row = row
+        where = []
+        if self.path is not None:
+            where.append(str(self.path))
+        if row is not None:
+            where.append(f"row {row}")
+        if column is not None:
+            where.append(f"column '{column}'")
+        prefix = ", ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)

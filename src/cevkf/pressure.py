@@ -1,0 +1,137 @@
+"""Tap-pressure models: one interface, several sources of ``Cp``.
+
+* :class:`SeriesPressureModel` — the thesis's seven-term series (eq. 5.3) with
+  coefficients interpolated from an aero database; what the estimators use.
+* :class:`NewtonianPressureModel` — exact (epsilon-)Newtonian theory; the truth
+  of simulated shots.
+
+Both return ``Cp`` and its analytic partial derivatives for arrays of
+``(M, alpha, beta)`` of any shape ``S`` (instants, sigma points, ...), with the
+tap axis last. :func:`tap_pressures` turns them into pascals (eq. 5.6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from cevkf.core.cpseries import MachSplines, cp_series
+from cevkf.core.flow import GAMMA_AIR
+from cevkf.core.newtonian import EpsilonFn, fads_epsilon, newtonian_cp, zero_epsilon
+from cevkf.core.pressure import pressure_from_cp_inplace
+from cevkf.core.types import FloatArray
+from cevkf.layouts import TapLayout
+
+CpTuple = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+class PressureModel(Protocol):
+    """What every pressure model offers."""
+
+    @property
+    def layout(self) -> TapLayout:
+        """The taps this model predicts, in order."""
+        ...
+
+    @property
+    def gamma(self) -> float:
+        """Ratio of specific heats the model was built for."""
+        ...
+
+    def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
+        """``(cp, dcp_dmach, dcp_dalpha, dcp_dbeta)``, each of shape ``S + (n_taps,)``."""
+        ...
+
+
+@dataclass(frozen=True)
+class SeriesPressureModel:
+    """Eq. 5.3 with per-tap coefficient splines bound from an aero database."""
+
+    layout: TapLayout
+    splines: MachSplines
+    gamma: float = GAMMA_AIR
+    source: str = "custom"
+
+    def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
+        """Seven-term series ``Cp`` and its partials; see :func:`cevkf.core.cpseries.cp_series`."""
+        return cp_series(self.splines, self.layout.clock_rad, mach, alpha_rad, beta_rad)
+
+    @property
+    def mach_range(self) -> tuple[float, float]:
+        """Tabulated Mach interval; outside it the coefficients are extended linearly."""
+        return self.splines.mach_range
+
+
+@dataclass(frozen=True)
+class NewtonianPressureModel:
+    """Exact epsilon-Newtonian ``Cp`` (``eps = 0``: modified Newtonian)."""
+
+    layout: TapLayout
+    epsilon: EpsilonFn = field(default=zero_epsilon)
+    gamma: float = GAMMA_AIR
+    source: str = "newtonian"
+
+    def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
+        """Exact Newtonian ``Cp`` and partials; see :func:`cevkf.core.newtonian.newtonian_cp`."""
+        return newtonian_cp(
+            mach,
+            alpha_rad,
+            beta_rad,
+            self.layout.cone_rad,
+            self.layout.clock_rad,
+            gamma=self.gamma,
+            epsilon=self.epsilon,
+        )
+
+
+def fads_model(layout: TapLayout, gamma: float = GAMMA_AIR) -> NewtonianPressureModel:
+    """The default simulation truth: epsilon-Newtonian with :func:`fads_epsilon`."""
+    return NewtonianPressureModel(layout, fads_epsilon, gamma, source="fads")
+
+
+@dataclass(frozen=True)
+class TapPressures:
+    """Tap pressures and their partials, each of shape ``S + (n_taps,)``."""
+
+    p_pa: FloatArray
+    dp_dmach_pa: FloatArray
+    dp_dalpha_pa_per_rad: FloatArray
+    dp_dbeta_pa_per_rad: FloatArray
+    cp: FloatArray
+
+    def jacobian(self) -> FloatArray:
+        """``dP/d(M, alpha, beta)`` stacked on a new last axis: ``S + (n_taps, 3)``."""
+        return np.stack(
+            [self.dp_dmach_pa, self.dp_dalpha_pa_per_rad, self.dp_dbeta_pa_per_rad], axis=-1
+        )
+
+
+def tap_pressures(
+    model: PressureModel,
+    mach: ArrayLike,
+    alpha_rad: ArrayLike,
+    beta_rad: ArrayLike,
+    p_inf_pa: ArrayLike,
+    gamma: ArrayLike | None = None,
+) -> TapPressures:
+    """Pressure at every tap, ``P = P_inf (1 + gamma/2 Cp M^2)``, with partials.
+
+    Parameters
+    ----------
+    model : PressureModel
+        Source of ``Cp``.
+    mach, alpha_rad, beta_rad : array_like
+        Flight condition (shape ``S`` after broadcasting).
+    p_inf_pa : array_like
+        Ambient static pressure (Pa), broadcastable to ``S``.
+    gamma : array_like, optional
+        Ratio of specific heats; the model's by default.
+    """
+    g = model.gamma if gamma is None else gamma
+    cp, dm, da, db = model.cp(mach, alpha_rad, beta_rad)
+    # The Cp derivative arrays are fresh, so convert them in place.
+    p = pressure_from_cp_inplace(cp, dm, da, db, mach, p_inf_pa, g)
+    return TapPressures(p, dm, da, db, cp)

@@ -1,0 +1,116 @@
+"""Validated reading and atomic writing of the small CSV tables cevkf uses.
+
+Every problem is reported with the file, column and 1-based data row.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cevkf.errors import InputError
+
+
+def read_csv_table(
+    path: str | Path,
+    *,
+    required: Sequence[str],
+    numeric: Sequence[str] = (),
+    optional: Sequence[str] = (),
+    what: str = "table",
+) -> pd.DataFrame:
+    """Read a CSV table and check its columns and numeric content.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file; lines starting with ``#`` are comments.
+    required : sequence of str
+        Columns that must be present.
+    numeric : sequence of str
+        Columns (required or optional, when present) that must be finite numbers.
+    optional : sequence of str
+        Columns that may be present; any other column is an error, so that a
+        misspelt or unit-less name (``alpha`` for ``alpha_deg``) is caught.
+    what : str
+        What the table is, for messages.
+
+    Raises
+    ------
+    InputError
+        Missing file, empty file, missing or unknown column, non-numeric or
+        non-finite value.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{what} file not found", path=p)
+    try:
+        df = pd.read_csv(p, comment="#", skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise InputError(f"{what} file is empty", path=p) from None
+    except pd.errors.ParserError as exc:
+        raise InputError(f"{what} file is not valid CSV ({exc})", path=p) from None
+    df.columns = [str(c).strip() for c in df.columns]
+    if len(df) == 0:
+        raise InputError(f"{what} file has a header but no data rows", path=p)
+    allowed = set(required) | set(optional)
+    for col in required:
+        if col not in df.columns:
+            raise InputError(
+                f"missing required column (expected columns: {', '.join(required)})",
+                path=p,
+                column=col,
+            )
+    for col in df.columns:
+        if col not in allowed:
+            raise InputError(
+                f"unknown column (allowed: {', '.join(sorted(allowed))})", path=p, column=col
+            )
+    for col in numeric:
+        if col not in df.columns:
+            continue
+        values = pd.to_numeric(df[col], errors="coerce")
+        bad = ~np.isfinite(values.to_numpy(dtype=float))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"value {df[col].iloc[i]!r} is not a finite number", path=p, column=col, row=i + 1
+            )
+        df[col] = values.astype(float)
+    return df
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it over ``path`` on success.
+
+    Nothing is left half written: on an exception the temporary file is removed
+    and an existing ``path`` is untouched.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    # mkstemp creates 0600; give the file the permissions a plain open() would.
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp_path.chmod(0o666 & ~umask)
+    try:
+        yield tmp_path
+        tmp_path.replace(target)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def write_csv_atomic(df: pd.DataFrame, path: str | Path, *, float_format: str = "%.17g") -> None:
+    """Write ``df`` as CSV atomically, floats with round-trip precision."""
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False, float_format=float_format)

@@ -1,0 +1,87 @@
+"""The command line as a user drives it: subprocesses, exit codes, output formats."""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cevkf.core.flow import stagnation_pressure_ratio
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cevkf", *args], capture_output=True, text=True, check=False
+    )
+
+
+def test_version_and_help() -> None:
+    out = _run("--version")
+    assert out.returncode == 0 and out.stdout.startswith("cevkf ")
+    out = _run("--help")
+    assert out.returncode == 0 and "pressure" in out.stdout
+
+
+def test_pressure_csv_nose_matches_pitot() -> None:
+    out = _run("pressure", "--mach", "2.0", "--p-inf-pa", "50000", "--model", "newtonian")
+    assert out.returncode == 0, out.stderr
+    df = pd.read_csv(io.StringIO(out.stdout))
+    assert list(df.columns) == ["tap", "cone_deg", "clock_deg", "cp", "p_pa"]
+    assert len(df) == 9
+    # Newtonian nose tap at zero incidence reads the Rayleigh pitot pressure.
+    assert np.isclose(df.p_pa[0], 50000 * float(stagnation_pressure_ratio(2.0)), rtol=1e-9)
+
+
+def test_pressure_json_and_altitude() -> None:
+    out = _run(
+        "pressure",
+        "--mach",
+        "0.8",
+        "--alpha-deg",
+        "12",
+        "--beta-deg",
+        "-3",
+        "--layout",
+        "5tap",
+        "--altitude-m",
+        "1000",
+        "--json",
+    )
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert len(doc["taps"]) == 5
+    assert np.isclose(doc["p_inf_pa"], 89876.3, rtol=1e-5)
+    assert doc["taps"][2]["p_pa"] > doc["taps"][4]["p_pa"]  # +z windward at alpha > 0
+
+
+def test_bad_input_exit_codes(tmp_path: Path) -> None:
+    out = _run("pressure", "--mach", "9")
+    assert out.returncode == 3 and "--mach" in out.stderr
+    bad = tmp_path / "lay.csv"
+    bad.write_text("tap,cone_deg,clock_deg,full_scale_pa\nP0,0,0,1e6\n")
+    out = _run("pressure", "--mach", "2", "--layout", str(bad))
+    assert out.returncode == 3
+    assert str(bad) in out.stderr and "noise_sigma_pa" in out.stderr
+    out = _run("pressure")
+    assert out.returncode == 2
+
+
+def test_anchor_command(tmp_path: Path) -> None:
+    wt = tmp_path / "wt.csv"
+    rows = ["mach,cone_deg,alpha_t_deg,clock_deg,cp"]
+    for at in (0, 10, 20, 30):
+        for clock in (0, 90, 180):
+            cp = 1.6 - 0.3 * np.radians(at) ** 2 + 0.4 * np.radians(at) * np.cos(np.radians(clock))
+            rows.append(f"1.5,12,{at},{clock},{cp}")
+    wt.write_text("\n".join(rows) + "\n")
+    out_db = tmp_path / "anchored.csv"
+    out = _run("anchor", str(wt), "-o", str(out_db))
+    assert out.returncode == 0, out.stderr
+    assert out_db.is_file()
+    table = pd.read_csv(io.StringIO(out.stdout))
+    assert float(table.rms_after.iloc[0]) < 1e-10

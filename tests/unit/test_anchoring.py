@@ -1,0 +1,99 @@
+"""Anchoring (eq. 5.4) recovers known coefficients from synthetic wind-tunnel points."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cevkf.aerodb import AeroDatabase, default_database
+from cevkf.anchoring import WindTunnelPoints, anchor, points_frame, read_wind_tunnel_points
+from cevkf.core.cpseries import series_basis
+from cevkf.errors import InputError
+
+WT_MACH = [0.5, 0.8, 1.2, 2.0, 2.5]  # on the default grid
+
+
+def _perturbation(mach: np.ndarray) -> np.ndarray:
+    # A smooth, known error of the CFD-like table, zero in c2 and c6.
+    d = np.zeros((mach.shape[0], 7))
+    d[:, 0] = 0.02 * np.sin(mach)
+    d[:, 2] = -0.05 * mach / 3
+    d[:, 3] = 0.01 + 0.01 * mach
+    d[:, 4] = -0.03
+    d[:, 6] = 0.02 * np.cos(mach)
+    return d
+
+
+def _wt_points(db: AeroDatabase, j: int) -> WindTunnelPoints:
+    at = np.radians([0.0, 5.0, 10.0, 20.0, 32.5])
+    clock = np.radians([0.0, 90.0, 180.0])  # sparse in clock angle, as in the thesis
+    M, A, C = np.meshgrid(WT_MACH, at, clock, indexing="ij")
+    k = np.searchsorted(db.mach, np.array(WT_MACH) - 1e-9)
+    true = db.coeffs[k, j] + _perturbation(np.array(WT_MACH))
+    cp = np.einsum("mack,mk->mac", series_basis(A, C), true)
+    return WindTunnelPoints(M.ravel(), float(db.cone_rad[j]), A.ravel(), C.ravel(), cp.ravel())
+
+
+def test_anchoring_recovers_perturbed_coefficients() -> None:
+    db = default_database()
+    j = 19
+    pts = _wt_points(db, j)
+    anchored, rep = anchor(db, pts)
+    np.testing.assert_allclose(rep.correction, _perturbation(np.array(WT_MACH)), atol=1e-12)
+    assert np.all(rep.rms_after < 1e-12)
+    k = np.searchsorted(db.mach, np.array(WT_MACH) - 1e-9)
+    np.testing.assert_allclose(
+        anchored.coeffs[k, j] - db.coeffs[k, j], _perturbation(np.array(WT_MACH)), atol=1e-12
+    )
+    # Other cone angles untouched; regularity kept.
+    np.testing.assert_array_equal(anchored.coeffs[:, :j], db.coeffs[:, :j])
+    assert anchored.regular
+    # Far above the last WT Mach: half the correction found there (thesis).
+    far = db.mach > 2.5 + 0.25 + 1e-9
+    half = 0.5 * _perturbation(np.array([2.5]))[0]
+    np.testing.assert_allclose(
+        anchored.coeffs[far, j] - db.coeffs[far, j],
+        np.broadcast_to(half, (far.sum(), 7)),
+        atol=1e-12,
+    )
+    # Between WT Machs: linear in Mach.
+    mid = int(np.argmin(np.abs(db.mach - 1.6)))
+    lin = _perturbation(np.array([1.2]))[0] + (db.mach[mid] - 1.2) / 0.8 * (
+        _perturbation(np.array([2.0]))[0] - _perturbation(np.array([1.2]))[0]
+    )
+    np.testing.assert_allclose(anchored.coeffs[mid, j] - db.coeffs[mid, j], lin, atol=1e-12)
+    assert "anchored" in anchored.metadata
+
+
+def test_off_grid_cone_is_inserted() -> None:
+    db = default_database()
+    pts = _wt_points(db, 19)
+    moved = WindTunnelPoints(
+        pts.mach, float(np.radians(19.45)), pts.alpha_t_rad, pts.clock_rad, pts.cp
+    )
+    anchored, _ = anchor(db, moved)
+    assert anchored.cone_rad.shape[0] == db.cone_rad.shape[0] + 1
+    assert np.any(np.isclose(anchored.cone_rad, np.radians(19.45)))
+
+
+def test_underdetermined_points_are_refused() -> None:
+    db = default_database()
+    pts = _wt_points(db, 10)
+    keep = pts.alpha_t_rad <= np.radians(5.0)  # only two total angles of attack
+    thin = WindTunnelPoints(
+        pts.mach[keep], pts.cone_rad, pts.alpha_t_rad[keep], pts.clock_rad[keep], pts.cp[keep]
+    )
+    with pytest.raises(InputError, match="cannot determine"):
+        anchor(db, thin)
+
+
+def test_points_file_round_trip(tmp_path: Path) -> None:
+    db = default_database()
+    pts = _wt_points(db, 12)
+    path = tmp_path / "wt.csv"
+    points_frame(pts).to_csv(path, index=False, float_format="%.17g")
+    (back,) = read_wind_tunnel_points(path)
+    np.testing.assert_allclose(back.cp, pts.cp, rtol=1e-15)
+    np.testing.assert_allclose(back.alpha_t_rad, pts.alpha_t_rad, rtol=1e-14)

@@ -1,0 +1,135 @@
+"""The compiled seven-term kernel against independent evaluations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cevkf.aerodb import AeroDatabase, bind, default_database
+from cevkf.core.angles import total_angle_of_attack, wind_clock_angle
+from cevkf.core.cpseries import evaluate_coefficients, series_basis, splines_from_table
+from cevkf.core.flow import cp_max
+from cevkf.core.newtonian import fads_epsilon, zero_epsilon
+from cevkf.pressure import NewtonianPressureModel, PressureModel, tap_pressures
+from tests.helpers import default_series, layout_at
+
+
+def _grid() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mach including 1.0 and table knots; angles including alpha_t = 0 exactly."""
+    mach = np.array([0.3, 0.55, 0.97, 1.0, 1.03, 1.5, 2.2, 2.5, 3.1, 3.5])
+    ang = np.radians([-25.0, -7.0, -0.5, 0.0, 0.3, 4.0, 18.0, 27.0])
+    M, A, B = np.meshgrid(mach, ang, ang, indexing="ij")
+    return M.ravel(), A.ravel(), B.ravel()
+
+
+def test_kernel_equals_basis_times_coefficients() -> None:
+    model = default_series("9tap")
+    M, A, B = _grid()
+    cp = model.cp(M, A, B)[0]
+    at = total_angle_of_attack(A, B)
+    dphi = model.layout.clock_rad[None, :] - wind_clock_angle(A, B)[:, None]
+    coeffs, _ = evaluate_coefficients(model.splines, M)
+    ref = np.einsum("ntk,ntk->nt", series_basis(at[:, None], dphi), coeffs)
+    np.testing.assert_allclose(cp, ref, rtol=0, atol=1e-13)
+
+
+def _central(
+    model: PressureModel, M: np.ndarray, A: np.ndarray, B: np.ndarray, h: float = 1e-6
+) -> list[np.ndarray]:
+    out = []
+    for dm, da, db in ((h, 0, 0), (0, h, 0), (0, 0, h)):
+        hi = tap_pressures(model, M + dm, A + da, B + db, 9.0e4).p_pa
+        lo = tap_pressures(model, M - dm, A - da, B - db, 9.0e4).p_pa
+        out.append((hi - lo) / (2 * h))
+    return out
+
+
+@pytest.mark.parametrize("which", ["series", "newtonian", "fads"])
+def test_pressure_derivatives_match_finite_differences(which: str) -> None:
+    layout = default_series("9tap").layout
+    model: PressureModel
+    if which == "series":
+        model = default_series("9tap")
+    else:
+        model = NewtonianPressureModel(layout, fads_epsilon if which == "fads" else zero_epsilon)
+    M, A, B = _grid()
+    res = tap_pressures(model, M, A, B, 9.0e4)
+    fd = _central(model, M, A, B)
+    for an, num in zip(
+        (res.dp_dmach_pa, res.dp_dalpha_pa_per_rad, res.dp_dbeta_pa_per_rad), fd, strict=True
+    ):
+        # Relative to the size of that derivative at that instant (over the taps):
+        # some taps have an exactly zero derivative at alpha_t = 0.
+        scale = np.max(np.abs(an), axis=1, keepdims=True)
+        assert np.all(np.abs(an - num) <= 1e-6 * scale + 1e-9)
+
+
+def test_kinked_table_gives_symmetric_derivative_at_zero() -> None:
+    # A table with c2 and c6 (the thesis's free fit) is not differentiable at
+    # alpha_t = 0; the kernel returns the symmetric limit a central difference sees.
+    db = default_database()
+    coeffs = db.coeffs.copy()
+    coeffs[..., 1] = 0.05
+    coeffs[..., 5] = 0.03
+    kinked = bind(
+        AeroDatabase(db.mach, db.cone_rad, coeffs), layout_at([0, 12.59, 19.45], [0, 90, 200])
+    )
+    M = np.array([0.8, 2.0])
+    zero = np.zeros(2)
+    res = tap_pressures(kinked, M, zero, zero, 9.0e4)
+    fd = _central(kinked, M, zero, zero, h=1e-7)
+    np.testing.assert_allclose(res.dp_dalpha_pa_per_rad, fd[1], rtol=1e-6, atol=1e-3)
+    np.testing.assert_allclose(res.dp_dbeta_pa_per_rad, fd[2], rtol=1e-6, atol=1e-3)
+
+
+def test_splines_interpolate_knots_and_extend_linearly() -> None:
+    rng = np.random.default_rng(3)
+    knots = np.linspace(0.3, 3.5, 9)
+    values = rng.normal(size=(9, 2, 7))
+    sp = splines_from_table(knots, values)
+    v, _ = evaluate_coefficients(sp, knots)
+    np.testing.assert_allclose(v, values, atol=1e-13)
+    # Outside: linear, continuous, C1 at the end knots.
+    e = 1e-7
+    for end, out in ((knots[0], knots[0] - 0.5), (knots[-1], knots[-1] + 0.5)):
+        (v_in, d_in), (v_out, d_out) = (
+            evaluate_coefficients(sp, np.array([end])),
+            evaluate_coefficients(sp, np.array([out])),
+        )
+        np.testing.assert_allclose(d_out, d_in, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(v_out, v_in + (out - end) * d_in, rtol=1e-12, atol=1e-12)
+        vs, ds = evaluate_coefficients(sp, np.array([end - e, end + e]))
+        assert np.all(np.abs(vs[0] - vs[1]) <= 2 * e * np.abs(ds).max(axis=0) + 1e-14)
+        np.testing.assert_allclose(ds[0], ds[1], rtol=1e-5, atol=1e-5)
+
+
+def test_kernel_extension_matches_evaluate_coefficients() -> None:
+    model = default_series(layout_at([0, 10.3], [0, 45]))
+    M = np.array([0.1, 0.3, 3.5, 4.0])
+    A = np.full(4, 0.2)
+    B = np.full(4, -0.1)
+    cp = model.cp(M, A, B)[0]
+    coeffs, _ = evaluate_coefficients(model.splines, M)
+    at = total_angle_of_attack(A, B)
+    dphi = model.layout.clock_rad[None, :] - wind_clock_angle(A, B)[:, None]
+    ref = np.einsum("ntk,ntk->nt", series_basis(at[:, None], dphi), coeffs)
+    np.testing.assert_allclose(cp, ref, atol=1e-13)
+
+
+def test_output_shapes_broadcast() -> None:
+    model = default_series("5tap")
+    res = tap_pressures(model, np.full((3, 4), 2.0), np.zeros((1, 4)), 0.1, 1e5)
+    assert res.p_pa.shape == (3, 4, 5)
+    assert res.jacobian().shape == (3, 4, 5, 3)
+    scalar = tap_pressures(model, 2.0, 0.1, 0.0, 1e5)
+    assert scalar.p_pa.shape == (5,)
+
+
+def test_series_tracks_newtonian_at_nose_stagnation() -> None:
+    # Nose tap at alpha_t = 0 sees the stagnation pressure: Cp = Cp_max exactly
+    # in Newtonian theory, and within the table's fit error in the series.
+    model = default_series("5tap")
+    M = np.linspace(0.3, 3.5, 33)
+    cp = model.cp(M, 0.0, 0.0)[0][:, 0]
+    err = float(default_database().metadata["fit_max_error_of_cpmax"])
+    assert np.all(np.abs(cp / cp_max(M) - 1.0) <= err)

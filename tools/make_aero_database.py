@@ -1,0 +1,75 @@
+#!/usr/bin/env python3
+"""Generate the default aero database from modified Newtonian theory and print its fit error.
+
+    python tools/make_aero_database.py            # writes data/aero/newtonian_default.csv
+    python tools/make_aero_database.py --free     # all seven terms free (kinked at aT = 0)
+    python tools/make_aero_database.py --model fads -o /tmp/fads.csv
+
+The error table gives max |Cp_fit - Cp_exact| / Cp_max(M) in percent over
+alpha_t in [0, 40] deg and all clock angles, per Mach (rows) and cone angle
+(columns); the last line gives the overall maximum and RMS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from cevkf.aerodb import fit_series_table, write_database
+from cevkf.core.newtonian import fads_epsilon, newtonian_cp_total, zero_epsilon
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument(
+        "-o", "--output", type=Path, default=ROOT / "data" / "aero" / "newtonian_default.csv"
+    )
+    ap.add_argument("--model", choices=["newtonian", "fads"], default="newtonian")
+    ap.add_argument("--free", action="store_true", help="fit c2 and c6 too")
+    ap.add_argument("--alpha-t-max-deg", type=float, default=40.0)
+    args = ap.parse_args(argv)
+
+    eps = zero_epsilon if args.model == "newtonian" else fads_epsilon
+    mach = np.round(np.arange(0.3, 3.5 + 1e-9, 0.05), 10)
+    cone = np.radians(np.arange(0.0, 24.0 + 1e-9, 1.0))
+
+    def exact(m, at, dd, lam):  # type: ignore[no-untyped-def]
+        return newtonian_cp_total(m, at, dd, lam, epsilon=eps)
+
+    db, report = fit_series_table(
+        exact,
+        mach,
+        cone,
+        alpha_t_max_rad=np.radians(args.alpha_t_max_deg),
+        regular=not args.free,
+        metadata={
+            "source": f"modified Newtonian ({args.model}) on the spherical heat shield, "
+            "fitted by tools/make_aero_database.py",
+            "model": args.model,
+        },
+    )
+    write_database(db, args.output)
+
+    cols = [0, 4, 8, 12, 16, 19, 20, 24]
+    rows = [0.3, 0.5, 0.7, 0.9, 1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 3.5]
+    print(f"fit error, % of Cp_max (max over alpha_t <= {args.alpha_t_max_deg:g} deg, all clock)")
+    print("Mach  " + "".join(f"{c:>7d}deg" for c in cols))
+    for r in rows:
+        i = int(np.argmin(np.abs(mach - r)))
+        print(f"{mach[i]:4.2f}  " + "".join(f"{100 * report.max_error[i, c]:10.3f}" for c in cols))
+    print(
+        f"overall: max {100 * report.max_error.max():.3f} %  "
+        f"rms {100 * np.sqrt(np.mean(report.rms_error**2)):.3f} % of Cp_max  "
+        f"({'c2 = c6 = 0' if not args.free else 'all terms free'})"
+    )
+    print(f"wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
