@@ -55,9 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             tap_pressures(model, *cond)
             first = time.perf_counter() - t0
             times = _time(model, cond, args.repeat)
-            print(
-                f"{label:<12}{name:<8}{first:>14.4f}{min(times):>10.4f}{np.median(times):>10.4f}"
-            )
+            print(f"{label:<12}{name:<8}{first:>14.4f}{min(times):>10.4f}{np.median(times):>10.4f}")
     return 0
 
 
