@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     eps = zero_epsilon if args.model == "newtonian" else fads_epsilon
-    mach = np.round(np.arange(0.3, 3.5 + 1e-9, 0.05), 10)
+    mach = np.round(np.arange(0.1, 4.0 + 1e-9, 0.05), 10)
     cone = np.radians(np.arange(0.0, 24.0 + 1e-9, 1.0))
 
     def exact(m, at, dd, lam):  # type: ignore[no-untyped-def]
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     write_database(db, args.output)
 
     cols = [0, 4, 8, 12, 16, 19, 20, 24]
-    rows = [0.3, 0.5, 0.7, 0.9, 1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 3.5]
+    rows = [0.1, 0.3, 0.5, 0.7, 0.9, 1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
     print(f"fit error, % of Cp_max (max over alpha_t <= {args.alpha_t_max_deg:g} deg, all clock)")
     print("Mach  " + "".join(f"{c:>7d}deg" for c in cols))
     for r in rows:
