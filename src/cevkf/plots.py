@@ -1,0 +1,81 @@
+"""Figures of shots (matplotlib, non-interactive backend)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cevkf.shot.model import Shot
+from cevkf.tables import atomic_path
+
+
+def _decimate(t: np.ndarray, v: np.ndarray, n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    step = max(1, t.shape[0] // n)
+    return t[::step], v[::step]
+
+
+def plot_shot(shot: Shot, path: str | Path, *, dpi: int = 110) -> Path:
+    """Channels of a shot at a glance, in the manner of the thesis's figures 3.2-3.4, 7.2.
+
+    Panels: tap pressures, accelerations, angular rates, magnetic field, and
+    Mach / flight angles (truth when present, else radar speed).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 2, figsize=(13, 10), sharex=True)
+    ax = axes.ravel()
+    for ch in shot.pressure_channels():
+        t, v = _decimate(ch.t_s, ch.values)
+        ax[0].plot(t, v / 1e3, lw=0.7, label=ch.name)
+    for ch in shot.channels_of("blind_pressure"):
+        t, v = _decimate(ch.t_s, ch.values)
+        ax[0].plot(t, v / 1e3, lw=0.7, color="k", ls=":", label=ch.name)
+    ax[0].set_ylabel("tap pressure (kPa)")
+    ax[0].legend(ncol=5, fontsize=7)
+    for ch in shot.channels_of("accel"):
+        t, v = _decimate(ch.t_s, ch.values)
+        ax[1].plot(t, v, lw=0.7, label=ch.name)
+    ax[1].set_ylabel("specific force (m/s²)")
+    ax[1].legend(fontsize=7)
+    for ch in shot.channels_of("gyro"):
+        t, v = _decimate(ch.t_s, ch.values)
+        ax[2].plot(t, np.degrees(v), lw=0.7, label=ch.name)
+    ax[2].set_ylabel("angular rate (deg/s)")
+    ax[2].legend(fontsize=7)
+    for ch in shot.channels_of("mag"):
+        t, v = _decimate(ch.t_s, ch.values)
+        ax[3].plot(t, v, lw=0.7, label=ch.name)
+    ax[3].set_ylabel("magnetic field (µT)")
+    ax[3].legend(fontsize=7)
+    if shot.truth is not None:
+        tr = shot.truth.table
+        t, m = _decimate(tr["t_s"].to_numpy(), tr["mach"].to_numpy())
+        ax[4].plot(t, m, color="C0", label="Mach (truth)")
+        ax[4].set_ylabel("Mach")
+        for col, lab in (("alpha_deg", "α"), ("beta_deg", "β"), ("alpha_t_deg", "αT")):
+            t, v = _decimate(tr["t_s"].to_numpy(), tr[col].to_numpy())
+            ax[5].plot(t, v, lw=0.7, label=f"{lab} (truth)")
+        ax[5].set_ylabel("angle (deg)")
+        ax[5].legend(fontsize=7)
+    if shot.radar is not None:
+        r = shot.radar
+        speed = np.linalg.norm(r.velocity_m_s, axis=1)
+        twin = ax[4].twinx()
+        twin.plot(r.t_s, speed, "o", ms=2, color="C3", label="radar speed")
+        twin.set_ylabel("radar speed (m/s)")
+        twin.legend(loc="upper right", fontsize=7)
+    for a in axes[-1]:
+        a.set_xlabel("time after muzzle exit (s)")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{shot.meta.shot_id} ({shot.meta.source}, layout {shot.meta.layout.name})")
+    fig.tight_layout()
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    return target

@@ -1,0 +1,478 @@
+"""Reading and writing shot directories (see ``docs/shot_format.md``).
+
+A shot directory holds ``shot.json`` (metadata and the channel list), one
+table per group of channels (CSV or Parquet), ``radar.*`` and, for simulated
+shots, ``truth.csv`` and ``truth_taps.csv``. The reader validates everything
+and names the file, column and row of the first problem; the writer builds the
+whole directory beside the target and renames it into place.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cevkf.errors import InputError
+from cevkf.layouts import LAYOUT_COLUMNS, TapLayout, layout_from_frame
+from cevkf.shot.model import (
+    CHANNEL_KINDS,
+    Calibration,
+    Channel,
+    RadarTrack,
+    Shot,
+    ShotMetadata,
+    TapTruth,
+    Truth,
+)
+
+FORMAT_NAME = "cevkf-shot"
+FORMAT_VERSION = 1
+METADATA_FILE = "shot.json"
+RADAR_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")
+TRUTH_REQUIRED = ("t_s", "mach", "alpha_deg", "beta_deg")
+TRUTH_TAPS_COLUMNS = ("tap", "scale", "bias_pa")
+_FORMATS = ("csv", "parquet")
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+
+def _channel_columns(ch: Channel) -> tuple[str, str]:
+    return f"t_{ch.name}_s", f"{ch.name}{CHANNEL_KINDS[ch.kind][3]}"
+
+
+def _file_values(ch: Channel) -> np.ndarray:
+    return ch.values / CHANNEL_KINDS[ch.kind][2]
+
+
+def _range_to_file(ch: Channel, v: float) -> float | None:
+    return None if not np.isfinite(v) else float(v / CHANNEL_KINDS[ch.kind][2])
+
+
+def _write_table(df: pd.DataFrame, path: Path, fmt: str) -> None:
+    if fmt == "csv":
+        df.to_csv(path, index=False, float_format="%.17g")
+    else:
+        df.to_parquet(path, index=False, engine="pyarrow")
+
+
+def _metadata_doc(shot: Shot, fmt: str, tables: dict[str, str]) -> dict[str, Any]:
+    meta = shot.meta
+    cal = meta.calibration
+    taps = meta.layout.to_frame()
+    taps["scale_prior"] = cal.scale
+    taps["scale_sigma"] = cal.scale_sigma
+    taps["bias_prior_pa"] = cal.bias_pa
+    taps["bias_sigma_pa"] = cal.bias_sigma_pa
+    channels = []
+    for ch in shot.channels.values():
+        tcol, vcol = _channel_columns(ch)
+        entry: dict[str, Any] = {
+            "name": ch.name, "kind": ch.kind, "table": ch.table, "time_column": tcol,
+            "value_column": vcol, "unit": CHANNEL_KINDS[ch.kind][1],
+            "range_lo": _range_to_file(ch, ch.range_lo),
+            "range_hi": _range_to_file(ch, ch.range_hi),
+        }
+        if ch.axis is not None:
+            entry["axis"] = ch.axis
+        if ch.tap is not None:
+            entry["tap"] = ch.tap
+        channels.append(entry)
+    doc: dict[str, Any] = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "shot_id": meta.shot_id,
+        "source": meta.source,
+        "notes": meta.notes,
+        "vehicle": meta.vehicle,
+        "launch": meta.launch,
+        "atmosphere": meta.atmosphere,
+        "magnetic_field": meta.magnetic_field,
+        "telemetry": meta.telemetry,
+        "layout": {"name": meta.layout.name, "taps": taps.to_dict(orient="records")},
+        "tables": tables,
+        "channels": channels,
+    }
+    if shot.radar is not None:
+        doc["radar"] = {"table": "radar", "position_sigma_m": shot.radar.position_sigma_m,
+                        "velocity_sigma_m_s": shot.radar.velocity_sigma_m_s}
+    if shot.truth is not None:
+        doc["truth"] = {"file": "truth.csv"}
+        if shot.truth_taps is not None:
+            doc["truth"]["taps_file"] = "truth_taps.csv"
+    if meta.simulation:
+        doc["simulation"] = meta.simulation
+    return doc
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, tuple):
+        return list(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+def write_shot(shot: Shot, directory: str | Path, *, fmt: str = "csv",
+               overwrite: bool = False) -> Path:
+    """Write a shot directory atomically.
+
+    The directory is assembled under a temporary name beside ``directory`` and
+    renamed into place; an existing shot there is replaced only with
+    ``overwrite`` and only once the new one is complete.
+    """
+    if fmt not in _FORMATS:
+        raise ValueError(f"format must be one of {_FORMATS}")
+    target = Path(directory)
+    if target.exists():
+        if not target.is_dir():
+            raise InputError("exists and is not a directory", path=target)
+        contents = list(target.iterdir())
+        if contents and not overwrite:
+            raise InputError("directory exists and is not empty (use --force to replace it)",
+                             path=target)
+        if contents and not (target / METADATA_FILE).exists():
+            raise InputError("refusing to replace a directory that is not a shot", path=target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        groups: dict[str, list[Channel]] = {}
+        for ch in shot.channels.values():
+            groups.setdefault(ch.table, []).append(ch)
+        tables: dict[str, str] = {}
+        for table, chans in groups.items():
+            n = {c.t_s.shape[0] for c in chans}
+            if len(n) != 1:
+                raise ValueError(f"channels of table {table!r} have different lengths {n}")
+            cols: dict[str, np.ndarray] = {}
+            for ch in chans:
+                tcol, vcol = _channel_columns(ch)
+                cols[tcol] = ch.t_s
+                cols[vcol] = _file_values(ch)
+            name = f"{table}.{fmt}"
+            _write_table(pd.DataFrame(cols), tmp / name, fmt)
+            tables[table] = name
+        if shot.radar is not None:
+            r = shot.radar
+            df = pd.DataFrame({"t_s": r.t_s, "x_m": r.position_m[:, 0], "y_m": r.position_m[:, 1],
+                               "z_m": r.position_m[:, 2], "vx_m_s": r.velocity_m_s[:, 0],
+                               "vy_m_s": r.velocity_m_s[:, 1], "vz_m_s": r.velocity_m_s[:, 2]})
+            _write_table(df, tmp / f"radar.{fmt}", fmt)
+            tables["radar"] = f"radar.{fmt}"
+        if shot.truth is not None:
+            shot.truth.table.to_csv(tmp / "truth.csv", index=False, float_format="%.17g")
+        if shot.truth_taps is not None:
+            tt = shot.truth_taps
+            pd.DataFrame({"tap": list(tt.tap_ids), "scale": tt.scale, "bias_pa": tt.bias_pa}
+                         ).to_csv(tmp / "truth_taps.csv", index=False, float_format="%.17g")
+        doc = _metadata_doc(shot, fmt, tables)
+        (tmp / METADATA_FILE).write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
+        tmp.chmod(0o755)
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old",
+                                        dir=target.parent))
+            old.rmdir()
+            target.rename(old)
+            tmp.rename(target)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+
+def _require(doc: dict[str, Any], key: str, kind: type | tuple[type, ...], path: Path,
+             where: str = "") -> Any:
+    full = f"{where}{key}"
+    if key not in doc:
+        raise InputError("missing metadata field", path=path, column=full)
+    value = doc[key]
+    if not isinstance(value, kind) or (isinstance(value, bool) and bool not in (
+            kind if isinstance(kind, tuple) else (kind,))):
+        name = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+        raise InputError(f"expected {name}, got {type(value).__name__}", path=path,
+                         column=full)
+    return value
+
+
+def _read_table(path: Path, what: str) -> pd.DataFrame:
+    if not path.is_file():
+        raise InputError(f"{what} file is missing", path=path)
+    if path.stat().st_size == 0:
+        raise InputError(f"{what} file is empty", path=path)
+    if path.suffix == ".parquet":
+        try:
+            return pd.read_parquet(path, engine="pyarrow")
+        except Exception as exc:  # pyarrow raises several types for damaged files
+            raise InputError(f"not a valid Parquet file, truncated or corrupt ({exc})",
+                             path=path) from None
+    try:
+        df = pd.read_csv(path, comment="#")
+    except pd.errors.EmptyDataError:
+        raise InputError(f"{what} file is empty", path=path) from None
+    except pd.errors.ParserError as exc:
+        raise InputError(f"not valid CSV ({exc})", path=path) from None
+    if len(df) == 0:
+        raise InputError(f"{what} file has a header but no data rows", path=path)
+    return df
+
+
+def _numeric_column(df: pd.DataFrame, col: str, path: Path) -> np.ndarray:
+    if col not in df.columns:
+        raise InputError(f"missing column (has: {', '.join(map(str, df.columns))})", path=path,
+                         column=col)
+    raw = df[col]
+    if pd.api.types.is_numeric_dtype(raw) and not pd.api.types.is_bool_dtype(raw):
+        vals = raw.to_numpy(dtype=float)
+    else:
+        coerced = pd.to_numeric(raw, errors="coerce")
+        vals = coerced.to_numpy(dtype=float)
+        bad = np.flatnonzero(np.isnan(vals) & raw.notna().to_numpy())
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(f"wrong type: {raw.iloc[i]!r} is not a number", path=path,
+                             column=col, row=i + 1)
+    nan = np.flatnonzero(~np.isfinite(vals))
+    if nan.size:
+        i = int(nan[0])
+        hint = " (file truncated?)" if i == len(vals) - 1 else ""
+        raise InputError(f"missing or non-finite value{hint}", path=path, column=col, row=i + 1)
+    return vals
+
+
+def _check_time(t: np.ndarray, col: str, path: Path) -> None:
+    d = np.diff(t)
+    bad = np.flatnonzero(d <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        what = "duplicated" if d[bad[0]] == 0 else "unsorted (goes back in time)"
+        raise InputError(f"time is {what}: {t[i - 1]!r} then {t[i]!r}", path=path,
+                         column=col, row=i + 1)
+
+
+def _layout(doc: dict[str, Any], path: Path) -> tuple[TapLayout, Calibration]:
+    lay = _require(doc, "layout", dict, path)
+    taps = _require(lay, "taps", list, path, "layout.")
+    if not taps:
+        raise InputError("layout has no taps", path=path, column="layout.taps")
+    for i, t in enumerate(taps):
+        if not isinstance(t, dict):
+            raise InputError("expected an object", path=path, column=f"layout.taps[{i}]")
+        for key in LAYOUT_COLUMNS:
+            if key not in t:
+                raise InputError("missing metadata field", path=path,
+                                 column=f"layout.taps[{i}].{key}")
+            if key != "tap" and (isinstance(t[key], bool) or not isinstance(t[key], int | float)):
+                raise InputError(f"expected a number, got {t[key]!r}", path=path,
+                                 column=f"layout.taps[{i}].{key}")
+    frame = pd.DataFrame(taps)
+    layout = layout_from_frame(frame, name=str(lay.get("name", "shot")), path=path)
+    n = layout.n_taps
+
+    def col(name: str, default: float) -> np.ndarray:
+        if name not in frame.columns:
+            return np.full(n, default)
+        v = pd.to_numeric(frame[name], errors="coerce").to_numpy(dtype=float)
+        if np.any(~np.isfinite(v)):
+            i = int(np.flatnonzero(~np.isfinite(v))[0])
+            raise InputError("not a finite number", path=path, column=f"layout.taps[{i}].{name}")
+        return v
+
+    cal = Calibration(col("scale_prior", 1.0), col("scale_sigma", 0.01), col("bias_prior_pa", 0.0),
+                      col("bias_sigma_pa", 0.005 * float(np.max(layout.full_scale_pa))))
+    for name, arr in (("scale_sigma", cal.scale_sigma), ("bias_sigma_pa", cal.bias_sigma_pa)):
+        if np.any(arr <= 0):
+            i = int(np.flatnonzero(arr <= 0)[0])
+            raise InputError("must be positive", path=path, column=f"layout.taps[{i}].{name}")
+    return layout, cal
+
+
+def read_shot(directory: str | Path) -> Shot:
+    """Read and validate a shot directory.
+
+    Raises
+    ------
+    InputError
+        With the file, column (or metadata field) and row of the first problem.
+    """
+    root = Path(directory)
+    if not root.is_dir():
+        raise InputError("shot directory not found", path=root)
+    meta_path = root / METADATA_FILE
+    if not meta_path.is_file():
+        raise InputError("missing metadata file (every shot needs shot.json)", path=meta_path)
+    try:
+        doc = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path=meta_path
+                         ) from None
+    if not isinstance(doc, dict):
+        raise InputError("expected a JSON object", path=meta_path)
+    if _require(doc, "format", str, meta_path) != FORMAT_NAME:
+        raise InputError(f"not a {FORMAT_NAME} file", path=meta_path, column="format")
+    version = _require(doc, "format_version", int, meta_path)
+    if version > FORMAT_VERSION:
+        raise InputError(f"format version {version} is newer than this cevkf reads "
+                         f"({FORMAT_VERSION})", path=meta_path, column="format_version")
+    layout, calibration = _layout(doc, meta_path)
+    tables = _require(doc, "tables", dict, meta_path)
+    chan_docs = _require(doc, "channels", list, meta_path)
+    loaded: dict[str, tuple[pd.DataFrame, Path]] = {}
+
+    def table(name: str, where: str) -> tuple[pd.DataFrame, Path]:
+        if name not in tables:
+            raise InputError(f"table {name!r} is not listed in 'tables'", path=meta_path,
+                             column=where)
+        if name not in loaded:
+            fname = tables[name]
+            if not isinstance(fname, str) or Path(fname).suffix[1:] not in _FORMATS:
+                raise InputError("table file must be a .csv or .parquet name", path=meta_path,
+                                 column=f"tables.{name}")
+            p = root / fname
+            loaded[name] = (_read_table(p, f"table {name!r}"), p)
+        return loaded[name]
+
+    channels: dict[str, Channel] = {}
+    for i, c in enumerate(chan_docs):
+        where = f"channels[{i}]."
+        if not isinstance(c, dict):
+            raise InputError("expected an object", path=meta_path, column=f"channels[{i}]")
+        name = _require(c, "name", str, meta_path, where)
+        kind = _require(c, "kind", str, meta_path, where)
+        if kind not in CHANNEL_KINDS:
+            raise InputError(f"unknown channel kind {kind!r} (known: {', '.join(CHANNEL_KINDS)})",
+                             path=meta_path, column=f"{where}kind")
+        if name in channels:
+            raise InputError(f"duplicate channel {name!r}", path=meta_path, column=f"{where}name")
+        _, file_unit, factor, suffix = CHANNEL_KINDS[kind]
+        unit = _require(c, "unit", str, meta_path, where)
+        if unit != file_unit:
+            raise InputError(f"wrong unit {unit!r} for a {kind} channel (expected {file_unit!r})",
+                             path=meta_path, column=f"{where}unit")
+        tcol = _require(c, "time_column", str, meta_path, where)
+        vcol = _require(c, "value_column", str, meta_path, where)
+        if not tcol.endswith("_s"):
+            raise InputError("time column name must end in '_s'", path=meta_path,
+                             column=f"{where}time_column")
+        if not vcol.endswith(suffix):
+            raise InputError(f"value column {vcol!r} of a {kind} channel must end in {suffix!r}",
+                             path=meta_path, column=f"{where}value_column")
+        tap = c.get("tap")
+        if kind == "pressure":
+            tap = name if tap is None else tap
+            if tap not in layout.tap_ids:
+                raise InputError(f"unknown tap {tap!r} (layout has {', '.join(layout.tap_ids)})",
+                                 path=meta_path, column=f"{where}tap")
+        tname = _require(c, "table", str, meta_path, where)
+        df, tpath = table(tname, f"{where}table")
+        t = _numeric_column(df, tcol, tpath)
+        v = _numeric_column(df, vcol, tpath)
+        _check_time(t, tcol, tpath)
+        lo = c.get("range_lo")
+        hi = c.get("range_hi")
+        channels[name] = Channel(
+            name, kind, t, v * factor, axis=c.get("axis"), tap=tap,
+            range_lo=-np.inf if lo is None else float(lo) * factor,
+            range_hi=np.inf if hi is None else float(hi) * factor, table=tname,
+        )
+    _check_consistency(doc, channels, layout, meta_path)
+    radar = _read_radar(doc, root, tables, meta_path)
+    truth, truth_taps = _read_truth(doc, root, layout, meta_path)
+    meta = ShotMetadata(
+        shot_id=str(doc.get("shot_id", root.name)), source=str(doc.get("source", "recorded")),
+        layout=layout, calibration=calibration, vehicle=dict(doc.get("vehicle", {})),
+        launch=dict(doc.get("launch", {})), atmosphere=dict(doc.get("atmosphere", {})),
+        telemetry=dict(doc.get("telemetry", {})), magnetic_field=dict(doc.get("magnetic_field",
+                                                                              {})),
+        simulation=dict(doc.get("simulation", {})), notes=str(doc.get("notes", "")),
+    )
+    return Shot(meta, channels, radar, truth, truth_taps)
+
+
+def _check_consistency(doc: dict[str, Any], channels: dict[str, Channel], layout: TapLayout,
+                       path: Path) -> None:
+    if not any(c.kind == "pressure" for c in channels.values()):
+        raise InputError("no pressure channel listed", path=path, column="channels")
+    taps_seen = [c.tap for c in channels.values() if c.kind == "pressure"]
+    dup = {t for t in taps_seen if taps_seen.count(t) > 1}
+    if dup:
+        raise InputError(f"tap {sorted(dup)[0]!r} has more than one channel", path=path,
+                         column="channels")
+    tel = doc.get("telemetry", {})
+    rate = tel.get("frame_rate_hz") if isinstance(tel, dict) else None
+    if rate is not None:
+        if isinstance(rate, bool) or not isinstance(rate, int | float) or rate <= 0:
+            raise InputError("must be a positive number", path=path,
+                             column="telemetry.frame_rate_hz")
+        for ch in channels.values():
+            if ch.table == "telemetry" and ch.t_s.shape[0] > 10:
+                # Median spacing is robust to dropouts.
+                measured = ch.rate_hz
+                if abs(measured / rate - 1.0) > 0.05:
+                    raise InputError(
+                        f"channel {ch.name!r} is sampled at {measured:.1f} Hz but the metadata "
+                        f"says frame_rate_hz = {rate}", path=path,
+                        column="telemetry.frame_rate_hz")
+
+
+def _read_radar(doc: dict[str, Any], root: Path, tables: dict[str, Any], meta_path: Path
+                ) -> RadarTrack | None:
+    if "radar" not in doc:
+        return None
+    rd = _require(doc, "radar", dict, meta_path)
+    name = rd.get("table", "radar")
+    if name not in tables:
+        raise InputError(f"radar table {name!r} is not listed in 'tables'", path=meta_path,
+                         column="radar.table")
+    p = root / tables[name]
+    df = _read_table(p, "radar")
+    cols = {c: _numeric_column(df, c, p) for c in RADAR_COLUMNS}
+    _check_time(cols["t_s"], "t_s", p)
+    pos = np.column_stack([cols["x_m"], cols["y_m"], cols["z_m"]])
+    vel = np.column_stack([cols["vx_m_s"], cols["vy_m_s"], cols["vz_m_s"]])
+    return RadarTrack(cols["t_s"], pos, vel, float(rd.get("position_sigma_m", np.nan)),
+                      float(rd.get("velocity_sigma_m_s", np.nan)))
+
+
+def _read_truth(doc: dict[str, Any], root: Path, layout: TapLayout, meta_path: Path
+                ) -> tuple[Truth | None, TapTruth | None]:
+    if "truth" not in doc:
+        return None, None
+    td = _require(doc, "truth", dict, meta_path)
+    p = root / str(td.get("file", "truth.csv"))
+    df = _read_table(p, "truth")
+    for c in df.columns:
+        _numeric_column(df, str(c), p)
+    for c in TRUTH_REQUIRED:
+        _numeric_column(df, c, p)
+    _check_time(df["t_s"].to_numpy(dtype=float), "t_s", p)
+    truth = Truth(df.astype(float))
+    taps: TapTruth | None = None
+    if "taps_file" in td:
+        tp = root / str(td["taps_file"])
+        tdf = _read_table(tp, "truth taps")
+        if "tap" not in tdf.columns:
+            raise InputError("missing column", path=tp, column="tap")
+        ids = [str(x) for x in tdf["tap"]]
+        for i, t in enumerate(ids):
+            if t not in layout.tap_ids:
+                raise InputError(f"unknown tap {t!r}", path=tp, column="tap", row=i + 1)
+        if sorted(ids) != sorted(layout.tap_ids):
+            missing = sorted(set(layout.tap_ids) - set(ids))
+            raise InputError(f"taps {missing} of the layout are missing", path=tp, column="tap")
+        taps = TapTruth(tuple(ids), _numeric_column(tdf, "scale", tp),
+                        _numeric_column(tdf, "bias_pa", tp))
+    return truth, taps

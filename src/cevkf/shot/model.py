@@ -1,0 +1,178 @@
+"""The in-memory shot: what a simulator produces and a reader returns, alike.
+
+Values are held in SI units and radians (pressures in Pa, accelerations in
+m/s^2, rates in rad/s, magnetic field in microtesla); files may use degrees,
+and the reader and writer convert at that edge. Every channel carries its own
+timestamps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cevkf.core.types import FloatArray
+from cevkf.layouts import TapLayout
+
+# kind -> (unit in memory, unit in files, factor file -> memory, column suffix in files)
+CHANNEL_KINDS: dict[str, tuple[str, str, float, str]] = {
+    "pressure": ("Pa", "Pa", 1.0, "_pa"),
+    "blind_pressure": ("Pa", "Pa", 1.0, "_pa"),
+    "accel": ("m/s^2", "m/s^2", 1.0, "_m_s2"),
+    "gyro": ("rad/s", "deg/s", float(np.pi / 180.0), "_deg_s"),
+    "mag": ("uT", "uT", 1.0, "_ut"),
+}
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One telemetry channel.
+
+    Attributes
+    ----------
+    name : str
+        Channel name (tap id for pressure taps, ``ax``, ``gy``, ``mz``, ``blind``).
+    kind : str
+        One of :data:`CHANNEL_KINDS`.
+    t_s : ndarray
+        Sample instants, strictly increasing (s since muzzle exit).
+    values : ndarray
+        Samples in the in-memory unit of the kind (SI, rad/s).
+    axis : str or None
+        ``x``, ``y`` or ``z`` for inertial sensors.
+    tap : str or None
+        Tap id for pressure channels.
+    range_lo, range_hi : float
+        Sensor range (in-memory unit); samples at a rail are saturated.
+    table : str
+        Table (file) the channel is stored in.
+    """
+
+    name: str
+    kind: str
+    t_s: FloatArray
+    values: FloatArray
+    axis: str | None = None
+    tap: str | None = None
+    range_lo: float = -np.inf
+    range_hi: float = np.inf
+    table: str = "telemetry"
+
+    @property
+    def unit(self) -> str:
+        """In-memory unit."""
+        return CHANNEL_KINDS[self.kind][0]
+
+    @property
+    def rate_hz(self) -> float:
+        """Median sample rate."""
+        if self.t_s.shape[0] < 2:
+            return float("nan")
+        return float(1.0 / np.median(np.diff(self.t_s)))
+
+    def saturated(self) -> np.ndarray:
+        """Samples at or beyond the sensor's range."""
+        return (self.values <= self.range_lo) | (self.values >= self.range_hi)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A priori transducer calibration: per-tap scale and bias with one-sigma uncertainty."""
+
+    scale: FloatArray
+    scale_sigma: FloatArray
+    bias_pa: FloatArray
+    bias_sigma_pa: FloatArray
+
+
+@dataclass(frozen=True)
+class RadarTrack:
+    """Radar position and velocity in the range frame (x downrange, y up, z drift)."""
+
+    t_s: FloatArray
+    position_m: FloatArray  # (n, 3)
+    velocity_m_s: FloatArray  # (n, 3)
+    position_sigma_m: float = float("nan")
+    velocity_sigma_m_s: float = float("nan")
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Known truth of a simulated shot: the full table plus the estimation targets."""
+
+    table: pd.DataFrame  # file units (degrees), one row per instant
+
+    @property
+    def t_s(self) -> FloatArray:
+        """Instants (s)."""
+        return self.table["t_s"].to_numpy(dtype=float)
+
+    @property
+    def mach(self) -> FloatArray:
+        """Mach number."""
+        return self.table["mach"].to_numpy(dtype=float)
+
+    @property
+    def alpha_rad(self) -> FloatArray:
+        """Angle of attack (rad)."""
+        return np.radians(self.table["alpha_deg"].to_numpy(dtype=float))
+
+    @property
+    def beta_rad(self) -> FloatArray:
+        """Sideslip (rad)."""
+        return np.radians(self.table["beta_deg"].to_numpy(dtype=float))
+
+
+@dataclass(frozen=True)
+class TapTruth:
+    """True per-tap scale factor and bias of a simulated shot."""
+
+    tap_ids: tuple[str, ...]
+    scale: FloatArray
+    bias_pa: FloatArray
+
+
+@dataclass(frozen=True)
+class ShotMetadata:
+    """Everything about a shot that is not a sample."""
+
+    shot_id: str
+    source: str  # "simulated" or "recorded"
+    layout: TapLayout
+    calibration: Calibration
+    vehicle: dict[str, Any]
+    launch: dict[str, Any]
+    atmosphere: dict[str, Any]
+    telemetry: dict[str, Any] = field(default_factory=dict)
+    magnetic_field: dict[str, Any] = field(default_factory=dict)
+    simulation: dict[str, Any] = field(default_factory=dict)
+    notes: str = ""
+
+
+@dataclass(frozen=True)
+class Shot:
+    """A shot: metadata, channels with their own timestamps, radar, and truth if simulated."""
+
+    meta: ShotMetadata
+    channels: dict[str, Channel]
+    radar: RadarTrack | None = None
+    truth: Truth | None = None
+    truth_taps: TapTruth | None = None
+
+    def pressure_channels(self) -> list[Channel]:
+        """Tap channels in layout order."""
+        return [self.channels[t] for t in self.meta.layout.tap_ids if t in self.channels]
+
+    def channels_of(self, kind: str) -> list[Channel]:
+        """All channels of a kind, in their stored order."""
+        return [c for c in self.channels.values() if c.kind == kind]
+
+    @property
+    def time_span_s(self) -> tuple[float, float]:
+        """First and last sample instant over all channels."""
+        lo = min(float(c.t_s[0]) for c in self.channels.values() if c.t_s.size)
+        hi = max(float(c.t_s[-1]) for c in self.channels.values() if c.t_s.size)
+        return lo, hi

@@ -1,0 +1,1 @@
+"""Aeroballistic shot simulator: 6-DOF free flight, sensors and telemetry."""

@@ -1,0 +1,252 @@
+"""Simulation configuration: vehicle, aerodynamics, launch, sensors, telemetry.
+
+Every field carries its unit in its name. Defaults describe the 120 mm
+CEV-TM model flown from a gun at a proving ground and reproduce the ranges of
+BRIEF s.7 (see ``docs/simulator.md``). A TOML file overrides any subset:
+
+    [launch]
+    mach = 2.8
+    [gyro]
+    range_deg_s = 2000.0
+
+Unknown sections or keys, and values of the wrong type, are errors that name
+the file and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from cevkf.errors import InputError
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Mass properties and geometry of the flight model."""
+
+    name: str = "CEV-TM 120 mm scale capsule"
+    mass_kg: float = 1.3
+    diameter_m: float = 0.1016
+    ix_kg_m2: float = 1.75e-3
+    it_kg_m2: float = 1.27e-3
+    # Radial centre-of-gravity offset (body z) from the axis; sets the trim angle.
+    cg_offset_z_m: float = 2.83e-3
+    imu_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class AeroConfig:
+    """Capsule aerodynamics, tabulated over Mach and interpolated monotonically (PCHIP).
+
+    ``CA = CA0(M) (1 - ca_alpha2 aT^2)``; normal force ``CN = CN_alpha aT``;
+    pitching moment ``Cm = Cm_alpha(M) aT`` about the axis point at the CG
+    station; pitch damping ``Cmq + Cm_alphadot`` per unit ``q d / 2V``
+    (positive: dynamically unstable); roll damping ``Clp`` per unit ``p d / 2V``.
+    """
+
+    mach: tuple[float, ...] = (0.1, 0.5, 0.7, 0.9, 1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0)
+    ca0: tuple[float, ...] = (0.95, 0.98, 1.00, 1.08, 1.18, 1.33, 1.42, 1.47, 1.47, 1.46, 1.45)
+    ca_alpha2: float = 0.6
+    cn_alpha_per_rad: tuple[float, ...] = (0.20,) * 11
+    cm_alpha_per_rad: tuple[float, ...] = (
+        -0.130, -0.128, -0.127, -0.125, -0.122, -0.116, -0.110, -0.104, -0.100, -0.098, -0.095,
+    )
+    cmq_per_rad: tuple[float, ...] = (
+        0.10, 0.10, 0.10, 0.11, 0.12, 0.11, 0.08, 0.0, -0.04, -0.05, -0.05,
+    )
+    clp_per_rad: float = -0.005
+
+
+@dataclass(frozen=True)
+class LaunchConfig:
+    """Conditions at muzzle exit (t = 0)."""
+
+    mach: float = 2.7
+    elevation_deg: float = 8.0
+    # Firing azimuth from true north (orients the range frame for the magnetometers).
+    azimuth_deg: float = 45.0
+    altitude_m: float = 100.0
+    alpha_t_deg: float = 18.0
+    # The CG offset along +z trims the wind on +z (clock 90 deg); start near it.
+    wind_clock_deg: float = 90.0
+    roll_rate_deg_s: float = 1200.0
+    pitch_rate_deg_s: float = 400.0
+    yaw_rate_deg_s: float = -300.0
+    wind_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class AtmosphereConfig:
+    """Standard atmosphere (with a temperature offset) or a sounding file."""
+
+    model: str = "standard"
+    delta_t_k: float = 0.0
+    sounding: str = ""
+
+
+@dataclass(frozen=True)
+class PressureSensorConfig:
+    """Pressure transducers (Kulite XCEL-100; BRIEF s.4)."""
+
+    scale_sigma: float = 0.01
+    bias_sigma_pa: float = 6895.0
+    bits: int = 12
+    lag_s: float = 0.0
+    accel_sensitivity_pct_fs_per_g: float = 1.0e-4
+    blind: bool = True
+
+
+@dataclass(frozen=True)
+class InertialSensorConfig:
+    """One triad of accelerometers, gyros or magnetometers, in the sensor's own unit."""
+
+    noise_density_per_rthz: float
+    bias_sigma: float
+    scale_sigma: float
+    bias_walk_per_rts: float
+    range: float
+    bits: int = 12
+
+
+def _accel() -> InertialSensorConfig:  # m/s^2
+    return InertialSensorConfig(0.05, 2.0, 0.005, 0.0, 4900.0)
+
+
+def _gyro() -> InertialSensorConfig:  # deg/s
+    return InertialSensorConfig(0.05, 2.0, 0.005, 0.05, 2000.0)
+
+
+def _mag() -> InertialSensorConfig:  # microtesla
+    return InertialSensorConfig(0.05, 1.0, 0.01, 0.0, 200.0)
+
+
+@dataclass(frozen=True)
+class MagneticFieldConfig:
+    """Earth's field at the range."""
+
+    field_ut: float = 50.0
+    inclination_deg: float = 60.0
+    declination_deg: float = 10.0
+
+
+@dataclass(frozen=True)
+class RadarConfig:
+    """Tracking radar (range frame: x downrange, y up, z drift)."""
+
+    rate_hz: float = 20.0
+    position_sigma_m: float = 0.5
+    velocity_sigma_m_s: float = 0.2
+    start_s: float = 0.05
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """PCM minor-frame timing, record window and link impairments."""
+
+    frame_rate_hz: float = 11500.0
+    supercom_channel: str = "ax"
+    supercom_factor: int = 6
+    record_start_s: float = 0.3
+    duration_s: float = 0.5
+    dropout_rate_per_s: float = 0.0
+    dropout_mean_frames: float = 20.0
+    bit_error_probability: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything a simulated shot depends on, besides the layout and the seed."""
+
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    aero: AeroConfig = field(default_factory=AeroConfig)
+    launch: LaunchConfig = field(default_factory=LaunchConfig)
+    atmosphere: AtmosphereConfig = field(default_factory=AtmosphereConfig)
+    pressure: PressureSensorConfig = field(default_factory=PressureSensorConfig)
+    accelerometer: InertialSensorConfig = field(default_factory=_accel)
+    gyro: InertialSensorConfig = field(default_factory=_gyro)
+    magnetometer: InertialSensorConfig = field(default_factory=_mag)
+    magnetic_field: MagneticFieldConfig = field(default_factory=MagneticFieldConfig)
+    radar: RadarConfig = field(default_factory=RadarConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+
+
+T = TypeVar("T")
+
+
+def _coerce(value: Any, target: Any, where: str, path: Path | None) -> Any:
+    """Check/convert a TOML value to the dataclass field type."""
+    origin = getattr(target, "__origin__", None)
+    if target is float or target == "float":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"expected a number, got {value!r}", path=path, column=where)
+        return float(value)
+    if target is int or target == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"expected an integer, got {value!r}", path=path, column=where)
+        return value
+    if target is bool or target == "bool":
+        if not isinstance(value, bool):
+            raise InputError(f"expected true or false, got {value!r}", path=path, column=where)
+        return value
+    if target is str or target == "str":
+        if not isinstance(value, str):
+            raise InputError(f"expected a string, got {value!r}", path=path, column=where)
+        return value
+    if origin is tuple or (isinstance(target, str) and target.startswith("tuple")):
+        if not isinstance(value, list):
+            raise InputError(f"expected a list of numbers, got {value!r}", path=path,
+                             column=where)
+        return tuple(_coerce(v, float, where, path) for v in value)
+    raise TypeError(f"unsupported config type {target!r}")  # pragma: no cover
+
+
+def _build(cls: type[T], table: dict[str, Any], section: str, path: Path | None,
+           base: T) -> T:
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    updates = {}
+    for key, value in table.items():
+        if key not in fields:
+            raise InputError(f"unknown key (known: {', '.join(fields)})", path=path,
+                             column=f"{section}.{key}")
+        updates[key] = _coerce(value, fields[key].type, f"{section}.{key}", path)
+    return dataclasses.replace(base, **updates)  # type: ignore[type-var]
+
+
+def config_from_dict(doc: dict[str, Any], path: Path | None = None,
+                     base: SimConfig | None = None) -> SimConfig:
+    """Override ``base`` (default: the documented defaults) with a parsed TOML document."""
+    cfg = SimConfig() if base is None else base
+    sections = {f.name: f for f in dataclasses.fields(SimConfig)}
+    updates: dict[str, Any] = {}
+    for name, table in doc.items():
+        if name not in sections:
+            raise InputError(f"unknown section (known: {', '.join(sections)})", path=path,
+                             column=name)
+        if not isinstance(table, dict):
+            raise InputError("expected a table of keys", path=path, column=name)
+        current = getattr(cfg, name)
+        updates[name] = _build(type(current), table, name, path, current)
+    return dataclasses.replace(cfg, **updates)
+
+
+def load_config(path: str | Path | None) -> SimConfig:
+    """Read a TOML configuration file over the defaults (``None``: defaults)."""
+    if path is None:
+        return SimConfig()
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("configuration file not found", path=p)
+    try:
+        doc = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML ({exc})", path=p) from None
+    return config_from_dict(doc, p)
+
+
+def config_to_dict(cfg: SimConfig) -> dict[str, Any]:
+    """Plain nested dict (JSON/TOML friendly) of a configuration."""
+    return dataclasses.asdict(cfg)
