@@ -29,12 +29,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--format", choices=["csv", "parquet"], default="csv")
     args = ap.parse_args(argv)
     cfg = SimConfig()
-    cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry,
-                                                                 duration_s=args.duration))
+    cfg = dataclasses.replace(
+        cfg, telemetry=dataclasses.replace(cfg.telemetry, duration_s=args.duration)
+    )
     stamps: list[tuple[str, float]] = []
     t0 = time.perf_counter()
-    res = simulate_shot(load_layout(args.layout), cfg, 0,
-                        progress=lambda m: stamps.append((m, time.perf_counter() - t0)))
+    res = simulate_shot(
+        load_layout(args.layout),
+        cfg,
+        0,
+        progress=lambda m: stamps.append((m, time.perf_counter() - t0)),
+    )
     t_sim = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
         t1 = time.perf_counter()
@@ -44,8 +49,10 @@ def main(argv: list[str] | None = None) -> int:
         read_shot(Path(tmp) / "shot")
         t_read = time.perf_counter() - t2
     n = sum(c.t_s.shape[0] for c in res.shot.channels.values())
-    print(f"{args.duration:g} s shot, layout {args.layout}, {len(res.shot.channels)} channels, "
-          f"{n} samples, {res.trajectory.n_steps} integrator steps")
+    print(
+        f"{args.duration:g} s shot, layout {args.layout}, {len(res.shot.channels)} channels, "
+        f"{n} samples, {res.trajectory.n_steps} integrator steps"
+    )
     print(f"{'stage':<44}{'start s':>10}")
     for msg, t in stamps:
         print(f"{msg:<44}{t:>10.2f}")

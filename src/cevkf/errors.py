@@ -30,6 +30,8 @@ class InputError(CevkfError, ValueError):
         The offending column or field.
     row : int, optional
         1-based data row (the header is row 0), or the record/packet number.
+    field : str, optional
+        The offending metadata or configuration field (``channels[3].unit``).
     """
 
     exit_code = EXIT_BAD_INPUT
@@ -41,11 +43,13 @@ class InputError(CevkfError, ValueError):
         path: str | Path | None = None,
         column: str | None = None,
         row: int | None = None,
+        field: str | None = None,
     ) -> None:
         self.message = message
         self.path = None if path is None else Path(path)
         self.column = column
         self.row = row
+        self.field = field
         where = []
         if self.path is not None:
             where.append(str(self.path))
@@ -53,5 +57,7 @@ class InputError(CevkfError, ValueError):
             where.append(f"row {row}")
         if column is not None:
             where.append(f"column '{column}'")
+        if field is not None:
+            where.append(f"field '{field}'")
         prefix = ", ".join(where)
         super().__init__(f"{prefix}: {message}" if prefix else message)

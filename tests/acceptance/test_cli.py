@@ -85,3 +85,41 @@ def test_anchor_command(tmp_path: Path) -> None:
     assert out_db.is_file()
     table = pd.read_csv(io.StringIO(out.stdout))
     assert float(table.rms_after.iloc[0]) < 1e-10
+
+
+def test_simulate_is_deterministic_and_show_reads_it(tmp_path: Path) -> None:
+    args = ["simulate", "--layout", "5tap", "--seed", "4", "--duration", "0.01", "-q"]
+    a = _run(*args, "-o", str(tmp_path / "a"))
+    assert a.returncode == 0, a.stderr
+    b = _run(*args, "-o", str(tmp_path / "b"), "--format", "parquet")
+    assert b.returncode == 0, b.stderr
+    c = _run(*args, "-o", str(tmp_path / "c"))
+    assert c.returncode == 0, c.stderr
+    assert (tmp_path / "a" / "telemetry.csv").read_bytes() == (
+        tmp_path / "c" / "telemetry.csv"
+    ).read_bytes()
+    show = _run("show", str(tmp_path / "b"), "-o", str(tmp_path / "fig.png"))
+    assert show.returncode == 0, show.stderr
+    assert "P4" in show.stdout and "supercom" not in show.stderr
+    assert (tmp_path / "fig.png").stat().st_size > 10000
+    again = _run(*args, "-o", str(tmp_path / "a"))
+    assert again.returncode == 3 and "not empty" in again.stderr
+
+
+def test_show_reports_damage_with_exit_code(tmp_path: Path) -> None:
+    out = _run(
+        "simulate", "--layout", "5tap", "--duration", "0.01", "-q", "-o", str(tmp_path / "s")
+    )
+    assert out.returncode == 0
+    (tmp_path / "s" / "telemetry.csv").write_text("")
+    out = _run("show", str(tmp_path / "s"), "--no-figure")
+    assert out.returncode == 3
+    assert "telemetry.csv" in out.stderr and "empty" in out.stderr
+
+
+def test_bundled_sample_shot_reads() -> None:
+    from cevkf.resources import data_path
+    from cevkf.shot.io import read_shot
+
+    shot = read_shot(data_path("sample_shot"))
+    assert shot.truth is not None and shot.meta.layout.n_taps == 9

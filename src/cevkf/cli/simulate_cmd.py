@@ -30,10 +30,14 @@ def register(sub: Any) -> None:
     p.add_argument("--duration", type=float, help="record length (s); default from config")
     p.add_argument("--start", type=float, help="record start after muzzle exit (s)")
     p.add_argument("--rate", type=float, help="telemetry frame rate (Hz); default 11500")
-    p.add_argument("--pressure-truth", choices=PRESSURE_TRUTHS, default="fads",
-                   help="true tap pressures from: table (the estimators' database: no model "
-                   "error), newtonian (exact Newtonian: fit error only), fads (default: "
-                   "epsilon-Newtonian, model error as in flight)")
+    p.add_argument(
+        "--pressure-truth",
+        choices=PRESSURE_TRUTHS,
+        default="fads",
+        help="true tap pressures from: table (the estimators' database: no model "
+        "error), newtonian (exact Newtonian: fit error only), fads (default: "
+        "epsilon-Newtonian, model error as in flight)",
+    )
     p.add_argument("--config", help="TOML file overriding the documented defaults")
     p.add_argument("--format", choices=["csv", "parquet"], default="csv")
     p.add_argument("--force", action="store_true", help="replace an existing shot directory")
@@ -45,9 +49,12 @@ def run(args: argparse.Namespace) -> int:
     """Simulate and write."""
     cfg = load_config(args.config)
     tel = cfg.telemetry
-    overrides: dict[str, float] = {}
-    for name, key in (("duration", "duration_s"), ("start", "record_start_s"),
-                      ("rate", "frame_rate_hz")):
+    overrides: dict[str, Any] = {}
+    for name, key in (
+        ("duration", "duration_s"),
+        ("start", "record_start_s"),
+        ("rate", "frame_rate_hz"),
+    ):
         value = getattr(args, name)
         if value is not None:
             if not value > 0 and not (name == "start" and value == 0):
@@ -62,12 +69,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"[{time.perf_counter() - t0:6.2f} s] {msg}", file=sys.stderr)
 
     cfg_dir = Path(args.config).parent if args.config else None
-    res = simulate_shot(layout, cfg, args.seed, pressure_truth=args.pressure_truth,
-                        config_dir=cfg_dir, progress=say)
+    res = simulate_shot(
+        layout, cfg, args.seed, pressure_truth=args.pressure_truth, config_dir=cfg_dir, progress=say
+    )
     say(f"writing {args.output} ({args.format})")
     write_shot(res.shot, args.output, fmt=args.format, overwrite=args.force)
     say("done")
     n = sum(c.t_s.shape[0] for c in res.shot.channels.values())
-    print(f"wrote {args.output}: {len(res.shot.channels)} channels, {n} samples, "
-          f"{time.perf_counter() - t0:.1f} s")
+    print(
+        f"wrote {args.output}: {len(res.shot.channels)} channels, {n} samples, "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
     return 0

@@ -14,10 +14,10 @@ from cevkf.core.types import FloatArray
 
 def quat_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Hamilton product ``a ⊗ b`` of quaternions ``(..., 4)``."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    qa = np.asarray(a, dtype=float)
+    qb = np.asarray(b, dtype=float)
+    aw, ax, ay, az = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
+    bw, bx, by, bz = qb[..., 0], qb[..., 1], qb[..., 2], qb[..., 3]
     return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,
@@ -35,9 +35,9 @@ def quat_to_dcm(q: ArrayLike) -> FloatArray:
     The quaternion is normalised first, so integration drift in its norm does
     not leak into the attitude.
     """
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    qq = np.asarray(q, dtype=float)
+    qq = qq / np.linalg.norm(qq, axis=-1, keepdims=True)
+    w, x, y, z = qq[..., 0], qq[..., 1], qq[..., 2], qq[..., 3]
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
@@ -58,12 +58,14 @@ def quat_from_axis_angle(axis: ArrayLike, angle_rad: ArrayLike) -> FloatArray:
 
 def body_to_ref(q: ArrayLike, v_body: ArrayLike) -> FloatArray:
     """Rotate body-frame vectors ``(..., 3)`` into the reference frame."""
-    return np.einsum("...ij,...j->...i", quat_to_dcm(q), np.asarray(v_body, dtype=float))
+    out: FloatArray = np.einsum("...ij,...j->...i", quat_to_dcm(q), np.asarray(v_body, dtype=float))
+    return out
 
 
 def ref_to_body(q: ArrayLike, v_ref: ArrayLike) -> FloatArray:
     """Rotate reference-frame vectors ``(..., 3)`` into the body frame."""
-    return np.einsum("...ji,...j->...i", quat_to_dcm(q), np.asarray(v_ref, dtype=float))
+    out: FloatArray = np.einsum("...ji,...j->...i", quat_to_dcm(q), np.asarray(v_ref, dtype=float))
+    return out
 
 
 def quat_derivative(q: ArrayLike, omega_body: ArrayLike) -> FloatArray:
@@ -80,14 +82,15 @@ def euler_rate_derivative(
     om = np.asarray(omega_body, dtype=float)
     inertia = np.asarray(inertia_diag, dtype=float)
     h = inertia * om
-    return (np.asarray(moment_body, dtype=float) - np.cross(om, h)) / inertia
+    out: FloatArray = (np.asarray(moment_body, dtype=float) - np.cross(om, h)) / inertia
+    return out
 
 
 def quat_to_euler_321(q: ArrayLike) -> FloatArray:
     """Yaw, pitch, roll (rad, ``(..., 3)``) of the 3-2-1 sequence, for display and truth files."""
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    qq = np.asarray(q, dtype=float)
+    qq = qq / np.linalg.norm(qq, axis=-1, keepdims=True)
+    w, x, y, z = qq[..., 0], qq[..., 1], qq[..., 2], qq[..., 3]
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -102,20 +105,36 @@ def quat_from_dcm(dcm: ArrayLike) -> FloatArray:
     k = int(np.argmax([tr, *diag]))
     if k == 0:
         w = 0.5 * np.sqrt(1.0 + tr)
-        q = [w, (m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w),
-             (m[1, 0] - m[0, 1]) / (4 * w)]
+        q = [
+            w,
+            (m[2, 1] - m[1, 2]) / (4 * w),
+            (m[0, 2] - m[2, 0]) / (4 * w),
+            (m[1, 0] - m[0, 1]) / (4 * w),
+        ]
     elif k == 1:
         x = 0.5 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / (4 * x), x, (m[0, 1] + m[1, 0]) / (4 * x),
-             (m[0, 2] + m[2, 0]) / (4 * x)]
+        q = [
+            (m[2, 1] - m[1, 2]) / (4 * x),
+            x,
+            (m[0, 1] + m[1, 0]) / (4 * x),
+            (m[0, 2] + m[2, 0]) / (4 * x),
+        ]
     elif k == 2:
         y = 0.5 * np.sqrt(1.0 - m[0, 0] + m[1, 1] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / (4 * y), (m[0, 1] + m[1, 0]) / (4 * y), y,
-             (m[1, 2] + m[2, 1]) / (4 * y)]
+        q = [
+            (m[0, 2] - m[2, 0]) / (4 * y),
+            (m[0, 1] + m[1, 0]) / (4 * y),
+            y,
+            (m[1, 2] + m[2, 1]) / (4 * y),
+        ]
     else:
         z = 0.5 * np.sqrt(1.0 - m[0, 0] - m[1, 1] + m[2, 2])
-        q = [(m[1, 0] - m[0, 1]) / (4 * z), (m[0, 2] + m[2, 0]) / (4 * z),
-             (m[1, 2] + m[2, 1]) / (4 * z), z]
+        q = [
+            (m[1, 0] - m[0, 1]) / (4 * z),
+            (m[0, 2] + m[2, 0]) / (4 * z),
+            (m[1, 2] + m[2, 1]) / (4 * z),
+            z,
+        ]
     out = np.asarray(q, dtype=float)
     out /= np.linalg.norm(out)
     return out if out[0] >= 0 else -out

@@ -74,8 +74,12 @@ def _metadata_doc(shot: Shot, fmt: str, tables: dict[str, str]) -> dict[str, Any
     for ch in shot.channels.values():
         tcol, vcol = _channel_columns(ch)
         entry: dict[str, Any] = {
-            "name": ch.name, "kind": ch.kind, "table": ch.table, "time_column": tcol,
-            "value_column": vcol, "unit": CHANNEL_KINDS[ch.kind][1],
+            "name": ch.name,
+            "kind": ch.kind,
+            "table": ch.table,
+            "time_column": tcol,
+            "value_column": vcol,
+            "unit": CHANNEL_KINDS[ch.kind][1],
             "range_lo": _range_to_file(ch, ch.range_lo),
             "range_hi": _range_to_file(ch, ch.range_hi),
         }
@@ -100,8 +104,11 @@ def _metadata_doc(shot: Shot, fmt: str, tables: dict[str, str]) -> dict[str, Any
         "channels": channels,
     }
     if shot.radar is not None:
-        doc["radar"] = {"table": "radar", "position_sigma_m": shot.radar.position_sigma_m,
-                        "velocity_sigma_m_s": shot.radar.velocity_sigma_m_s}
+        doc["radar"] = {
+            "table": "radar",
+            "position_sigma_m": shot.radar.position_sigma_m,
+            "velocity_sigma_m_s": shot.radar.velocity_sigma_m_s,
+        }
     if shot.truth is not None:
         doc["truth"] = {"file": "truth.csv"}
         if shot.truth_taps is not None:
@@ -121,8 +128,9 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
-def write_shot(shot: Shot, directory: str | Path, *, fmt: str = "csv",
-               overwrite: bool = False) -> Path:
+def write_shot(
+    shot: Shot, directory: str | Path, *, fmt: str = "csv", overwrite: bool = False
+) -> Path:
     """Write a shot directory atomically.
 
     The directory is assembled under a temporary name beside ``directory`` and
@@ -137,8 +145,9 @@ def write_shot(shot: Shot, directory: str | Path, *, fmt: str = "csv",
             raise InputError("exists and is not a directory", path=target)
         contents = list(target.iterdir())
         if contents and not overwrite:
-            raise InputError("directory exists and is not empty (use --force to replace it)",
-                             path=target)
+            raise InputError(
+                "directory exists and is not empty (use --force to replace it)", path=target
+            )
         if contents and not (target / METADATA_FILE).exists():
             raise InputError("refusing to replace a directory that is not a shot", path=target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -162,23 +171,33 @@ def write_shot(shot: Shot, directory: str | Path, *, fmt: str = "csv",
             tables[table] = name
         if shot.radar is not None:
             r = shot.radar
-            df = pd.DataFrame({"t_s": r.t_s, "x_m": r.position_m[:, 0], "y_m": r.position_m[:, 1],
-                               "z_m": r.position_m[:, 2], "vx_m_s": r.velocity_m_s[:, 0],
-                               "vy_m_s": r.velocity_m_s[:, 1], "vz_m_s": r.velocity_m_s[:, 2]})
+            df = pd.DataFrame(
+                {
+                    "t_s": r.t_s,
+                    "x_m": r.position_m[:, 0],
+                    "y_m": r.position_m[:, 1],
+                    "z_m": r.position_m[:, 2],
+                    "vx_m_s": r.velocity_m_s[:, 0],
+                    "vy_m_s": r.velocity_m_s[:, 1],
+                    "vz_m_s": r.velocity_m_s[:, 2],
+                }
+            )
             _write_table(df, tmp / f"radar.{fmt}", fmt)
             tables["radar"] = f"radar.{fmt}"
         if shot.truth is not None:
             shot.truth.table.to_csv(tmp / "truth.csv", index=False, float_format="%.17g")
         if shot.truth_taps is not None:
             tt = shot.truth_taps
-            pd.DataFrame({"tap": list(tt.tap_ids), "scale": tt.scale, "bias_pa": tt.bias_pa}
-                         ).to_csv(tmp / "truth_taps.csv", index=False, float_format="%.17g")
+            pd.DataFrame(
+                {"tap": list(tt.tap_ids), "scale": tt.scale, "bias_pa": tt.bias_pa}
+            ).to_csv(tmp / "truth_taps.csv", index=False, float_format="%.17g")
         doc = _metadata_doc(shot, fmt, tables)
         (tmp / METADATA_FILE).write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
         tmp.chmod(0o755)
         if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old",
-                                        dir=target.parent))
+            old = Path(
+                tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent)
+            )
             old.rmdir()
             target.rename(old)
             tmp.rename(target)
@@ -194,17 +213,18 @@ def write_shot(shot: Shot, directory: str | Path, *, fmt: str = "csv",
 # --- reading ----------------------------------------------------------------------------------
 
 
-def _require(doc: dict[str, Any], key: str, kind: type | tuple[type, ...], path: Path,
-             where: str = "") -> Any:
+def _require(
+    doc: dict[str, Any], key: str, kind: type | tuple[type, ...], path: Path, where: str = ""
+) -> Any:
     full = f"{where}{key}"
     if key not in doc:
-        raise InputError("missing metadata field", path=path, column=full)
+        raise InputError("missing metadata field", path=path, field=full)
     value = doc[key]
-    if not isinstance(value, kind) or (isinstance(value, bool) and bool not in (
-            kind if isinstance(kind, tuple) else (kind,))):
+    if not isinstance(value, kind) or (
+        isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,))
+    ):
         name = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
-        raise InputError(f"expected {name}, got {type(value).__name__}", path=path,
-                         column=full)
+        raise InputError(f"expected {name}, got {type(value).__name__}", path=path, field=full)
     return value
 
 
@@ -217,8 +237,9 @@ def _read_table(path: Path, what: str) -> pd.DataFrame:
         try:
             return pd.read_parquet(path, engine="pyarrow")
         except Exception as exc:  # pyarrow raises several types for damaged files
-            raise InputError(f"not a valid Parquet file, truncated or corrupt ({exc})",
-                             path=path) from None
+            raise InputError(
+                f"not a valid Parquet file, truncated or corrupt ({exc})", path=path
+            ) from None
     try:
         df = pd.read_csv(path, comment="#")
     except pd.errors.EmptyDataError:
@@ -232,8 +253,9 @@ def _read_table(path: Path, what: str) -> pd.DataFrame:
 
 def _numeric_column(df: pd.DataFrame, col: str, path: Path) -> np.ndarray:
     if col not in df.columns:
-        raise InputError(f"missing column (has: {', '.join(map(str, df.columns))})", path=path,
-                         column=col)
+        raise InputError(
+            f"missing column (has: {', '.join(map(str, df.columns))})", path=path, column=col
+        )
     raw = df[col]
     if pd.api.types.is_numeric_dtype(raw) and not pd.api.types.is_bool_dtype(raw):
         vals = raw.to_numpy(dtype=float)
@@ -243,8 +265,9 @@ def _numeric_column(df: pd.DataFrame, col: str, path: Path) -> np.ndarray:
         bad = np.flatnonzero(np.isnan(vals) & raw.notna().to_numpy())
         if bad.size:
             i = int(bad[0])
-            raise InputError(f"wrong type: {raw.iloc[i]!r} is not a number", path=path,
-                             column=col, row=i + 1)
+            raise InputError(
+                f"wrong type: {raw.iloc[i]!r} is not a number", path=path, column=col, row=i + 1
+            )
     nan = np.flatnonzero(~np.isfinite(vals))
     if nan.size:
         i = int(nan[0])
@@ -259,25 +282,28 @@ def _check_time(t: np.ndarray, col: str, path: Path) -> None:
     if bad.size:
         i = int(bad[0]) + 1
         what = "duplicated" if d[bad[0]] == 0 else "unsorted (goes back in time)"
-        raise InputError(f"time is {what}: {t[i - 1]!r} then {t[i]!r}", path=path,
-                         column=col, row=i + 1)
+        raise InputError(
+            f"time is {what}: {t[i - 1]!r} then {t[i]!r}", path=path, column=col, row=i + 1
+        )
 
 
 def _layout(doc: dict[str, Any], path: Path) -> tuple[TapLayout, Calibration]:
     lay = _require(doc, "layout", dict, path)
     taps = _require(lay, "taps", list, path, "layout.")
     if not taps:
-        raise InputError("layout has no taps", path=path, column="layout.taps")
+        raise InputError("layout has no taps", path=path, field="layout.taps")
     for i, t in enumerate(taps):
         if not isinstance(t, dict):
-            raise InputError("expected an object", path=path, column=f"layout.taps[{i}]")
+            raise InputError("expected an object", path=path, field=f"layout.taps[{i}]")
         for key in LAYOUT_COLUMNS:
             if key not in t:
-                raise InputError("missing metadata field", path=path,
-                                 column=f"layout.taps[{i}].{key}")
+                raise InputError(
+                    "missing metadata field", path=path, field=f"layout.taps[{i}].{key}"
+                )
             if key != "tap" and (isinstance(t[key], bool) or not isinstance(t[key], int | float)):
-                raise InputError(f"expected a number, got {t[key]!r}", path=path,
-                                 column=f"layout.taps[{i}].{key}")
+                raise InputError(
+                    f"expected a number, got {t[key]!r}", path=path, field=f"layout.taps[{i}].{key}"
+                )
     frame = pd.DataFrame(taps)
     layout = layout_from_frame(frame, name=str(lay.get("name", "shot")), path=path)
     n = layout.n_taps
@@ -288,15 +314,19 @@ def _layout(doc: dict[str, Any], path: Path) -> tuple[TapLayout, Calibration]:
         v = pd.to_numeric(frame[name], errors="coerce").to_numpy(dtype=float)
         if np.any(~np.isfinite(v)):
             i = int(np.flatnonzero(~np.isfinite(v))[0])
-            raise InputError("not a finite number", path=path, column=f"layout.taps[{i}].{name}")
+            raise InputError("not a finite number", path=path, field=f"layout.taps[{i}].{name}")
         return v
 
-    cal = Calibration(col("scale_prior", 1.0), col("scale_sigma", 0.01), col("bias_prior_pa", 0.0),
-                      col("bias_sigma_pa", 0.005 * float(np.max(layout.full_scale_pa))))
+    cal = Calibration(
+        col("scale_prior", 1.0),
+        col("scale_sigma", 0.01),
+        col("bias_prior_pa", 0.0),
+        col("bias_sigma_pa", 0.005 * float(np.max(layout.full_scale_pa))),
+    )
     for name, arr in (("scale_sigma", cal.scale_sigma), ("bias_sigma_pa", cal.bias_sigma_pa)):
         if np.any(arr <= 0):
             i = int(np.flatnonzero(arr <= 0)[0])
-            raise InputError("must be positive", path=path, column=f"layout.taps[{i}].{name}")
+            raise InputError("must be positive", path=path, field=f"layout.taps[{i}].{name}")
     return layout, cal
 
 
@@ -317,16 +347,18 @@ def read_shot(directory: str | Path) -> Shot:
     try:
         doc = json.loads(meta_path.read_text())
     except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path=meta_path
-                         ) from None
+        raise InputError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path=meta_path) from None
     if not isinstance(doc, dict):
         raise InputError("expected a JSON object", path=meta_path)
     if _require(doc, "format", str, meta_path) != FORMAT_NAME:
-        raise InputError(f"not a {FORMAT_NAME} file", path=meta_path, column="format")
+        raise InputError(f"not a {FORMAT_NAME} file", path=meta_path, field="format")
     version = _require(doc, "format_version", int, meta_path)
     if version > FORMAT_VERSION:
-        raise InputError(f"format version {version} is newer than this cevkf reads "
-                         f"({FORMAT_VERSION})", path=meta_path, column="format_version")
+        raise InputError(
+            f"format version {version} is newer than this cevkf reads ({FORMAT_VERSION})",
+            path=meta_path,
+            field="format_version",
+        )
     layout, calibration = _layout(doc, meta_path)
     tables = _require(doc, "tables", dict, meta_path)
     chan_docs = _require(doc, "channels", list, meta_path)
@@ -334,13 +366,17 @@ def read_shot(directory: str | Path) -> Shot:
 
     def table(name: str, where: str) -> tuple[pd.DataFrame, Path]:
         if name not in tables:
-            raise InputError(f"table {name!r} is not listed in 'tables'", path=meta_path,
-                             column=where)
+            raise InputError(
+                f"table {name!r} is not listed in 'tables'", path=meta_path, field=where
+            )
         if name not in loaded:
             fname = tables[name]
             if not isinstance(fname, str) or Path(fname).suffix[1:] not in _FORMATS:
-                raise InputError("table file must be a .csv or .parquet name", path=meta_path,
-                                 column=f"tables.{name}")
+                raise InputError(
+                    "table file must be a .csv or .parquet name",
+                    path=meta_path,
+                    field=f"tables.{name}",
+                )
             p = root / fname
             loaded[name] = (_read_table(p, f"table {name!r}"), p)
         return loaded[name]
@@ -349,33 +385,46 @@ def read_shot(directory: str | Path) -> Shot:
     for i, c in enumerate(chan_docs):
         where = f"channels[{i}]."
         if not isinstance(c, dict):
-            raise InputError("expected an object", path=meta_path, column=f"channels[{i}]")
+            raise InputError("expected an object", path=meta_path, field=f"channels[{i}]")
         name = _require(c, "name", str, meta_path, where)
         kind = _require(c, "kind", str, meta_path, where)
         if kind not in CHANNEL_KINDS:
-            raise InputError(f"unknown channel kind {kind!r} (known: {', '.join(CHANNEL_KINDS)})",
-                             path=meta_path, column=f"{where}kind")
+            raise InputError(
+                f"unknown channel kind {kind!r} (known: {', '.join(CHANNEL_KINDS)})",
+                path=meta_path,
+                field=f"{where}kind",
+            )
         if name in channels:
-            raise InputError(f"duplicate channel {name!r}", path=meta_path, column=f"{where}name")
+            raise InputError(f"duplicate channel {name!r}", path=meta_path, field=f"{where}name")
         _, file_unit, factor, suffix = CHANNEL_KINDS[kind]
         unit = _require(c, "unit", str, meta_path, where)
         if unit != file_unit:
-            raise InputError(f"wrong unit {unit!r} for a {kind} channel (expected {file_unit!r})",
-                             path=meta_path, column=f"{where}unit")
+            raise InputError(
+                f"wrong unit {unit!r} for a {kind} channel (expected {file_unit!r})",
+                path=meta_path,
+                field=f"{where}unit",
+            )
         tcol = _require(c, "time_column", str, meta_path, where)
         vcol = _require(c, "value_column", str, meta_path, where)
         if not tcol.endswith("_s"):
-            raise InputError("time column name must end in '_s'", path=meta_path,
-                             column=f"{where}time_column")
+            raise InputError(
+                "time column name must end in '_s'", path=meta_path, field=f"{where}time_column"
+            )
         if not vcol.endswith(suffix):
-            raise InputError(f"value column {vcol!r} of a {kind} channel must end in {suffix!r}",
-                             path=meta_path, column=f"{where}value_column")
+            raise InputError(
+                f"value column {vcol!r} of a {kind} channel must end in {suffix!r}",
+                path=meta_path,
+                field=f"{where}value_column",
+            )
         tap = c.get("tap")
         if kind == "pressure":
             tap = name if tap is None else tap
             if tap not in layout.tap_ids:
-                raise InputError(f"unknown tap {tap!r} (layout has {', '.join(layout.tap_ids)})",
-                                 path=meta_path, column=f"{where}tap")
+                raise InputError(
+                    f"unknown tap {tap!r} (layout has {', '.join(layout.tap_ids)})",
+                    path=meta_path,
+                    field=f"{where}tap",
+                )
         tname = _require(c, "table", str, meta_path, where)
         df, tpath = table(tname, f"{where}table")
         t = _numeric_column(df, tcol, tpath)
@@ -384,39 +433,53 @@ def read_shot(directory: str | Path) -> Shot:
         lo = c.get("range_lo")
         hi = c.get("range_hi")
         channels[name] = Channel(
-            name, kind, t, v * factor, axis=c.get("axis"), tap=tap,
+            name,
+            kind,
+            t,
+            v * factor,
+            axis=c.get("axis"),
+            tap=tap,
             range_lo=-np.inf if lo is None else float(lo) * factor,
-            range_hi=np.inf if hi is None else float(hi) * factor, table=tname,
+            range_hi=np.inf if hi is None else float(hi) * factor,
+            table=tname,
         )
     _check_consistency(doc, channels, layout, meta_path)
     radar = _read_radar(doc, root, tables, meta_path)
     truth, truth_taps = _read_truth(doc, root, layout, meta_path)
     meta = ShotMetadata(
-        shot_id=str(doc.get("shot_id", root.name)), source=str(doc.get("source", "recorded")),
-        layout=layout, calibration=calibration, vehicle=dict(doc.get("vehicle", {})),
-        launch=dict(doc.get("launch", {})), atmosphere=dict(doc.get("atmosphere", {})),
-        telemetry=dict(doc.get("telemetry", {})), magnetic_field=dict(doc.get("magnetic_field",
-                                                                              {})),
-        simulation=dict(doc.get("simulation", {})), notes=str(doc.get("notes", "")),
+        shot_id=str(doc.get("shot_id", root.name)),
+        source=str(doc.get("source", "recorded")),
+        layout=layout,
+        calibration=calibration,
+        vehicle=dict(doc.get("vehicle", {})),
+        launch=dict(doc.get("launch", {})),
+        atmosphere=dict(doc.get("atmosphere", {})),
+        telemetry=dict(doc.get("telemetry", {})),
+        magnetic_field=dict(doc.get("magnetic_field", {})),
+        simulation=dict(doc.get("simulation", {})),
+        notes=str(doc.get("notes", "")),
     )
     return Shot(meta, channels, radar, truth, truth_taps)
 
 
-def _check_consistency(doc: dict[str, Any], channels: dict[str, Channel], layout: TapLayout,
-                       path: Path) -> None:
+def _check_consistency(
+    doc: dict[str, Any], channels: dict[str, Channel], layout: TapLayout, path: Path
+) -> None:
     if not any(c.kind == "pressure" for c in channels.values()):
-        raise InputError("no pressure channel listed", path=path, column="channels")
-    taps_seen = [c.tap for c in channels.values() if c.kind == "pressure"]
+        raise InputError("no pressure channel listed", path=path, field="channels")
+    taps_seen = [str(c.tap) for c in channels.values() if c.kind == "pressure"]
     dup = {t for t in taps_seen if taps_seen.count(t) > 1}
     if dup:
-        raise InputError(f"tap {sorted(dup)[0]!r} has more than one channel", path=path,
-                         column="channels")
+        raise InputError(
+            f"tap {sorted(dup)[0]!r} has more than one channel", path=path, field="channels"
+        )
     tel = doc.get("telemetry", {})
     rate = tel.get("frame_rate_hz") if isinstance(tel, dict) else None
     if rate is not None:
         if isinstance(rate, bool) or not isinstance(rate, int | float) or rate <= 0:
-            raise InputError("must be a positive number", path=path,
-                             column="telemetry.frame_rate_hz")
+            raise InputError(
+                "must be a positive number", path=path, field="telemetry.frame_rate_hz"
+            )
         for ch in channels.values():
             if ch.table == "telemetry" and ch.t_s.shape[0] > 10:
                 # Median spacing is robust to dropouts.
@@ -424,31 +487,41 @@ def _check_consistency(doc: dict[str, Any], channels: dict[str, Channel], layout
                 if abs(measured / rate - 1.0) > 0.05:
                     raise InputError(
                         f"channel {ch.name!r} is sampled at {measured:.1f} Hz but the metadata "
-                        f"says frame_rate_hz = {rate}", path=path,
-                        column="telemetry.frame_rate_hz")
+                        f"says frame_rate_hz = {rate}",
+                        path=path,
+                        field="telemetry.frame_rate_hz",
+                    )
 
 
-def _read_radar(doc: dict[str, Any], root: Path, tables: dict[str, Any], meta_path: Path
-                ) -> RadarTrack | None:
+def _read_radar(
+    doc: dict[str, Any], root: Path, tables: dict[str, Any], meta_path: Path
+) -> RadarTrack | None:
     if "radar" not in doc:
         return None
     rd = _require(doc, "radar", dict, meta_path)
     name = rd.get("table", "radar")
     if name not in tables:
-        raise InputError(f"radar table {name!r} is not listed in 'tables'", path=meta_path,
-                         column="radar.table")
+        raise InputError(
+            f"radar table {name!r} is not listed in 'tables'", path=meta_path, field="radar.table"
+        )
     p = root / tables[name]
     df = _read_table(p, "radar")
     cols = {c: _numeric_column(df, c, p) for c in RADAR_COLUMNS}
     _check_time(cols["t_s"], "t_s", p)
     pos = np.column_stack([cols["x_m"], cols["y_m"], cols["z_m"]])
     vel = np.column_stack([cols["vx_m_s"], cols["vy_m_s"], cols["vz_m_s"]])
-    return RadarTrack(cols["t_s"], pos, vel, float(rd.get("position_sigma_m", np.nan)),
-                      float(rd.get("velocity_sigma_m_s", np.nan)))
+    return RadarTrack(
+        cols["t_s"],
+        pos,
+        vel,
+        float(rd.get("position_sigma_m", np.nan)),
+        float(rd.get("velocity_sigma_m_s", np.nan)),
+    )
 
 
-def _read_truth(doc: dict[str, Any], root: Path, layout: TapLayout, meta_path: Path
-                ) -> tuple[Truth | None, TapTruth | None]:
+def _read_truth(
+    doc: dict[str, Any], root: Path, layout: TapLayout, meta_path: Path
+) -> tuple[Truth | None, TapTruth | None]:
     if "truth" not in doc:
         return None, None
     td = _require(doc, "truth", dict, meta_path)
@@ -473,6 +546,7 @@ def _read_truth(doc: dict[str, Any], root: Path, layout: TapLayout, meta_path: P
         if sorted(ids) != sorted(layout.tap_ids):
             missing = sorted(set(layout.tap_ids) - set(ids))
             raise InputError(f"taps {missing} of the layout are missing", path=tp, column="tap")
-        taps = TapTruth(tuple(ids), _numeric_column(tdf, "scale", tp),
-                        _numeric_column(tdf, "bias_pa", tp))
+        taps = TapTruth(
+            tuple(ids), _numeric_column(tdf, "scale", tp), _numeric_column(tdf, "bias_pa", tp)
+        )
     return truth, taps

@@ -118,12 +118,14 @@ class Truth:
     @property
     def alpha_rad(self) -> FloatArray:
         """Angle of attack (rad)."""
-        return np.radians(self.table["alpha_deg"].to_numpy(dtype=float))
+        out: FloatArray = np.radians(self.table["alpha_deg"].to_numpy(dtype=float))
+        return out
 
     @property
     def beta_rad(self) -> FloatArray:
         """Sideslip (rad)."""
-        return np.radians(self.table["beta_deg"].to_numpy(dtype=float))
+        out: FloatArray = np.radians(self.table["beta_deg"].to_numpy(dtype=float))
+        return out
 
 
 @dataclass(frozen=True)

@@ -40,8 +40,9 @@ class AeroModel:
         n = m.shape[0]
         for name in ("ca0", "cn_alpha_per_rad", "cm_alpha_per_rad", "cmq_per_rad"):
             if len(getattr(aero, name)) != n:
-                raise ValueError(f"aero.{name} has {len(getattr(aero, name))} values for "
-                                 f"{n} Mach points")
+                raise ValueError(
+                    f"aero.{name} has {len(getattr(aero, name))} values for {n} Mach points"
+                )
         d = vehicle.diameter_m
         return cls(
             PchipInterpolator(m, aero.ca0, extrapolate=True),

@@ -53,10 +53,30 @@ class AeroConfig:
     ca_alpha2: float = 0.6
     cn_alpha_per_rad: tuple[float, ...] = (0.20,) * 11
     cm_alpha_per_rad: tuple[float, ...] = (
-        -0.130, -0.128, -0.127, -0.125, -0.122, -0.116, -0.110, -0.104, -0.100, -0.098, -0.095,
+        -0.130,
+        -0.128,
+        -0.127,
+        -0.125,
+        -0.122,
+        -0.116,
+        -0.110,
+        -0.104,
+        -0.100,
+        -0.098,
+        -0.095,
     )
     cmq_per_rad: tuple[float, ...] = (
-        0.10, 0.10, 0.10, 0.11, 0.12, 0.11, 0.08, 0.0, -0.04, -0.05, -0.05,
+        0.10,
+        0.10,
+        0.10,
+        0.11,
+        0.12,
+        0.11,
+        0.08,
+        0.0,
+        -0.04,
+        -0.05,
+        -0.05,
     )
     clp_per_rad: float = -0.005
 
@@ -101,27 +121,84 @@ class PressureSensorConfig:
 
 
 @dataclass(frozen=True)
-class InertialSensorConfig:
-    """One triad of accelerometers, gyros or magnetometers, in the sensor's own unit."""
+class SensorErrors:
+    """Error parameters of one triad in the sensor's own unit (what the simulator uses)."""
 
     noise_density_per_rthz: float
     bias_sigma: float
     scale_sigma: float
     bias_walk_per_rts: float
     range: float
+    bits: int
+
+
+@dataclass(frozen=True)
+class AccelerometerConfig:
+    """Accelerometer triad (high-g MEMS)."""
+
+    noise_density_m_s2_per_rthz: float = 0.05
+    bias_sigma_m_s2: float = 2.0
+    scale_sigma: float = 0.005
+    bias_walk_m_s2_per_rts: float = 0.0
+    range_m_s2: float = 4900.0
     bits: int = 12
 
+    def errors(self) -> SensorErrors:
+        """Unit-free view for the simulator."""
+        return SensorErrors(
+            self.noise_density_m_s2_per_rthz,
+            self.bias_sigma_m_s2,
+            self.scale_sigma,
+            self.bias_walk_m_s2_per_rts,
+            self.range_m_s2,
+            self.bits,
+        )
 
-def _accel() -> InertialSensorConfig:  # m/s^2
-    return InertialSensorConfig(0.05, 2.0, 0.005, 0.0, 4900.0)
+
+@dataclass(frozen=True)
+class GyroConfig:
+    """Rate-gyro triad; clips at ``range_deg_s`` as on the thesis's flights."""
+
+    noise_density_deg_s_per_rthz: float = 0.05
+    bias_sigma_deg_s: float = 2.0
+    scale_sigma: float = 0.005
+    bias_walk_deg_s_per_rts: float = 0.05
+    range_deg_s: float = 2000.0
+    bits: int = 12
+
+    def errors(self) -> SensorErrors:
+        """Unit-free view for the simulator."""
+        return SensorErrors(
+            self.noise_density_deg_s_per_rthz,
+            self.bias_sigma_deg_s,
+            self.scale_sigma,
+            self.bias_walk_deg_s_per_rts,
+            self.range_deg_s,
+            self.bits,
+        )
 
 
-def _gyro() -> InertialSensorConfig:  # deg/s
-    return InertialSensorConfig(0.05, 2.0, 0.005, 0.05, 2000.0)
+@dataclass(frozen=True)
+class MagnetometerConfig:
+    """Magnetometer triad (Honeywell AMR class)."""
 
+    noise_density_ut_per_rthz: float = 0.05
+    bias_sigma_ut: float = 1.0
+    scale_sigma: float = 0.01
+    bias_walk_ut_per_rts: float = 0.0
+    range_ut: float = 200.0
+    bits: int = 12
 
-def _mag() -> InertialSensorConfig:  # microtesla
-    return InertialSensorConfig(0.05, 1.0, 0.01, 0.0, 200.0)
+    def errors(self) -> SensorErrors:
+        """Unit-free view for the simulator."""
+        return SensorErrors(
+            self.noise_density_ut_per_rthz,
+            self.bias_sigma_ut,
+            self.scale_sigma,
+            self.bias_walk_ut_per_rts,
+            self.range_ut,
+            self.bits,
+        )
 
 
 @dataclass(frozen=True)
@@ -166,9 +243,9 @@ class SimConfig:
     launch: LaunchConfig = field(default_factory=LaunchConfig)
     atmosphere: AtmosphereConfig = field(default_factory=AtmosphereConfig)
     pressure: PressureSensorConfig = field(default_factory=PressureSensorConfig)
-    accelerometer: InertialSensorConfig = field(default_factory=_accel)
-    gyro: InertialSensorConfig = field(default_factory=_gyro)
-    magnetometer: InertialSensorConfig = field(default_factory=_mag)
+    accelerometer: AccelerometerConfig = field(default_factory=AccelerometerConfig)
+    gyro: GyroConfig = field(default_factory=GyroConfig)
+    magnetometer: MagnetometerConfig = field(default_factory=MagnetometerConfig)
     magnetic_field: MagneticFieldConfig = field(default_factory=MagneticFieldConfig)
     radar: RadarConfig = field(default_factory=RadarConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
@@ -182,52 +259,53 @@ def _coerce(value: Any, target: Any, where: str, path: Path | None) -> Any:
     origin = getattr(target, "__origin__", None)
     if target is float or target == "float":
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"expected a number, got {value!r}", path=path, column=where)
+            raise InputError(f"expected a number, got {value!r}", path=path, field=where)
         return float(value)
     if target is int or target == "int":
         if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"expected an integer, got {value!r}", path=path, column=where)
+            raise InputError(f"expected an integer, got {value!r}", path=path, field=where)
         return value
     if target is bool or target == "bool":
         if not isinstance(value, bool):
-            raise InputError(f"expected true or false, got {value!r}", path=path, column=where)
+            raise InputError(f"expected true or false, got {value!r}", path=path, field=where)
         return value
     if target is str or target == "str":
         if not isinstance(value, str):
-            raise InputError(f"expected a string, got {value!r}", path=path, column=where)
+            raise InputError(f"expected a string, got {value!r}", path=path, field=where)
         return value
     if origin is tuple or (isinstance(target, str) and target.startswith("tuple")):
         if not isinstance(value, list):
-            raise InputError(f"expected a list of numbers, got {value!r}", path=path,
-                             column=where)
+            raise InputError(f"expected a list of numbers, got {value!r}", path=path, field=where)
         return tuple(_coerce(v, float, where, path) for v in value)
     raise TypeError(f"unsupported config type {target!r}")  # pragma: no cover
 
 
-def _build(cls: type[T], table: dict[str, Any], section: str, path: Path | None,
-           base: T) -> T:
+def _build(cls: type[T], table: dict[str, Any], section: str, path: Path | None, base: T) -> T:
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     updates = {}
     for key, value in table.items():
         if key not in fields:
-            raise InputError(f"unknown key (known: {', '.join(fields)})", path=path,
-                             column=f"{section}.{key}")
+            raise InputError(
+                f"unknown key (known: {', '.join(fields)})", path=path, field=f"{section}.{key}"
+            )
         updates[key] = _coerce(value, fields[key].type, f"{section}.{key}", path)
     return dataclasses.replace(base, **updates)  # type: ignore[type-var]
 
 
-def config_from_dict(doc: dict[str, Any], path: Path | None = None,
-                     base: SimConfig | None = None) -> SimConfig:
+def config_from_dict(
+    doc: dict[str, Any], path: Path | None = None, base: SimConfig | None = None
+) -> SimConfig:
     """Override ``base`` (default: the documented defaults) with a parsed TOML document."""
     cfg = SimConfig() if base is None else base
     sections = {f.name: f for f in dataclasses.fields(SimConfig)}
     updates: dict[str, Any] = {}
     for name, table in doc.items():
         if name not in sections:
-            raise InputError(f"unknown section (known: {', '.join(sections)})", path=path,
-                             column=name)
+            raise InputError(
+                f"unknown section (known: {', '.join(sections)})", path=path, field=name
+            )
         if not isinstance(table, dict):
-            raise InputError("expected a table of keys", path=path, column=name)
+            raise InputError("expected a table of keys", path=path, field=name)
         current = getattr(cfg, name)
         updates[name] = _build(type(current), table, name, path, current)
     return dataclasses.replace(cfg, **updates)

@@ -44,12 +44,17 @@ class AtmosphereTable:
     r_gas: float = 287.05287
 
     @classmethod
-    def build(cls, model: AtmosphereModel, lo_m: float, hi_m: float,
-              step_m: float = 10.0) -> AtmosphereTable:
+    def build(
+        cls, model: AtmosphereModel, lo_m: float, hi_m: float, step_m: float = 10.0
+    ) -> AtmosphereTable:
         h = np.arange(lo_m, hi_m + step_m, step_m)
         amb = model.at(h)
-        return cls(h, CubicSpline(h, np.log(amb.p_pa)), CubicSpline(h, amb.t_k),
-                   float(np.asarray(amb.gamma).reshape(-1)[0]))
+        return cls(
+            h,
+            CubicSpline(h, np.log(amb.p_pa)),
+            CubicSpline(h, amb.t_k),
+            float(np.asarray(amb.gamma).reshape(-1)[0]),
+        )
 
     def at(self, altitude_m: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """``(p_pa, t_k, rho_kg_m3, a_m_s)`` at ``altitude_m``."""
@@ -74,13 +79,24 @@ class FlightModel:
     gravity_m_s2: float = G0
 
     @classmethod
-    def from_config(cls, vehicle: VehicleConfig, aero: AeroModel, launch: LaunchConfig,
-                    atmosphere: AtmosphereModel) -> FlightModel:
-        table = AtmosphereTable.build(atmosphere, launch.altitude_m - 500.0,
-                                      launch.altitude_m + 6000.0)
-        return cls(aero, vehicle.mass_kg,
-                   np.array([vehicle.ix_kg_m2, vehicle.it_kg_m2, vehicle.it_kg_m2]),
-                   table, launch.altitude_m, np.asarray(launch.wind_m_s, dtype=float))
+    def from_config(
+        cls,
+        vehicle: VehicleConfig,
+        aero: AeroModel,
+        launch: LaunchConfig,
+        atmosphere: AtmosphereModel,
+    ) -> FlightModel:
+        table = AtmosphereTable.build(
+            atmosphere, launch.altitude_m - 500.0, launch.altitude_m + 6000.0
+        )
+        return cls(
+            aero,
+            vehicle.mass_kg,
+            np.array([vehicle.ix_kg_m2, vehicle.it_kg_m2, vehicle.it_kg_m2]),
+            table,
+            launch.altitude_m,
+            np.asarray(launch.wind_m_s, dtype=float),
+        )
 
     def derivative(self, t: float, y: FloatArray) -> FloatArray:
         """Right-hand side of the equations of motion."""
@@ -180,9 +196,16 @@ class Trajectory:
         }
 
 
-def fly(model: FlightModel, y0: FloatArray, t1_s: float, *, rtol: float = 1e-10,
-        atol: float = 1e-10, max_step_s: float = 2e-3,
-        events: list[Callable[[float, FloatArray], float]] | None = None) -> Trajectory:
+def fly(
+    model: FlightModel,
+    y0: FloatArray,
+    t1_s: float,
+    *,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+    max_step_s: float = 2e-3,
+    events: list[Callable[[float, FloatArray], float]] | None = None,
+) -> Trajectory:
     """Integrate from ``t = 0`` to ``t1_s`` with DOP853 and dense output.
 
     Raises
@@ -190,15 +213,28 @@ def fly(model: FlightModel, y0: FloatArray, t1_s: float, *, rtol: float = 1e-10,
     RuntimeError
         If the integration fails or ends before ``t1_s`` (e.g. ground impact).
     """
+
     def ground(t: float, y: FloatArray) -> float:
         return float(y[1] + model.range_altitude_m - model.atmosphere.altitude_m[0] - 1.0)
 
     ground.terminal = True  # type: ignore[attr-defined]
-    sol = solve_ivp(model.derivative, (0.0, t1_s), y0, method="DOP853", rtol=rtol, atol=atol,
-                    max_step=max_step_s, dense_output=True, events=[ground, *(events or [])])
+    sol = solve_ivp(
+        model.derivative,
+        (0.0, t1_s),
+        y0,
+        method="DOP853",
+        rtol=rtol,
+        atol=atol,
+        max_step=max_step_s,
+        dense_output=True,
+        events=[ground, *(events or [])],
+    )
     if not sol.success:
         raise RuntimeError(f"flight integration failed: {sol.message}")
     if sol.t[-1] < t1_s - 1e-12:
-        raise RuntimeError(f"flight ended at t = {sol.t[-1]:.3f} s before {t1_s:.3f} s "
-                           "(left the tabulated atmosphere / hit the ground)")
+        raise RuntimeError(
+            f"flight ended at t = {sol.t[-1]:.3f} s before {t1_s:.3f} s "
+            "(left the tabulated atmosphere / hit the ground)"
+        )
+    assert sol.sol is not None  # dense_output=True
     return Trajectory(0.0, float(sol.t[-1]), sol.sol, model, int(sol.t.shape[0]))

@@ -26,12 +26,13 @@ class Adc:
     @property
     def lsb(self) -> float:
         """Value of one code step."""
-        return (self.high - self.low) / (2**self.bits)
+        return float((self.high - self.low) / (2**self.bits))
 
     def to_codes(self, values: FloatArray) -> np.ndarray:
         """Saturate and quantise (mid-tread) to integer codes."""
         codes = np.round((values - self.low) / self.lsb)
-        return np.clip(codes, 0, 2**self.bits - 1).astype(np.int64)
+        out: np.ndarray = np.clip(codes, 0, 2**self.bits - 1).astype(np.int64)
+        return out
 
     def to_values(self, codes: np.ndarray) -> FloatArray:
         """Physical values of codes."""
@@ -39,7 +40,8 @@ class Adc:
 
     def saturated(self, codes: np.ndarray) -> np.ndarray:
         """Mask of codes at either rail (a saturated or clipped sample)."""
-        return (codes == 0) | (codes == 2**self.bits - 1)
+        mask: np.ndarray = (codes == 0) | (codes == 2**self.bits - 1)
+        return mask
 
 
 def white_noise_sigma(noise_density_per_rthz: float, rate_hz: float) -> float:
@@ -51,8 +53,7 @@ def white_noise_sigma(noise_density_per_rthz: float, rate_hz: float) -> float:
     return float(noise_density_per_rthz * np.sqrt(rate_hz / 2.0))
 
 
-def bias_random_walk(t_s: FloatArray, walk_per_rts: float, rng: np.random.Generator
-                     ) -> FloatArray:
+def bias_random_walk(t_s: FloatArray, walk_per_rts: float, rng: np.random.Generator) -> FloatArray:
     """A random walk ``b(t)`` with ``Var[b(t) - b(0)] = walk^2 t``, zero at the first sample."""
     if walk_per_rts == 0.0 or t_s.shape[0] == 0:
         return np.zeros_like(t_s)
@@ -69,17 +70,17 @@ def first_order_lag(t_s: FloatArray, x: FloatArray, tau_s: float) -> FloatArray:
         return x.copy()
     dt = np.diff(t_s, prepend=t_s[0])
     gain = 1.0 - np.exp(-dt / tau_s)
+    if x.shape[0] > 2 and np.allclose(gain[1:], gain[1]):
+        # Uniform sampling: y[k] = y[k-1] + g (x[k-1] - y[k-1]) as one IIR filter.
+        from scipy.signal import lfilter, lfilter_zi
+
+        b = np.array([0.0, gain[1]])
+        a = np.array([1.0, -(1.0 - gain[1])])
+        y, _ = lfilter(b, a, x, zi=lfilter_zi(b, a) * x[0])
+        return np.asarray(y, dtype=float)
     y = np.empty_like(x)
     y[0] = x[0]
-    from scipy.signal import lfilter
-
-    if np.allclose(gain[1:], gain[1]):
-        # Uniform sampling: one IIR filter.
-        g = gain[1] if x.shape[0] > 1 else 1.0
-        zi = np.array([(1.0 - g) * x[0]])
-        y, _ = lfilter([g], [1.0, -(1.0 - g)], x, zi=zi)
-        return np.asarray(y, dtype=float)
-    for k in range(1, x.shape[0]):  # pragma: no cover - non-uniform sampling
+    for k in range(1, x.shape[0]):
         y[k] = y[k - 1] + gain[k] * (x[k - 1] - y[k - 1])
     return y
 

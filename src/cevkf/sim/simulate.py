@@ -22,6 +22,7 @@ from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.layouts import TapLayout
 from cevkf.pressure import NewtonianPressureModel, PressureModel, fads_model, tap_pressures
+from cevkf.shot.model import Calibration, Channel, RadarTrack, Shot, ShotMetadata, TapTruth, Truth
 from cevkf.sim.aero import AeroModel
 from cevkf.sim.config import SimConfig, config_to_dict
 from cevkf.sim.flight import FlightModel, Trajectory, fly, initial_state
@@ -33,11 +34,19 @@ from cevkf.sim.telemetry import (
     frame_layout,
     frame_times,
 )
-from cevkf.shot.model import Calibration, Channel, RadarTrack, Shot, ShotMetadata, TapTruth, Truth
 
 PRESSURE_TRUTHS = ("table", "newtonian", "fads")
-_STREAMS = {"calibration": 0, "pressure": 1, "accel": 2, "gyro": 3, "mag": 4, "radar": 5,
-            "dropouts": 6, "bit_errors": 7, "imu_units": 8}
+_STREAMS = {
+    "calibration": 0,
+    "pressure": 1,
+    "accel": 2,
+    "gyro": 3,
+    "mag": 4,
+    "radar": 5,
+    "dropouts": 6,
+    "bit_errors": 7,
+    "imu_units": 8,
+}
 
 
 def _rng(seed: int, stream: str) -> np.random.Generator:
@@ -51,14 +60,17 @@ def atmosphere_from_config(cfg: SimConfig, base_dir: Path | None = None) -> Atmo
         return StandardAtmosphere(delta_t_k=a.delta_t_k)
     if a.model == "sounding":
         if not a.sounding:
-            raise InputError("atmosphere.model = 'sounding' needs atmosphere.sounding = FILE",
-                             column="atmosphere.sounding")
+            raise InputError(
+                "atmosphere.model = 'sounding' needs atmosphere.sounding = FILE",
+                field="atmosphere.sounding",
+            )
         p = Path(a.sounding)
         if not p.is_absolute() and base_dir is not None:
             p = base_dir / p
         return read_sounding(p)
-    raise InputError(f"unknown atmosphere model {a.model!r} (standard, sounding)",
-                     column="atmosphere.model")
+    raise InputError(
+        f"unknown atmosphere model {a.model!r} (standard, sounding)", field="atmosphere.model"
+    )
 
 
 def truth_pressure_model(kind: str, layout: TapLayout) -> PressureModel:
@@ -69,8 +81,10 @@ def truth_pressure_model(kind: str, layout: TapLayout) -> PressureModel:
         return NewtonianPressureModel(layout)
     if kind == "fads":
         return fads_model(layout)
-    raise InputError(f"unknown pressure truth {kind!r} (choose from {', '.join(PRESSURE_TRUTHS)})",
-                     column="--pressure-truth")
+    raise InputError(
+        f"unknown pressure truth {kind!r} (choose from {', '.join(PRESSURE_TRUTHS)})",
+        field="--pressure-truth",
+    )
 
 
 @dataclass(frozen=True)
@@ -81,8 +95,7 @@ class SimulationResult:
     trajectory: Trajectory
 
 
-def simulate_trajectory(cfg: SimConfig, atmosphere: AtmosphereModel, t_end_s: float
-                        ) -> Trajectory:
+def simulate_trajectory(cfg: SimConfig, atmosphere: AtmosphereModel, t_end_s: float) -> Trajectory:
     """Fly the configured vehicle from muzzle exit to ``t_end_s``."""
     aero = AeroModel.from_config(cfg.aero, cfg.vehicle)
     model = FlightModel.from_config(cfg.vehicle, aero, cfg.launch, atmosphere)
@@ -102,23 +115,35 @@ def _truth_table(traj: Trajectory, t: FloatArray) -> dict[str, FloatArray]:
         "mach": d["mach"],
         "alpha_deg": np.degrees(a),
         "beta_deg": np.degrees(b),
-        "alpha_t_deg": np.degrees(np.arctan2(np.hypot(np.sin(b), np.sin(a) * np.cos(b)),
-                                             np.cos(a) * np.cos(b))),
+        "alpha_t_deg": np.degrees(
+            np.arctan2(np.hypot(np.sin(b), np.sin(a) * np.cos(b)), np.cos(a) * np.cos(b))
+        ),
         "phi_w_deg": np.degrees(np.arctan2(np.sin(a) * np.cos(b), np.sin(b))),
         "p_deg_s": np.degrees(y[:, 10]),
         "q_deg_s": np.degrees(y[:, 11]),
         "r_deg_s": np.degrees(y[:, 12]),
-        "qw": y[:, 6], "qx": y[:, 7], "qy": y[:, 8], "qz": y[:, 9],
-        "yaw_deg": euler[:, 0], "pitch_deg": euler[:, 1], "roll_deg": euler[:, 2],
-        "x_m": y[:, 0], "y_m": y[:, 1], "z_m": y[:, 2],
-        "vx_m_s": y[:, 3], "vy_m_s": y[:, 4], "vz_m_s": y[:, 5],
+        "qw": y[:, 6],
+        "qx": y[:, 7],
+        "qy": y[:, 8],
+        "qz": y[:, 9],
+        "yaw_deg": euler[:, 0],
+        "pitch_deg": euler[:, 1],
+        "roll_deg": euler[:, 2],
+        "x_m": y[:, 0],
+        "y_m": y[:, 1],
+        "z_m": y[:, 2],
+        "vx_m_s": y[:, 3],
+        "vy_m_s": y[:, 4],
+        "vz_m_s": y[:, 5],
         "speed_m_s": d["speed_m_s"],
         "altitude_m": d["altitude_m"],
         "p_inf_pa": d["p_inf_pa"],
         "t_inf_k": d["t_inf_k"],
         "rho_kg_m3": d["rho_kg_m3"],
         "q_inf_pa": d["q_inf_pa"],
-        "fx_m_s2": sf[:, 0], "fy_m_s2": sf[:, 1], "fz_m_s2": sf[:, 2],
+        "fx_m_s2": sf[:, 0],
+        "fy_m_s2": sf[:, 1],
+        "fz_m_s2": sf[:, 2],
     }
 
 
@@ -126,8 +151,9 @@ def _field_range_frame(cfg: SimConfig) -> FloatArray:
     """Earth's field (uT) in range axes (x downrange, y up, z drift = right of downrange)."""
     f = cfg.magnetic_field
     inc, dec = np.radians(f.inclination_deg), np.radians(f.declination_deg)
-    b_ned = f.field_ut * np.array([np.cos(inc) * np.cos(dec), np.cos(inc) * np.sin(dec),
-                                   np.sin(inc)])
+    b_ned = f.field_ut * np.array(
+        [np.cos(inc) * np.cos(dec), np.cos(inc) * np.sin(dec), np.sin(inc)]
+    )
     az = np.radians(cfg.launch.azimuth_deg)
     downrange = np.array([np.cos(az), np.sin(az), 0.0])
     right = np.array([-np.sin(az), np.cos(az), 0.0])
@@ -164,8 +190,9 @@ def simulate_shot(
     say = progress or (lambda _msg: None)
     tel = cfg.telemetry
     if tel.duration_s <= 0 or tel.frame_rate_hz <= 0:
-        raise InputError("telemetry duration and frame rate must be positive",
-                         column="telemetry.duration_s")
+        raise InputError(
+            "telemetry duration and frame rate must be positive", field="telemetry.duration_s"
+        )
     atmosphere = atmosphere_from_config(cfg, config_dir)
     t_frames = frame_times(tel)
     names = [*layout.tap_ids]
@@ -180,15 +207,27 @@ def simulate_shot(
     bit_rng = _rng(seed, "bit_errors")
     channels: dict[str, Channel] = {}
 
-    def finish(name: str, kind: str, codes: np.ndarray, adc: Adc, factor: float,
-               t: FloatArray, **extra: str) -> None:
+    def finish(
+        name: str,
+        kind: str,
+        codes: np.ndarray,
+        adc: Adc,
+        factor: float,
+        t: FloatArray,
+        **extra: str,
+    ) -> None:
         per_frame = len(fl.slots[name])
         keep = np.repeat(~lost, per_frame)
         codes, _ = flip_bits(codes, adc.bits, tel.bit_error_probability, bit_rng)
         table = "supercom" if name == fl.supercom else "telemetry"
         channels[name] = Channel(
-            name, kind, t[keep], adc.to_values(codes[keep]) * factor,
-            range_lo=adc.low * factor, range_hi=(adc.high - adc.lsb) * factor, table=table,
+            name,
+            kind,
+            t[keep],
+            adc.to_values(codes[keep]) * factor,
+            range_lo=adc.low * factor,
+            range_hi=(adc.high - adc.lsb) * factor,
+            table=table,
             **extra,  # type: ignore[arg-type]
         )
 
@@ -205,29 +244,52 @@ def simulate_shot(
         d = traj.air_data(t)
         # Each tap has its own sample instants: evaluate a one-tap model there.
         single = truth_pressure_model(pressure_truth, layout.subset([tap]))
-        p_true = tap_pressures(single, d["mach"], d["alpha_rad"], d["beta_rad"],
-                               d["p_inf_pa"]).p_pa[:, 0]
+        p_true = tap_pressures(
+            single, d["mach"], d["alpha_rad"], d["beta_rad"], d["p_inf_pa"]
+        ).p_pa[:, 0]
         p_lag = first_order_lag(t, p_true, pc.lag_s)
         fs = float(layout.full_scale_pa[j])
-        accel_err = pc.accel_sensitivity_pct_fs_per_g * 0.01 * fs * (
-            d["specific_force_body_m_s2"][:, 0] / 9.80665)
+        accel_err = (
+            pc.accel_sensitivity_pct_fs_per_g
+            * 0.01
+            * fs
+            * (d["specific_force_body_m_s2"][:, 0] / 9.80665)
+        )
         adc = Adc(0.0, fs, pc.bits)
-        codes = measure(p_lag, t, scale=float(scales[j]), bias=float(biases[j]),
-                        noise_sigma=float(layout.noise_sigma_pa[j]), adc=adc, rng=p_rng,
-                        extra=accel_err)
+        codes = measure(
+            p_lag,
+            t,
+            scale=float(scales[j]),
+            bias=float(biases[j]),
+            noise_sigma=float(layout.noise_sigma_pa[j]),
+            adc=adc,
+            rng=p_rng,
+            extra=accel_err,
+        )
         finish(tap, "pressure", codes, adc, 1.0, t, tap=tap)
     if pc.blind:
         t = channel_times(fl, t_frames, "blind")
         d = traj.air_data(t)
         fs = float(np.max(layout.full_scale_pa))
-        accel_err = pc.accel_sensitivity_pct_fs_per_g * 0.01 * fs * (
-            d["specific_force_body_m_s2"][:, 0] / 9.80665)
+        accel_err = (
+            pc.accel_sensitivity_pct_fs_per_g
+            * 0.01
+            * fs
+            * (d["specific_force_body_m_s2"][:, 0] / 9.80665)
+        )
         adc = Adc(0.0, fs, pc.bits)
         # A sealed port: reads its reference (ambient at launch) plus the errors.
         ref = np.full(t.shape[0], float(np.asarray(atmosphere.at(cfg.launch.altitude_m).p_pa)))
-        codes = measure(ref, t, scale=1.0, bias=float(pc.bias_sigma_pa * cal_rng.standard_normal()),
-                        noise_sigma=float(np.median(layout.noise_sigma_pa)), adc=adc, rng=p_rng,
-                        extra=accel_err)
+        codes = measure(
+            ref,
+            t,
+            scale=1.0,
+            bias=float(pc.bias_sigma_pa * cal_rng.standard_normal()),
+            noise_sigma=float(np.median(layout.noise_sigma_pa)),
+            adc=adc,
+            rng=p_rng,
+            extra=accel_err,
+        )
         finish("blind", "blind_pressure", codes, adc, 1.0, t)
 
     # --- IMU -------------------------------------------------------------------------------
@@ -235,9 +297,11 @@ def simulate_shot(
     unit_rng = _rng(seed, "imu_units")
     b_range = _field_range_frame(cfg)
     r_imu = np.asarray(cfg.vehicle.imu_position_m, dtype=float)
-    sensors = (("a", "accel", cfg.accelerometer, 1.0, "accel"),
-               ("g", "gyro", cfg.gyro, np.pi / 180.0, "gyro"),
-               ("m", "mag", cfg.magnetometer, 1.0, "mag"))
+    sensors = (
+        ("a", "accel", cfg.accelerometer.errors(), 1.0, "accel"),
+        ("g", "gyro", cfg.gyro.errors(), np.pi / 180.0, "gyro"),
+        ("m", "mag", cfg.magnetometer.errors(), 1.0, "mag"),
+    )
     for prefix, kind, spec, factor, stream in sensors:
         srng = _rng(seed, stream)
         for k, axis in enumerate("xyz"):
@@ -249,8 +313,7 @@ def simulate_shot(
                 om = y[:, 10:13]
                 # Specific force at the IMU: CG value plus rotation terms (w x (w x r);
                 # the w-dot x r term is left out, a few % of it at these offsets).
-                true = d["specific_force_body_m_s2"][:, k] + np.cross(
-                    om, np.cross(om, r_imu))[:, k]
+                true = d["specific_force_body_m_s2"][:, k] + np.cross(om, np.cross(om, r_imu))[:, k]
             elif kind == "gyro":
                 true = np.degrees(y[:, 10 + k])
             else:
@@ -258,11 +321,14 @@ def simulate_shot(
             rate = fl.frame_rate_hz * len(fl.slots[name])
             adc = Adc(-spec.range, spec.range, spec.bits)
             codes = measure(
-                true, t,
+                true,
+                t,
                 scale=float(1.0 + spec.scale_sigma * unit_rng.standard_normal()),
                 bias=float(spec.bias_sigma * unit_rng.standard_normal()),
                 noise_sigma=white_noise_sigma(spec.noise_density_per_rthz, rate),
-                adc=adc, rng=srng, bias_walk_per_rts=spec.bias_walk_per_rts,
+                adc=adc,
+                rng=srng,
+                bias_walk_per_rts=spec.bias_walk_per_rts,
             )
             finish(name, kind, codes, adc, factor, t, axis=axis)
 
@@ -276,7 +342,8 @@ def simulate_shot(
         t_r,
         yr[:, 0:3] + rc.position_sigma_m * r_rng.standard_normal((t_r.shape[0], 3)),
         yr[:, 3:6] + rc.velocity_sigma_m_s * r_rng.standard_normal((t_r.shape[0], 3)),
-        rc.position_sigma_m, rc.velocity_sigma_m_s,
+        rc.position_sigma_m,
+        rc.velocity_sigma_m_s,
     )
 
     # --- truth and metadata ----------------------------------------------------------------
@@ -285,8 +352,12 @@ def simulate_shot(
 
     truth = Truth(pd.DataFrame(_truth_table(traj, t_frames)))
     taps_truth = TapTruth(layout.tap_ids, scales, biases)
-    cal = Calibration(np.ones(layout.n_taps), np.full(layout.n_taps, pc.scale_sigma),
-                      np.zeros(layout.n_taps), np.full(layout.n_taps, pc.bias_sigma_pa))
+    cal = Calibration(
+        np.ones(layout.n_taps),
+        np.full(layout.n_taps, pc.scale_sigma),
+        np.zeros(layout.n_taps),
+        np.full(layout.n_taps, pc.bias_sigma_pa),
+    )
     conf = config_to_dict(cfg)
     meta = ShotMetadata(
         shot_id=f"sim-{layout.name}-seed{seed}",
@@ -296,11 +367,19 @@ def simulate_shot(
         vehicle=conf["vehicle"],
         launch=conf["launch"],
         atmosphere=conf["atmosphere"],
-        telemetry={**conf["telemetry"], "n_words": fl.n_words,
-                   "word_slots": {k: list(v) for k, v in fl.slots.items()},
-                   "frames_lost": int(lost.sum())},
+        telemetry={
+            **conf["telemetry"],
+            "n_words": fl.n_words,
+            "word_slots": {k: list(v) for k, v in fl.slots.items()},
+            "frames_lost": int(lost.sum()),
+        },
         magnetic_field={**conf["magnetic_field"], "field_range_frame_ut": b_range.tolist()},
-        simulation={"seed": seed, "pressure_truth": pressure_truth, "cevkf_version": __version__,
-                    "config": conf, "integrator_steps": traj.n_steps},
+        simulation={
+            "seed": seed,
+            "pressure_truth": pressure_truth,
+            "cevkf_version": __version__,
+            "config": conf,
+            "integrator_steps": traj.n_steps,
+        },
     )
     return SimulationResult(Shot(meta, channels, radar, truth, taps_truth), traj)

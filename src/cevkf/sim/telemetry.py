@@ -42,7 +42,7 @@ def frame_layout(channels: list[str], cfg: TelemetryConfig) -> FrameLayout:
     slots: dict[str, tuple[int, ...]] = {}
     taken: set[int] = set()
     if sup is not None:
-        pos = tuple(int(round(i * n_words / factor)) for i in range(factor))
+        pos = tuple(round(i * n_words / factor) for i in range(factor))
         slots[sup] = pos
         taken.update(pos)
     free = [w for w in range(n_words) if w not in taken]
@@ -53,7 +53,7 @@ def frame_layout(channels: list[str], cfg: TelemetryConfig) -> FrameLayout:
 
 def frame_times(cfg: TelemetryConfig) -> FloatArray:
     """Start times (s since muzzle exit) of the recorded minor frames."""
-    n = int(round(cfg.duration_s * cfg.frame_rate_hz))
+    n = round(cfg.duration_s * cfg.frame_rate_hz)
     return cfg.record_start_s + np.arange(n) / cfg.frame_rate_hz
 
 
@@ -63,8 +63,7 @@ def channel_times(layout: FrameLayout, t_frames: FloatArray, name: str) -> Float
     return (t_frames[:, None] + offs[None, :]).reshape(-1)
 
 
-def dropped_frames(n_frames: int, cfg: TelemetryConfig, rng: np.random.Generator
-                   ) -> np.ndarray:
+def dropped_frames(n_frames: int, cfg: TelemetryConfig, rng: np.random.Generator) -> np.ndarray:
     """Boolean mask of frames lost to link dropouts (bursts, Poisson in time)."""
     lost = np.zeros(n_frames, dtype=bool)
     if cfg.dropout_rate_per_s <= 0.0 or n_frames == 0:
@@ -79,11 +78,11 @@ def dropped_frames(n_frames: int, cfg: TelemetryConfig, rng: np.random.Generator
     return lost
 
 
-def flip_bits(codes: np.ndarray, bits: int, probability: float, rng: np.random.Generator
-              ) -> tuple[np.ndarray, np.ndarray]:
+def flip_bits(
+    codes: np.ndarray, bits: int, probability: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Flip one random bit of each code with ``probability``; returns codes and hit mask."""
-    hit = rng.random(codes.shape[0]) < probability if probability > 0 else np.zeros(
-        codes.shape[0], dtype=bool)
+    hit: np.ndarray = np.asarray(rng.random(codes.shape[0]) < probability, dtype=bool)
     out = codes.copy()
     if hit.any():
         which = rng.integers(0, bits, int(hit.sum()))

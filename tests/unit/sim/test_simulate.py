@@ -1,0 +1,128 @@
+"""The simulated shot: determinism, and each sensor against the truth it measures."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cevkf.aerodb import bind, default_database
+from cevkf.errors import InputError
+from cevkf.layouts import load_layout
+from cevkf.pressure import fads_model, tap_pressures
+from cevkf.sim.config import SimConfig, load_config
+from cevkf.sim.simulate import simulate_shot
+
+
+def _cfg(duration: float = 0.03, **telemetry: float) -> SimConfig:
+    cfg = SimConfig()
+    return dataclasses.replace(
+        cfg, telemetry=dataclasses.replace(cfg.telemetry, duration_s=duration, **telemetry)
+    )
+
+
+def test_same_seed_same_shot_bit_for_bit(short_sim) -> None:  # type: ignore[no-untyped-def]
+    again = simulate_shot(load_layout("9tap"), _cfg(0.04), 7).shot
+    for name, ch in short_sim.shot.channels.items():
+        np.testing.assert_array_equal(ch.values, again.channels[name].values)
+        np.testing.assert_array_equal(ch.t_s, again.channels[name].t_s)
+    other = simulate_shot(load_layout("9tap"), _cfg(0.04), 8).shot
+    assert not np.array_equal(other.channels["P0"].values, short_sim.shot.channels["P0"].values)
+
+
+def _tap_residuals(shot, model) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """(P_meas - bias) / scale minus the model at the truth, per tap."""
+    tr = shot.truth
+    taps = shot.truth_taps
+    out = []
+    for j, ch in enumerate(shot.pressure_channels()):
+        m = np.interp(ch.t_s, tr.t_s, tr.mach)
+        a = np.interp(ch.t_s, tr.t_s, tr.alpha_rad)
+        b = np.interp(ch.t_s, tr.t_s, tr.beta_rad)
+        pinf = np.interp(ch.t_s, tr.t_s, tr.table["p_inf_pa"].to_numpy())
+        p = tap_pressures(model, m, a, b, pinf).p_pa[:, j]
+        corrected = (ch.values - shot.truth_taps.bias_pa[j]) / taps.scale[j]
+        out.append(corrected - p)
+    return np.array(out)
+
+
+def test_pressure_taps_measure_the_truth_model(short_sim) -> None:  # type: ignore[no-untyped-def]
+    shot = short_sim.shot
+    lay = shot.meta.layout
+    # Default truth is FADS: residuals against it are the noise, acceleration
+    # sensitivity and quantisation only.
+    res = _tap_residuals(shot, fads_model(lay))
+    sigma = lay.noise_sigma_pa[:, None]
+    assert np.all(np.abs(res.std(axis=1) / lay.noise_sigma_pa - 1.0) < 0.1)
+    # Acceleration sensitivity: 1e-4 %FS/g x ~60 g ~ 80 Pa; noise mean ~ 1379/sqrt(460).
+    assert np.all(np.abs(res.mean(axis=1)) < 4 * sigma[:, 0] / np.sqrt(res.shape[1]) + 150.0)
+    # Against the estimators' table the residual carries the model error too.
+    res_table = _tap_residuals(shot, bind(default_database(), lay))
+    assert np.sqrt(np.mean(res_table**2)) > 1.2 * np.sqrt(np.mean(res**2))
+
+
+def test_table_truth_has_no_model_error() -> None:
+    shot = simulate_shot(load_layout("5tap"), _cfg(0.03), 3, pressure_truth="table").shot
+    res = _tap_residuals(shot, bind(default_database(), shot.meta.layout))
+    assert np.all(np.abs(res.std(axis=1) / shot.meta.layout.noise_sigma_pa - 1.0) < 0.12)
+
+
+def test_inertial_sensors_against_truth(short_sim) -> None:  # type: ignore[no-untyped-def]
+    shot = short_sim.shot
+    tr = shot.truth.table
+    t = tr["t_s"].to_numpy()
+    gx = shot.channels["gx"]
+    p_true = np.radians(np.interp(gx.t_s, t, tr["p_deg_s"]))
+    cfg = SimConfig()
+    # scale 0.5 % of 20 rad/s (0.1) + bias 2 deg/s x 4 sigma + noise: well under 0.4 rad/s.
+    assert np.max(np.abs(gx.values - p_true)) < 0.4
+    ax = shot.channels["ax"]
+    f_true = np.interp(ax.t_s, t, tr["fx_m_s2"])
+    assert (
+        np.sqrt(np.mean((ax.values - f_true) ** 2))
+        < 0.01 * 700 + 4 * cfg.accelerometer.bias_sigma_m_s2
+    )
+    mag = np.column_stack([shot.channels[c].values for c in ("mx", "my", "mz")])
+    assert np.median(np.linalg.norm(mag, axis=1)) == pytest.approx(50.0, rel=0.05)
+    assert shot.channels["ax"].rate_hz == pytest.approx(6 * 11500, rel=1e-9)
+    assert shot.radar is not None and np.all(np.diff(shot.radar.t_s) == pytest.approx(0.05))
+
+
+def test_gyro_clips_at_its_range() -> None:
+    cfg = _cfg(0.2)
+    cfg = dataclasses.replace(cfg, gyro=dataclasses.replace(cfg.gyro, range_deg_s=800.0))
+    shot = simulate_shot(load_layout("5tap"), cfg, 1).shot
+    gy = shot.channels["gy"]
+    assert gy.saturated().sum() > 0
+    assert np.max(np.abs(np.degrees(gy.values))) <= 800.0
+
+
+def test_dropouts_remove_whole_frames() -> None:
+    shot = simulate_shot(load_layout("5tap"), _cfg(0.2, dropout_rate_per_s=20.0), 2).shot
+    n_frames = round(0.2 * 11500)
+    lost = shot.meta.telemetry["frames_lost"]
+    assert lost > 0
+    for ch in shot.channels.values():
+        per = 6 if ch.name == "ax" else 1
+        assert ch.t_s.shape[0] == per * (n_frames - lost)
+
+
+def test_config_file_overrides_and_errors(tmp_path: Path) -> None:
+    good = tmp_path / "c.toml"
+    good.write_text("[launch]\nmach = 2.9\n[gyro]\nrange_deg_s = 1500\n")
+    cfg = load_config(good)
+    assert cfg.launch.mach == 2.9
+    assert cfg.gyro.range_deg_s == 1500.0
+    assert cfg.gyro.bias_sigma_deg_s == 2.0  # untouched default
+    bad = tmp_path / "b.toml"
+    bad.write_text("[launch]\nmahc = 2.9\n")
+    with pytest.raises(InputError, match=r"launch\.mahc"):
+        load_config(bad)
+    bad.write_text('[launch]\nmach = "fast"\n')
+    with pytest.raises(InputError, match="expected a number"):
+        load_config(bad)
+    bad.write_text("[lunch]\nmach = 2\n")
+    with pytest.raises(InputError, match="unknown section"):
+        load_config(bad)
