@@ -1,0 +1,1 @@
+"""Estimators of Mach, angle of attack, sideslip and transducer calibration."""

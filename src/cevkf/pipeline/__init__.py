@@ -1,0 +1,1 @@
+"""Jobs that join shots, estimators and output files."""

@@ -1,0 +1,231 @@
+"""Batch estimators against dense solves, closed forms and simulated truth."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from cevkf.estimators.batch import (
+    BatchOptions,
+    EstimationWarning,
+    PressureData,
+    Prior,
+    _linearise,
+    arrow_step,
+    solve_batch,
+)
+from cevkf.pressure import tap_pressures
+from tests.helpers import default_series
+
+
+def _dense(p, b, w, r, x, g, xi, xm, gi, gm):  # type: ignore[no-untyped-def]
+    """The full normal equations, dense, from the explicit Jacobian."""
+    n_inst, n = p.shape
+    npar = 2 * n + 3 * n_inst
+    jac = np.zeros((n_inst * n, npar))
+    for t in range(n_inst):
+        for i in range(n):
+            row = t * n + i
+            jac[row, i] = p[t, i]
+            jac[row, n + i] = 1.0
+            jac[row, 2 * n + 3 * t : 2 * n + 3 * t + 3] = b[t, i]
+    wd = np.diag(w.reshape(-1))
+    info = np.diag(np.concatenate([gi, xi.reshape(-1)]))
+    h = jac.T @ wd @ jac + info
+    rhs = jac.T @ wd @ r.reshape(-1) + info @ np.concatenate([gm - g, (xm - x).reshape(-1)])
+    return np.linalg.solve(h, rhs), np.linalg.inv(h)
+
+
+@pytest.mark.parametrize("with_prior", [True, False])
+def test_back_substitution_equals_dense_solve(with_prior: bool) -> None:
+    rng = np.random.default_rng(1 if with_prior else 2)
+    n_inst, n = 8, 5
+    p = rng.uniform(1e5, 2e5, (n_inst, n))
+    b = rng.normal(size=(n_inst, n, 3)) * 1e4
+    w = rng.uniform(0.5, 2.0, (n_inst, n)) * 1e-6
+    r = rng.normal(size=(n_inst, n)) * 1e3
+    x = rng.normal(size=(n_inst, 3))
+    g = np.concatenate([1 + 0.01 * rng.normal(size=n), 100 * rng.normal(size=n)])
+    if with_prior:
+        xi = rng.uniform(0.1, 2.0, (n_inst, 3))
+        gi = np.concatenate([np.full(n, 1e4), np.full(n, 1e-6)]) * rng.uniform(0.5, 2, 2 * n)
+    else:
+        xi = np.zeros((n_inst, 3))
+        gi = np.zeros(2 * n)
+    xm = rng.normal(size=(n_inst, 3))
+    gm = g + 0.01
+    step = arrow_step(p, b, w, r, x, g, xi, xm, gi, gm, np.ones(2 * n, dtype=bool))
+    d, cov = _dense(p, b, w, r, x, g, xi, xm, gi, gm)
+
+    def rel(a: np.ndarray, e: np.ndarray) -> float:
+        return float(np.max(np.abs(a - e)) / np.max(np.abs(e)))
+
+    assert rel(step.dg, d[: 2 * n]) <= 1e-9
+    assert rel(step.dx, d[2 * n :].reshape(n_inst, 3)) <= 1e-9
+    assert rel(step.cov_g, cov[: 2 * n, : 2 * n]) <= 1e-9
+    cx = np.array(
+        [
+            cov[2 * n + 3 * t : 2 * n + 3 * t + 3, 2 * n + 3 * t : 2 * n + 3 * t + 3]
+            for t in range(n_inst)
+        ]
+    )
+    assert rel(step.cov_x, cx) <= 1e-9
+
+
+def _synthetic(n_inst: int, seed: int, layout: str = "9tap"):  # type: ignore[no-untyped-def]
+    """Measurements made with the estimator's own model: a test of the machinery."""
+    rng = np.random.default_rng(seed)
+    model = default_series(layout)
+    n = model.layout.n_taps
+    t = np.linspace(0.0, 1.0, n_inst)
+    mach = 1.3 - 0.8 * t
+    alpha = np.radians(15.0 + 10.0 * np.sin(2 * np.pi * 3.0 * t))
+    beta = np.radians(8.0 * np.cos(2 * np.pi * 3.0 * t))
+    p_inf = np.full(n_inst, 1.0e5)
+    s_true = 1.0 + 0.01 * rng.standard_normal(n)
+    b_true = 5000.0 * rng.standard_normal(n)
+    sigma = model.layout.noise_sigma_pa
+    p = tap_pressures(model, mach, alpha, beta, p_inf).p_pa
+    y = s_true * p + b_true + sigma * rng.standard_normal((n_inst, n))
+    w = np.broadcast_to(1.0 / sigma**2, (n_inst, n)).copy()
+    data = PressureData(t, y, w, p_inf)
+    truth = (np.column_stack([mach, alpha, beta]), np.concatenate([s_true, b_true]))
+    prior = Prior(
+        np.column_stack(
+            [mach + 0.01 * rng.standard_normal(n_inst), np.zeros(n_inst), np.zeros(n_inst)]
+        ),
+        np.array([0.01 * np.sqrt(20.0), np.inf, np.inf]),
+        np.concatenate([np.ones(n), np.zeros(n)]),
+        np.concatenate([np.full(n, 0.01), np.full(n, 5000.0)]),
+    )
+    return model, data, truth, prior
+
+
+def test_converged_solution_is_a_fixed_point_of_dense_gauss_newton() -> None:
+    model, data, _, prior = _synthetic(12, 3)
+    sol = solve_batch(
+        model, data, method="minvar", prior=prior, options=BatchOptions(tol=1e-10, outlier_sigma=0)
+    )
+    assert sol.converged
+    lin = _linearise(model, data, sol.x, sol.g)
+    r = data.y_pa - lin.h
+    d, cov = _dense(
+        lin.p,
+        lin.b,
+        data.weight,
+        r,
+        sol.x,
+        sol.g,
+        prior.x_info(12),
+        prior.x_mean,
+        prior.g_info(),
+        prior.g_mean,
+    )
+    sd = np.sqrt(np.diag(cov))
+    assert np.max(np.abs(d) / sd) < 1e-5  # the dense step from there is nil
+    n = model.layout.n_taps
+    np.testing.assert_allclose(sol.g_sigma, sd[: 2 * n], rtol=1e-9)
+
+
+def test_minvar_errors_are_consistent_with_sigmas() -> None:
+    model, data, (x_true, g_true), prior = _synthetic(400, 4)
+    sol = solve_batch(model, data, method="minvar", prior=prior)
+    assert sol.converged
+    z = np.abs(sol.x - x_true) / sol.x_sigma
+    assert np.all(np.mean(z < 3.0, axis=0) > 0.98)
+    zg = np.abs(sol.g - g_true) / sol.g_sigma
+    assert np.all(zg < 4.5)
+    assert 0.9 < sol.chi2 / sol.dof < 1.1
+
+
+def test_fixed_calibration_is_per_instant_least_squares() -> None:
+    model, data, (x_true, g_true), prior = _synthetic(50, 5)
+    n = model.layout.n_taps
+    exact = Prior(prior.x_mean, prior.x_sigma, g_true, prior.g_sigma)
+    sol = solve_batch(
+        model, data, method="ls", prior=exact, options=BatchOptions(estimate_global=False)
+    )
+    np.testing.assert_array_equal(sol.g, g_true)
+    assert np.all(sol.g_cov == 0)
+    z = np.abs(sol.x - x_true) / sol.x_sigma
+    assert np.mean(z < 3.0) > 0.97
+    # Each instant's covariance is the inverse of its own Fisher information.
+    lin = _linearise(model, data, sol.x, g_true)
+    fisher = np.einsum("tik,ti,til->tkl", lin.b, data.weight, lin.b)
+    np.testing.assert_allclose(
+        np.einsum("tkl,tlm->tkm", fisher, sol.x_cov),
+        np.broadcast_to(np.eye(3), (50, 3, 3)),
+        atol=1e-8,
+    )
+    assert n == 9
+
+
+def test_degenerate_inputs() -> None:
+    model, data, (x_true, _), prior = _synthetic(60, 6)
+    w = data.weight.copy()
+    w[10, 2:] = 0.0  # instant 10 keeps two taps only
+    w[:, 4] = 0.0  # tap 4 is dead
+    bad = PressureData(data.t_s, data.y_pa, w, data.p_inf_pa)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", EstimationWarning)
+        sol = solve_batch(model, bad, method="minvar", prior=prior)
+    messages = " | ".join(str(c.message) for c in caught)
+    assert "fewer than 3 usable taps" in messages and "tap 4 has no usable sample" in messages
+    assert not sol.valid[10] and np.isnan(sol.x[10]).all()
+    assert sol.valid.sum() == 59
+    assert sol.g[4] == prior.g_mean[4] and sol.g_sigma[4] == 0.0
+    assert sol.converged
+
+
+def test_outliers_are_rejected() -> None:
+    model, data, (x_true, _), prior = _synthetic(200, 7)
+    y = data.y_pa.copy()
+    y[[20, 80, 150], [1, 5, 7]] += 4.0e5  # bit-error spikes
+    spiky = PressureData(data.t_s, y, data.weight, data.p_inf_pa)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EstimationWarning)
+        sol = solve_batch(model, spiky, method="minvar", prior=prior)
+    assert sol.n_outliers >= 3
+    assert np.isnan(sol.residual_pa[20, 1]) and np.isnan(sol.residual_pa[150, 7])
+    z = np.abs(sol.x - x_true) / sol.x_sigma
+    assert np.mean(z < 3.0) > 0.97
+
+
+def test_flat_pressure_history_warns() -> None:
+    model, data, _, prior = _synthetic(100, 8)
+    # Freeze the flight: constant condition, so scale and bias cannot separate.
+    y = np.broadcast_to(data.y_pa[50], data.y_pa.shape).copy()
+    y += model.layout.noise_sigma_pa * np.random.default_rng(0).standard_normal(y.shape)
+    flat = PressureData(data.t_s, y, data.weight, data.p_inf_pa)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", EstimationWarning)
+        solve_batch(model, flat, method="minvar", prior=prior)
+    assert any("separated mostly by the prior" in str(c.message) for c in caught)
+
+
+def test_through_zero_total_angle_of_attack() -> None:
+    model = default_series("9tap")
+    n_inst = 80
+    t = np.linspace(0, 1, n_inst)
+    alpha = np.radians(3.0 * np.sin(2 * np.pi * 2 * t))
+    beta = np.radians(3.0 * np.cos(2 * np.pi * 2 * t + 0.3)) * (t - 0.5)  # passes aT = 0
+    mach = np.full(n_inst, 0.9)
+    p = tap_pressures(model, mach, alpha, beta, 1e5).p_pa
+    rng = np.random.default_rng(9)
+    y = p + 200.0 * rng.standard_normal(p.shape)
+    data = PressureData(t, y, np.full(p.shape, 1 / 200.0**2), np.full(n_inst, 1e5))
+    n = 9
+    prior = Prior(
+        np.column_stack([mach, 0 * t, 0 * t]),
+        np.array([np.inf, np.inf, np.inf]),
+        np.concatenate([np.ones(n), np.zeros(n)]),
+        np.full(2 * n, 1.0),
+    )
+    sol = solve_batch(
+        model, data, method="ls", prior=prior, options=BatchOptions(estimate_global=False)
+    )
+    assert sol.converged
+    err = np.abs(sol.x - np.column_stack([mach, alpha, beta]))
+    assert np.all(err[:, 1:] < 5 * sol.x_sigma[:, 1:] + 1e-6)
