@@ -54,9 +54,8 @@ def main() -> int:
     e = 0.5 * np.sum(inertia * y[:, 10:13] ** 2, axis=1)
     hn = np.linalg.norm(h, axis=1)
     print(f"{'check':<52}{'value':>12}{'bound':>10}")
-    print(
-        f"{'torque-free: max | |H|/|H0| - 1 |':<52}{np.abs(hn / hn[0] - 1).max():>12.2e}{1e-9:>10.0e}"
-    )
+    drift = np.abs(hn / hn[0] - 1).max()
+    print(f"{'torque-free: max | |H|/|H0| - 1 |':<52}{drift:>12.2e}{1e-9:>10.0e}")
     print(
         f"{'torque-free: max |H - H0| / |H0| (inertial vector)':<52}"
         f"{(np.linalg.norm(h - h[0], axis=1) / hn[0]).max():>12.2e}{1e-9:>10.0e}"

@@ -19,12 +19,13 @@ def batched_cholesky(m: FloatArray) -> tuple[FloatArray, np.ndarray]:
     """
     sym = 0.5 * (m + np.swapaxes(m, -1, -2))
     try:
-        return np.linalg.cholesky(sym), np.ones(m.shape[0], dtype=bool)
+        chol = np.asarray(np.linalg.cholesky(sym), dtype=float)
+        return chol, np.ones(m.shape[0], dtype=bool)
     except np.linalg.LinAlgError:
         pass
     ok = np.all(np.linalg.eigvalsh(sym) > 0.0, axis=-1)
     safe = np.where(ok[:, None, None], sym, np.eye(m.shape[-1]))
-    return np.linalg.cholesky(safe), ok
+    return np.asarray(np.linalg.cholesky(safe), dtype=float), np.asarray(ok, dtype=bool)
 
 
 def batched_cho_solve(chol: FloatArray, b: FloatArray) -> FloatArray:

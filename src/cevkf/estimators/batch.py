@@ -93,7 +93,8 @@ class Prior:
     def x_info(self, n: int) -> FloatArray:
         """Diagonal of ``Gamma_t^-1``, (N, 3)."""
         sig = np.broadcast_to(np.asarray(self.x_sigma, dtype=float), (n, 3))
-        return 1.0 / (sig * sig)
+        out: FloatArray = 1.0 / (sig * sig)
+        return out
 
     def g_info(self) -> FloatArray:
         """Diagonal of ``G^-1``, (2n,)."""
@@ -158,7 +159,8 @@ class BatchSolution:
     @property
     def x_sigma(self) -> FloatArray:
         """One-sigma of (M, alpha, beta), (N, 3)."""
-        return np.sqrt(np.maximum(np.einsum("nii->ni", self.x_cov), 0.0))
+        out: FloatArray = np.sqrt(np.maximum(np.einsum("nii->ni", self.x_cov), 0.0))
+        return out
 
     @property
     def g_sigma(self) -> FloatArray:
@@ -200,7 +202,8 @@ def _cost(
     if prior is not None and g_info is not None:
         dg = g - prior.g_mean
         c = c + float(np.sum(g_info * dg * dg)) / max(c.shape[0], 1)
-    return c
+    out: FloatArray = c
+    return out
 
 
 def initial_mach(data: PressureData, cone_rad: FloatArray, g: FloatArray) -> FloatArray:
@@ -219,7 +222,8 @@ def initial_mach(data: PressureData, cone_rad: FloatArray, g: FloatArray) -> Flo
             continue
         p = (data.y_pa[need, j] - g[n + j]) / g[j]
         mach[need] = mach_from_stagnation_ratio(np.maximum(p / data.p_inf_pa[need], 1.0))
-    return np.clip(np.nan_to_num(mach, nan=0.5), MACH_MIN + 0.05, None)
+    out: FloatArray = np.clip(np.nan_to_num(mach, nan=0.5), MACH_MIN + 0.05, None)
+    return out
 
 
 def _local_solve(

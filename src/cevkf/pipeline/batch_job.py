@@ -84,8 +84,9 @@ def pressure_data(shot: Shot, atmosphere: AtmosphereModel) -> PressureData:
         y = np.nan_to_num(y)
     w = np.where(sat, 0.0, 1.0 / layout.noise_sigma_pa[None, :] ** 2)
     alt0 = float(shot.meta.launch.get("altitude_m", 0.0))
+    h: FloatArray
     if shot.radar is not None and shot.radar.t_s.shape[0] >= 2:
-        h = alt0 + np.interp(t, shot.radar.t_s, shot.radar.position_m[:, 1])
+        h = alt0 + np.asarray(np.interp(t, shot.radar.t_s, shot.radar.position_m[:, 1]))
     else:
         h = np.full(t.shape[0], alt0)
     p_inf = np.asarray(atmosphere.at(h).p_pa, dtype=float)

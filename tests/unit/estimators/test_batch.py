@@ -163,7 +163,7 @@ def test_fixed_calibration_is_per_instant_least_squares() -> None:
 
 
 def test_degenerate_inputs() -> None:
-    model, data, (x_true, _), prior = _synthetic(60, 6)
+    model, data, _, prior = _synthetic(60, 6)
     w = data.weight.copy()
     w[10, 2:] = 0.0  # instant 10 keeps two taps only
     w[:, 4] = 0.0  # tap 4 is dead
