@@ -79,3 +79,30 @@ def plot_shot(shot: Shot, path: str | Path, *, dpi: int = 110) -> Path:
         fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
     plt.close(fig)
     return target
+
+
+def plot_sweep(sweep: "pd.DataFrame", path: str | Path, *, dpi: int = 110) -> Path:  # noqa: F821
+    """Bounds against the swept ring's cone angle."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    c = sweep["cone_deg"]
+    for label, ls in (("known", "-"), ("joint", "--")):
+        ax[0].plot(c, sweep[f"alpha_sigma_deg_{label}_median"], ls, label=f"α, {label} cal.")
+        ax[0].plot(c, sweep[f"beta_sigma_deg_{label}_median"], ls, label=f"β, {label} cal.")
+        ax[1].plot(c, sweep[f"mach_sigma_{label}_median"], ls, label=f"M, {label} cal.")
+    ax[0].set_ylabel("median bound (deg)")
+    ax[1].set_ylabel("median bound of Mach")
+    for a in ax:
+        a.set_xlabel("cone angle of the swept ring (deg)")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    return target

@@ -123,3 +123,55 @@ def test_bundled_sample_shot_reads() -> None:
 
     shot = read_shot(data_path("sample_shot"))
     assert shot.truth is not None and shot.meta.layout.n_taps == 9
+
+
+def test_batch_on_the_sample_shot(tmp_path: Path) -> None:
+    from cevkf.resources import data_path
+
+    out = _run("batch", str(data_path("sample_shot")), "-o", str(tmp_path / "out"))
+    assert out.returncode == 0, out.stderr
+    est = pd.read_csv(tmp_path / "out" / "estimates.csv")
+    assert list(est.columns[:7]) == [
+        "t_s",
+        "mach",
+        "alpha_deg",
+        "beta_deg",
+        "mach_sigma",
+        "alpha_sigma_deg",
+        "beta_sigma_deg",
+    ]
+    taps = pd.read_csv(tmp_path / "out" / "taps.csv")
+    assert list(taps.columns[:5]) == ["tap", "scale", "scale_sigma", "bias_pa", "bias_sigma_pa"]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["converged"] and summary["iterations"] >= 1
+    truth = pd.read_csv(data_path("sample_shot") / "truth.csv")
+    mach = np.interp(est.t_s, truth.t_s, truth.mach)
+    assert np.mean(np.abs(est.mach - mach) < 3 * est.mach_sigma) > 0.97
+    res = pd.read_csv(tmp_path / "out" / "residuals.csv")
+    assert "P8_residual_pa" in res.columns
+
+
+def test_batch_bad_prior_file(tmp_path: Path) -> None:
+    from cevkf.resources import data_path
+
+    prior = tmp_path / "prior.json"
+    prior.write_text('{"mach_sigma": -1}')
+    out = _run(
+        "batch", str(data_path("sample_shot")), "-o", str(tmp_path / "o"), "--prior", str(prior)
+    )
+    assert out.returncode == 3
+    assert "prior.json" in out.stderr and "mach_sigma" in out.stderr
+    prior.write_text('{"taps": {"P0": {"scale_sigma": 0.02}, "P77": {"scale": 1}}}')
+    out = _run(
+        "batch", str(data_path("sample_shot")), "-o", str(tmp_path / "o"), "--prior", str(prior)
+    )
+    assert out.returncode == 3 and "P77" in out.stderr
+
+
+def test_layout_study_command(tmp_path: Path) -> None:
+    out = _run("layout-study", "--sweep-cone-deg", "12:20:4", "--figure", str(tmp_path / "s.png"))
+    assert out.returncode == 0, out.stderr
+    assert "9tap" in out.stdout and "5tap" in out.stdout
+    assert (tmp_path / "s.png").is_file()
+    out = _run("layout-study", "--sweep-layout", "5tap", "--sweep-ring", "2")
+    assert out.returncode == 3 and "no ring 2" in out.stderr

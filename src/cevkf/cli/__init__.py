@@ -11,7 +11,14 @@ import sys
 from collections.abc import Sequence
 
 from cevkf import __version__
-from cevkf.cli import anchor_cmd, batch_cmd, pressure_cmd, show_cmd, simulate_cmd
+from cevkf.cli import (
+    anchor_cmd,
+    batch_cmd,
+    layout_cmd,
+    pressure_cmd,
+    show_cmd,
+    simulate_cmd,
+)
 from cevkf.errors import EXIT_INTERNAL, CevkfError
 
 
@@ -25,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"cevkf {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for module in (batch_cmd, simulate_cmd, show_cmd, pressure_cmd, anchor_cmd):
+    for module in (batch_cmd, simulate_cmd, show_cmd, layout_cmd, pressure_cmd, anchor_cmd):
         module.register(sub)
     return parser
 

@@ -318,6 +318,7 @@ class _Step:
     dx: FloatArray
     cov_g: FloatArray
     cov_x: FloatArray
+    gain: FloatArray  # K_t = N_t^-1 B^T W A, (N, 3, 2n): dx_t = -K_t dg
 
 
 def arrow_step(
@@ -391,7 +392,7 @@ def arrow_step(
     # Cov(x_t) = N_t^-1 + K Cov(g) K^T with K = N^-1 C^T = z.
     n_inv = batched_cho_solve(chol, np.broadcast_to(np.eye(3), (n_inst, 3, 3)).copy())
     cov_x = n_inv + np.einsum("tkj,jl,tml->tkm", z, cov_g, z)
-    return _Step(dg, dx, cov_g, 0.5 * (cov_x + np.swapaxes(cov_x, 1, 2)))
+    return _Step(dg, dx, cov_g, 0.5 * (cov_x + np.swapaxes(cov_x, 1, 2)), z)
 
 
 def solve_batch(
@@ -581,6 +582,12 @@ def solve_batch(
     # chi2 of the data term alone, against the degrees of freedom of the data
     # (observations minus estimated parameters): chi2/dof ~ 1 when the noise
     # model is right and the prior is not pulling hard.
+    cov_x_final = final.cov_x
+    if not opt.estimate_global:
+        # Calibration held at its prior: its uncertainty still reaches (M, alpha,
+        # beta). "Consider" covariance: Cov(x_t) = N_t^-1 + K_t G K_t^T.
+        g_var = np.where(np.isfinite(prior.g_sigma), prior.g_sigma**2, 0.0)
+        cov_x_final = cov_x_final + np.einsum("tkj,j,tmj->tkm", final.gain, g_var, final.gain)
     chi2 = float(np.sum(w * r * r))
     dof = int(np.sum(w > 0)) - 3 * int(valid.sum()) - int(free_g.sum())
     n_used = np.sum(w > 0, axis=1)
@@ -590,7 +597,7 @@ def solve_batch(
     for note in notes:
         warnings.warn(note, EstimationWarning, stacklevel=2)
     x_out = np.where(valid[:, None], x, np.nan)
-    cov_x = np.where(valid[:, None, None], final.cov_x, np.nan)
+    cov_x = np.where(valid[:, None, None], cov_x_final, np.nan)
     resid = np.where(w > 0, r, np.nan)
     return BatchSolution(
         method=method,

@@ -151,15 +151,17 @@ def test_fixed_calibration_is_per_instant_least_squares() -> None:
     assert np.all(sol.g_cov == 0)
     z = np.abs(sol.x - x_true) / sol.x_sigma
     assert np.mean(z < 3.0) > 0.97
-    # Each instant's covariance is the inverse of its own Fisher information.
+    # Each instant's covariance is the inverse of its own Fisher information plus
+    # the calibration prior's uncertainty carried through (a consider covariance),
+    # computed here densely per instant.
     lin = _linearise(model, data, sol.x, g_true)
-    fisher = np.einsum("tik,ti,til->tkl", lin.b, data.weight, lin.b)
-    np.testing.assert_allclose(
-        np.einsum("tkl,tlm->tkm", fisher, sol.x_cov),
-        np.broadcast_to(np.eye(3), (50, 3, 3)),
-        atol=1e-8,
-    )
-    assert n == 9
+    for t in (0, 17, 49):
+        a_t = np.hstack([np.diag(lin.p[t]), np.eye(n)])
+        wt = np.diag(data.weight[t])
+        fisher = lin.b[t].T @ wt @ lin.b[t]
+        k_t = np.linalg.solve(fisher, lin.b[t].T @ wt @ a_t)
+        expect = np.linalg.inv(fisher) + k_t @ np.diag(prior.g_sigma**2) @ k_t.T
+        np.testing.assert_allclose(sol.x_cov[t], expect, rtol=1e-8)
 
 
 def test_degenerate_inputs() -> None:
