@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path
@@ -81,7 +82,7 @@ def plot_shot(shot: Shot, path: str | Path, *, dpi: int = 110) -> Path:
     return target
 
 
-def plot_sweep(sweep: "pd.DataFrame", path: str | Path, *, dpi: int = 110) -> Path:  # noqa: F821
+def plot_sweep(sweep: pd.DataFrame, path: str | Path, *, dpi: int = 110) -> Path:
     """Bounds against the swept ring's cone angle."""
     import matplotlib
 
