@@ -19,22 +19,12 @@ import numpy as np
 from cevkf.atmosphere import StandardAtmosphere
 from cevkf.core.rigid_body import body_to_ref
 from cevkf.sim.aero import AeroModel
-from cevkf.sim.config import AeroConfig, LaunchConfig, VehicleConfig
+from cevkf.sim.config import LaunchConfig, VehicleConfig, static_moment_only
 from cevkf.sim.flight import FlightModel, fly, initial_state
 
 
 def _aero(cm_alpha: float) -> AeroModel:
-    n = 3
-    cfg = AeroConfig(
-        mach=(0.5, 1.5, 3.0),
-        ca0=(0.0,) * n,
-        ca_alpha2=0.0,
-        cn_alpha_per_rad=(0.0,) * n,
-        cm_alpha_per_rad=(cm_alpha,) * n,
-        cmq_per_rad=(0.0,) * n,
-        clp_per_rad=0.0,
-    )
-    return AeroModel.from_config(cfg, VehicleConfig(cg_offset_z_m=0.0))
+    return AeroModel.from_config(static_moment_only(cm_alpha), VehicleConfig(cg_offset_z_m=0.0))
 
 
 def main() -> int:

@@ -11,6 +11,11 @@ EXIT_BAD_INPUT = 3
 EXIT_NOT_CONVERGED = 4
 
 
+def is_number(value: object) -> bool:
+    """True for a JSON/TOML number (int or float), not for a bool."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 class CevkfError(Exception):
     """Base class of cevkf's own errors."""
 

@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path
+
+
+def _save(fig: Any, path: str | Path, dpi: int) -> Path:
+    """Lay out, write atomically (format from the suffix), close."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    return target
 
 
 def _decimate(t: np.ndarray, v: np.ndarray, n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
@@ -74,12 +87,7 @@ def plot_shot(shot: Shot, path: str | Path, *, dpi: int = 110) -> Path:
     for a in ax:
         a.grid(alpha=0.3)
     fig.suptitle(f"{shot.meta.shot_id} ({shot.meta.source}, layout {shot.meta.layout.name})")
-    fig.tight_layout()
-    target = Path(path)
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    return target
+    return _save(fig, path, dpi)
 
 
 def plot_sweep(sweep: pd.DataFrame, path: str | Path, *, dpi: int = 110) -> Path:
@@ -101,9 +109,4 @@ def plot_sweep(sweep: pd.DataFrame, path: str | Path, *, dpi: int = 110) -> Path
         a.set_xlabel("cone angle of the swept ring (deg)")
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    fig.tight_layout()
-    target = Path(path)
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    return target
+    return _save(fig, path, dpi)

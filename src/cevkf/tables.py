@@ -6,10 +6,12 @@ Every problem is reported with the file, column and 1-based data row.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -84,6 +86,20 @@ def read_csv_table(
             )
         df[col] = values.astype(float)
     return df
+
+
+def read_json_object(path: str | Path, *, what: str, missing: str | None = None) -> dict[str, Any]:
+    """Read a JSON file that must hold an object; errors name the file and line."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(missing or f"{what} file not found", path=p)
+    try:
+        doc = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path=p) from None
+    if not isinstance(doc, dict):
+        raise InputError("expected a JSON object", path=p)
+    return doc
 
 
 @contextlib.contextmanager

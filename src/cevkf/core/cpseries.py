@@ -304,31 +304,23 @@ def evaluate_coefficients(splines: MachSplines, mach: ArrayLike) -> tuple[FloatA
     coeffs, dcoeffs_dmach : ndarray, shape mach.shape + (n_taps, 7)
     """
     m = np.asarray(mach, dtype=float)
-    flat = m.reshape(-1)
-    knots = splines.knots
-    idx = np.clip(np.searchsorted(knots, flat, side="right") - 1, 0, knots.shape[0] - 2)
-    t = flat - knots[idx]
-    p = splines.poly[idx]  # (N, 4, T, 7)
-    val = p[:, 0] + t[:, None, None] * (
-        p[:, 1] + t[:, None, None] * (p[:, 2] + t[:, None, None] * p[:, 3])
-    )
-    der = p[:, 1] + t[:, None, None] * (2.0 * p[:, 2] + 3.0 * t[:, None, None] * p[:, 3])
-    # Linear extension outside the knots, as in the kernel.
-    lo = flat < knots[0]
-    if np.any(lo):
-        p0 = splines.poly[0]
-        der[lo] = p0[1]
-        val[lo] = p0[0] + (flat[lo] - knots[0])[:, None, None] * p0[1]
-    hi = flat > knots[-1]
-    if np.any(hi):
-        pl = splines.poly[-1]
-        h = knots[-1] - knots[-2]
-        v_end = pl[0] + h * (pl[1] + h * (pl[2] + h * pl[3]))
-        d_end = pl[1] + h * (2.0 * pl[2] + 3.0 * h * pl[3])
-        der[hi] = d_end
-        val[hi] = v_end + (flat[hi] - knots[-1])[:, None, None] * d_end
+    flat = np.ascontiguousarray(m.reshape(-1))
+    out = np.empty((2, flat.shape[0], splines.n_taps, N_COEFFS))
+    _coefficients_kernel(flat, splines.knots, splines.poly, out)
     tail = (splines.n_taps, N_COEFFS)
-    return val.reshape(*m.shape, *tail), der.reshape(*m.shape, *tail)
+    return out[0].reshape(*m.shape, *tail), out[1].reshape(*m.shape, *tail)
+
+
+@numba.njit(cache=True)
+def _coefficients_kernel(
+    mach: FloatArray, knots: FloatArray, poly: FloatArray, out: FloatArray
+) -> None:
+    """Coefficient values and Mach derivatives, the same spline code as the Cp kernel."""
+    for k in range(mach.shape[0]):
+        i, t, low, high = _locate(knots, mach[k])
+        for j in range(poly.shape[2]):
+            for q in range(N_COEFFS):
+                out[0, k, j, q], out[1, k, j, q] = _spline_value(poly, knots, i, t, low, high, j, q)
 
 
 def splines_from_table(mach_knots: ArrayLike, values: ArrayLike) -> MachSplines:

@@ -35,14 +35,9 @@ def pressure_from_cp(
     -------
     p_pa, dp_dmach_pa, dp_dalpha_pa_per_rad, dp_dbeta_pa_per_rad : ndarray
     """
-    m = np.asarray(mach, dtype=float)[..., None]
-    pinf = np.asarray(p_inf_pa, dtype=float)[..., None]
-    g = np.asarray(gamma, dtype=float)[..., None]
-    q_over = 0.5 * g * pinf  # q_inf / M^2
-    k = q_over * m * m  # dynamic pressure q_inf = gamma/2 P_inf M^2
-    p = pinf + k * cp
-    dp_dm = q_over * (m * m * dcp_dmach + 2.0 * m * cp)
-    return p, dp_dm, k * dcp_dalpha, k * dcp_dbeta
+    dm, da, db = (np.array(a, dtype=float, copy=True) for a in (dcp_dmach, dcp_dalpha, dcp_dbeta))
+    p = pressure_from_cp_inplace(cp, dm, da, db, mach, p_inf_pa, gamma)
+    return p, dm, da, db
 
 
 def pressure_from_cp_inplace(

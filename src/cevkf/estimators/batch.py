@@ -231,11 +231,11 @@ def _local_solve(
     data: PressureData,
     x0: FloatArray,
     g: FloatArray,
-    w: FloatArray,
     prior: Prior | None,
     iters: int,
 ) -> FloatArray:
     """Levenberg-Marquardt on every instant at once with the global parameters fixed."""
+    w = data.weight
     x = x0.copy()
     n_inst = x.shape[0]
     x_info = prior.x_info(n_inst) if prior is not None else np.zeros((n_inst, 3))
@@ -277,11 +277,11 @@ def _repair(
     data: PressureData,
     x: FloatArray,
     g: FloatArray,
-    w: FloatArray,
     prior: Prior | None,
     iters: int,
 ) -> FloatArray:
     """Re-solve instants stuck in a poor local minimum, warm-started from the previous one."""
+    w = data.weight
     lin = _linearise(model, data, x, g)
     r = data.y_pa - lin.h
     n_used = np.maximum((w > 0).sum(axis=1), 1)
@@ -289,27 +289,34 @@ def _repair(
     bad = np.flatnonzero(cost > 25.0 * max(float(np.median(cost)), 1.0))
     for k in bad:
         ref = k - 1 if k > 0 else k + 1
-        if ref < 0 or ref >= x.shape[0]:
+        if ref >= x.shape[0]:
             continue
-        sub = PressureData(
-            data.t_s[k : k + 1], data.y_pa[k : k + 1], w[k : k + 1], data.p_inf_pa[k : k + 1]
-        )
-        sub_prior = (
-            None
-            if prior is None
-            else Prior(
-                prior.x_mean[k : k + 1],
-                np.broadcast_to(prior.x_sigma, (x.shape[0], 3))[k : k + 1],
-                prior.g_mean,
-                prior.g_sigma,
-            )
-        )
-        cand = _local_solve(model, sub, x[ref : ref + 1], g, w[k : k + 1], sub_prior, iters)
-        lin_c = _linearise(model, sub, cand, g)
-        rc = sub.y_pa - lin_c.h
+        one = np.zeros(x.shape[0], dtype=bool)
+        one[k] = True
+        sub = _subset(data, one, w)
+        cand = _local_solve(model, sub, x[ref : ref + 1], g, _subset_prior(prior, one), iters)
+        rc = sub.y_pa - _linearise(model, sub, cand, g).h
         if np.sum(w[k] * rc[0] ** 2) / n_used[k] < cost[k]:
             x[k] = cand[0]
     return x
+
+
+def _solve_locals(
+    model: PressureModel,
+    data: PressureData,
+    w: FloatArray,
+    valid: np.ndarray,
+    x: FloatArray,
+    g: FloatArray,
+    prior: Prior | None,
+    iters: int,
+) -> FloatArray:
+    """Per-instant fits of the valid instants (global parameters fixed), then repairs."""
+    sub, sub_prior = _subset(data, valid, w), _subset_prior(prior, valid)
+    out = x.copy()
+    out[valid] = _local_solve(model, sub, x[valid], g, sub_prior, iters)
+    out[valid] = _repair(model, sub, out[valid], g, sub_prior, iters)
+    return out
 
 
 @dataclass(frozen=True)
@@ -454,24 +461,7 @@ def solve_batch(
         informative = np.broadcast_to(np.asarray(prior.x_sigma), (n_inst, 3)) < 1.0
         x = np.where(informative, prior.x_mean, x)
     local_prior = prior if use_prior else None
-    x[valid] = _local_solve(
-        model,
-        _subset(data, valid, w),
-        x[valid],
-        g,
-        w[valid],
-        _subset_prior(local_prior, valid),
-        opt.local_iter,
-    )
-    x[valid] = _repair(
-        model,
-        _subset(data, valid, w),
-        x[valid],
-        g,
-        w[valid],
-        _subset_prior(local_prior, valid),
-        opt.local_iter,
-    )
+    x = _solve_locals(model, data, w, valid, x, g, local_prior, opt.local_iter)
     x_mean = prior.x_mean if use_prior else x
     n_outliers = 0
     # First outlier screen on the per-instant fits: a spike in one tap cannot be
@@ -480,15 +470,7 @@ def solve_batch(
         w, valid, found = _reject_outliers(model, data, x, g, w, valid, opt.outlier_sigma)
         if found:
             n_outliers += found
-            x[valid] = _local_solve(
-                model,
-                _subset(data, valid, w),
-                x[valid],
-                g,
-                w[valid],
-                _subset_prior(local_prior, valid),
-                opt.local_iter,
-            )
+            x = _solve_locals(model, data, w, valid, x, g, local_prior, opt.local_iter)
             x_info[~valid] = 1.0
     history: list[float] = []
     converged = False

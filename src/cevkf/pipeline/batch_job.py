@@ -17,11 +17,11 @@ from cevkf.aerodb import bind, load_database
 from cevkf.atmosphere import AtmosphereModel, StandardAtmosphere, read_sounding
 from cevkf.core.flow import mach_from_stagnation_ratio
 from cevkf.core.types import FloatArray
-from cevkf.errors import InputError
+from cevkf.errors import InputError, is_number
 from cevkf.estimators.batch import BatchOptions, BatchSolution, PressureData, Prior, solve_batch
 from cevkf.pressure import PressureModel
 from cevkf.shot.model import Shot
-from cevkf.tables import atomic_path, write_csv_atomic
+from cevkf.tables import atomic_path, read_json_object, write_csv_atomic
 
 # Mach sigma is per radar fix (wind makes ground speed differ from airspeed by a
 # few m/s); angle of attack and sideslip have no a priori unless the user gives one.
@@ -111,14 +111,7 @@ def read_prior_file(path: str | Path | None) -> dict[str, Any]:
     if path is None:
         return {}
     p = Path(path)
-    if not p.is_file():
-        raise InputError("prior file not found", path=p)
-    try:
-        doc = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path=p) from None
-    if not isinstance(doc, dict):
-        raise InputError("expected a JSON object", path=p)
+    doc = read_json_object(p, what="prior")
     for key, value in doc.items():
         if key not in PRIOR_KEYS:
             raise InputError(
@@ -137,18 +130,16 @@ def read_prior_file(path: str | Path | None) -> dict[str, Any]:
                             path=p,
                             field=f"taps.{tap}.{k2}",
                         )
-                    if isinstance(v2, bool) or not isinstance(v2, int | float):
+                    if not is_number(v2):
                         raise InputError("expected a number", path=p, field=f"taps.{tap}.{k2}")
         elif key == "mach_source":
             if value not in ("radar", "nose"):
                 raise InputError("expected 'radar' or 'nose'", path=p, field=key)
         elif key.endswith(("sigma", "sigma_deg")):
             # null: no a priori on that parameter.
-            if value is not None and (
-                isinstance(value, bool) or not isinstance(value, int | float) or value <= 0
-            ):
+            if value is not None and not (is_number(value) and value > 0):
                 raise InputError("expected a positive number or null", path=p, field=key)
-        elif isinstance(value, bool) or not isinstance(value, int | float):
+        elif not is_number(value):
             raise InputError("expected a number", path=p, field=key)
     return doc
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cevkf.errors import InputError
+from cevkf.errors import InputError, is_number
 from cevkf.layouts import LAYOUT_COLUMNS, TapLayout, layout_from_frame
 from cevkf.shot.model import (
     CHANNEL_KINDS,
@@ -30,6 +30,7 @@ from cevkf.shot.model import (
     TapTruth,
     Truth,
 )
+from cevkf.tables import read_json_object
 
 FORMAT_NAME = "cevkf-shot"
 FORMAT_VERSION = 1
@@ -300,7 +301,7 @@ def _layout(doc: dict[str, Any], path: Path) -> tuple[TapLayout, Calibration]:
                 raise InputError(
                     "missing metadata field", path=path, field=f"layout.taps[{i}].{key}"
                 )
-            if key != "tap" and (isinstance(t[key], bool) or not isinstance(t[key], int | float)):
+            if key != "tap" and not is_number(t[key]):
                 raise InputError(
                     f"expected a number, got {t[key]!r}", path=path, field=f"layout.taps[{i}].{key}"
                 )
@@ -342,14 +343,9 @@ def read_shot(directory: str | Path) -> Shot:
     if not root.is_dir():
         raise InputError("shot directory not found", path=root)
     meta_path = root / METADATA_FILE
-    if not meta_path.is_file():
-        raise InputError("missing metadata file (every shot needs shot.json)", path=meta_path)
-    try:
-        doc = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path=meta_path) from None
-    if not isinstance(doc, dict):
-        raise InputError("expected a JSON object", path=meta_path)
+    doc = read_json_object(
+        meta_path, what="metadata", missing="missing metadata file (every shot needs shot.json)"
+    )
     if _require(doc, "format", str, meta_path) != FORMAT_NAME:
         raise InputError(f"not a {FORMAT_NAME} file", path=meta_path, field="format")
     version = _require(doc, "format_version", int, meta_path)
@@ -476,7 +472,7 @@ def _check_consistency(
     tel = doc.get("telemetry", {})
     rate = tel.get("frame_rate_hz") if isinstance(tel, dict) else None
     if rate is not None:
-        if isinstance(rate, bool) or not isinstance(rate, int | float) or rate <= 0:
+        if not is_number(rate) or rate <= 0:
             raise InputError(
                 "must be a positive number", path=path, field="telemetry.frame_rate_hz"
             )

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from cevkf.errors import InputError
+from cevkf.errors import InputError, is_number
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,25 @@ class AeroConfig:
         -0.05,
     )
     clp_per_rad: float = -0.005
+
+
+def static_moment_only(cm_alpha_per_rad: float = 0.0) -> AeroConfig:
+    """Aerodynamics reduced to a constant static pitching moment (or to nothing).
+
+    No drag, normal force or damping: the vehicle keeps its speed and direction,
+    which is what the integrator checks (conservation laws, the vacuum
+    parabola, the linear pitch frequency) need.
+    """
+    n = 3
+    return AeroConfig(
+        mach=(0.5, 1.5, 3.0),
+        ca0=(0.0,) * n,
+        ca_alpha2=0.0,
+        cn_alpha_per_rad=(0.0,) * n,
+        cm_alpha_per_rad=(cm_alpha_per_rad,) * n,
+        cmq_per_rad=(0.0,) * n,
+        clp_per_rad=0.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -258,7 +277,7 @@ def _coerce(value: Any, target: Any, where: str, path: Path | None) -> Any:
     """Check/convert a TOML value to the dataclass field type."""
     origin = getattr(target, "__origin__", None)
     if target is float or target == "float":
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if not is_number(value):
             raise InputError(f"expected a number, got {value!r}", path=path, field=where)
         return float(value)
     if target is int or target == "int":

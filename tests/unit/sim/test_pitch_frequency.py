@@ -8,24 +8,15 @@ import numpy as np
 
 from cevkf.atmosphere import StandardAtmosphere
 from cevkf.sim.aero import AeroModel
-from cevkf.sim.config import AeroConfig, LaunchConfig, VehicleConfig
+from cevkf.sim.config import LaunchConfig, VehicleConfig, static_moment_only
 from cevkf.sim.flight import FlightModel, fly, initial_state
 
 
 def test_pitch_frequency_matches_linear_theory() -> None:
     cm_alpha = -0.10
-    n = 3
     # Only the static moment: no drag or normal force (constant speed and
     # direction), no damping, no CG offset, no spin, no gravity.
-    aero_cfg = AeroConfig(
-        mach=(0.5, 1.5, 3.0),
-        ca0=(0.0,) * n,
-        ca_alpha2=0.0,
-        cn_alpha_per_rad=(0.0,) * n,
-        cm_alpha_per_rad=(cm_alpha,) * n,
-        cmq_per_rad=(0.0,) * n,
-        clp_per_rad=0.0,
-    )
+    aero_cfg = static_moment_only(cm_alpha)
     veh = VehicleConfig(cg_offset_z_m=0.0)
     aero = AeroModel.from_config(aero_cfg, veh)
     launch = LaunchConfig(

@@ -19,7 +19,7 @@ from cevkf.core.rigid_body import (
     ref_to_body,
 )
 from cevkf.sim.aero import AeroModel
-from cevkf.sim.config import AeroConfig, LaunchConfig, VehicleConfig
+from cevkf.sim.config import LaunchConfig, VehicleConfig, static_moment_only
 from cevkf.sim.flight import FlightModel, fly, initial_state
 
 unit = st.floats(min_value=-1.0, max_value=1.0)
@@ -49,17 +49,7 @@ def test_composition_matches_matrix_product() -> None:
 
 
 def _no_aero() -> AeroModel:
-    n = 3
-    zero = AeroConfig(
-        mach=(0.5, 1.5, 3.0),
-        ca0=(0.0,) * n,
-        ca_alpha2=0.0,
-        cn_alpha_per_rad=(0.0,) * n,
-        cm_alpha_per_rad=(0.0,) * n,
-        cmq_per_rad=(0.0,) * n,
-        clp_per_rad=0.0,
-    )
-    return AeroModel.from_config(zero, VehicleConfig(cg_offset_z_m=0.0))
+    return AeroModel.from_config(static_moment_only(), VehicleConfig(cg_offset_z_m=0.0))
 
 
 def _model(inertia: tuple[float, float, float], gravity: float = 9.80665) -> FlightModel:
