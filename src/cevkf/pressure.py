@@ -42,7 +42,11 @@ class PressureModel(Protocol):
         ...
 
     def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
-        """``(cp, dcp_dmach, dcp_dalpha, dcp_dbeta)``, each of shape ``S + (n_taps,)``."""
+        """``(cp, dcp_dmach, dcp_dalpha, dcp_dbeta)``, each of shape ``S + (n_taps,)``.
+
+        The arrays are new and belong to the caller: :func:`tap_pressures`
+        overwrites the three derivative arrays in place.
+        """
         ...
 
 
