@@ -107,7 +107,8 @@ class BatchOptions:
 
     Convergence: every parameter's last step is below ``tol`` times its
     standard deviation (``|dx| < tol sigma_x`` and ``|dg| < tol sigma_g``),
-    or the cost changed by less than ``cost_rtol`` relatively.
+    or the cost changed by less than ``cost_rtol`` relatively, or every step is
+    at rounding level (``1e-10`` relative to the parameter).
     """
 
     max_iter: int = 50
@@ -546,6 +547,11 @@ def solve_batch(
                 break
             if abs(cost - c_t) <= opt.cost_rtol * max(cost, 1.0):
                 converged, criterion = True, f"relative cost change < {opt.cost_rtol:g}"
+                break
+            tiny_x = np.all(np.abs(frac * step.dx[valid]) <= 1e-10 * (1.0 + np.abs(x[valid])))
+            tiny_g = np.all(np.abs(frac * step.dg) <= 1e-10 * (1.0 + np.abs(g)))
+            if tiny_x and tiny_g:
+                converged, criterion = True, "step at rounding level (1e-10 relative)"
                 break
         if opt.outlier_sigma <= 0 or not converged:
             break
