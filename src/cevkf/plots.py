@@ -69,19 +69,33 @@ def plot_shot(shot: Shot, path: str | Path, *, dpi: int = 110) -> Path:
         tr = shot.truth.table
         t, m = _decimate(tr["t_s"].to_numpy(), tr["mach"].to_numpy())
         ax[4].plot(t, m, color="C0", label="Mach (truth)")
-        ax[4].set_ylabel("Mach")
         for col, lab in (("alpha_deg", "α"), ("beta_deg", "β"), ("alpha_t_deg", "αT")):
             t, v = _decimate(tr["t_s"].to_numpy(), tr[col].to_numpy())
             ax[5].plot(t, v, lw=0.7, label=f"{lab} (truth)")
         ax[5].set_ylabel("angle (deg)")
         ax[5].legend(fontsize=7)
-    if shot.radar is not None:
-        r = shot.radar
-        speed = np.linalg.norm(r.velocity_m_s, axis=1)
-        twin = ax[4].twinx()
-        twin.plot(r.t_s, speed, "o", ms=2, color="C3", label="radar speed")
-        twin.set_ylabel("radar speed (m/s)")
-        twin.legend(loc="upper right", fontsize=7)
+    # Mach three ways: the nose tap as a stagnation probe and the radar (thesis
+    # figure 7.3), and the truth when the shot is simulated.
+    from cevkf.pipeline.batch_job import pressure_data, radar_mach, shot_atmosphere, stagnation_mach
+
+    atm = shot_atmosphere(shot)
+    data = pressure_data(shot, atm)
+    t, m = _decimate(data.t_s, stagnation_mach(shot, data))
+    ax[4].plot(t, m, lw=0.6, color="C2", label="Mach, nose tap as stagnation probe")
+    rm = radar_mach(shot, atm, data.t_s)
+    if rm is not None:
+        assert shot.radar is not None
+        inside = (shot.radar.t_s >= data.t_s[0]) & (shot.radar.t_s <= data.t_s[-1])
+        ax[4].plot(
+            shot.radar.t_s[inside],
+            rm[np.searchsorted(data.t_s, shot.radar.t_s[inside]).clip(0, data.t_s.shape[0] - 1)],
+            "o",
+            ms=3,
+            color="C3",
+            label="Mach, radar",
+        )
+    ax[4].set_ylabel("Mach")
+    ax[4].legend(fontsize=7)
     for a in axes[-1]:
         a.set_xlabel("time after muzzle exit (s)")
     for a in ax:

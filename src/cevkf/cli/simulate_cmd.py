@@ -12,7 +12,7 @@ from typing import Any
 from cevkf.errors import InputError
 from cevkf.layouts import load_layout
 from cevkf.shot.io import write_shot
-from cevkf.sim.config import load_config
+from cevkf.sim.config import config_to_toml, load_config
 from cevkf.sim.simulate import PRESSURE_TRUTHS, simulate_shot
 
 
@@ -24,7 +24,12 @@ def register(sub: Any) -> None:
         description="Fly the configured capsule from the gun, sample every sensor at its own "
         "telemetry instants and write a shot directory with truth.csv and truth_taps.csv.",
     )
-    p.add_argument("-o", "--output", required=True, help="shot directory to write")
+    p.add_argument("-o", "--output", help="shot directory to write")
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the effective configuration (defaults + --config) as TOML and exit",
+    )
     p.add_argument("--layout", default="9tap", help="5tap, 9tap or a layout CSV file")
     p.add_argument("--seed", type=int, default=0, help="random seed (reproduces the shot)")
     p.add_argument("--duration", type=float, help="record length (s); default from config")
@@ -48,6 +53,11 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Simulate and write."""
     cfg = load_config(args.config)
+    if args.print_config:
+        sys.stdout.write(config_to_toml(cfg))
+        return 0
+    if not args.output:
+        raise InputError("argument -o/--output is required")
     tel = cfg.telemetry
     overrides: dict[str, Any] = {}
     for name, key in (

@@ -18,7 +18,14 @@ from cevkf.atmosphere import AtmosphereModel, StandardAtmosphere, read_sounding
 from cevkf.core.flow import mach_from_stagnation_ratio
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError, is_number
-from cevkf.estimators.batch import BatchOptions, BatchSolution, PressureData, Prior, solve_batch
+from cevkf.estimators.batch import (
+    BatchOptions,
+    BatchSolution,
+    PressureData,
+    Prior,
+    initial_mach,
+    solve_batch,
+)
 from cevkf.pressure import PressureModel
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, read_json_object, write_csv_atomic
@@ -93,7 +100,8 @@ def pressure_data(shot: Shot, atmosphere: AtmosphereModel) -> PressureData:
     return PressureData(t, y, w, p_inf)
 
 
-def _radar_mach(shot: Shot, atmosphere: AtmosphereModel, t: FloatArray) -> FloatArray | None:
+def radar_mach(shot: Shot, atmosphere: AtmosphereModel, t: FloatArray) -> FloatArray | None:
+    """Radar speed over the local speed of sound at ``t`` (None without radar)."""
     if shot.radar is None or shot.radar.t_s.shape[0] < 2:
         return None
     r = shot.radar
@@ -104,6 +112,17 @@ def _radar_mach(shot: Shot, atmosphere: AtmosphereModel, t: FloatArray) -> Float
     from scipy.interpolate import PchipInterpolator
 
     return np.asarray(PchipInterpolator(r.t_s, speed / a, extrapolate=True)(t), dtype=float)
+
+
+def stagnation_mach(shot: Shot, data: PressureData) -> FloatArray:
+    """Mach from the nose tap read as a stagnation pressure (thesis figure 7.3).
+
+    Uses the shot's a priori calibration; exact at zero incidence, low at
+    incidence (the nose then sees less than the stagnation pressure).
+    """
+    layout = shot.meta.layout
+    cal = shot.meta.calibration
+    return initial_mach(data, layout.cone_rad, np.concatenate([cal.scale, cal.bias_pa]))
 
 
 def read_prior_file(path: str | Path | None) -> dict[str, Any]:
@@ -192,7 +211,7 @@ def build_prior(
     mach_sigma = sigma("mach_sigma")
     mach: FloatArray | None = None
     if source == "radar":
-        mach = _radar_mach(shot, atmosphere, data.t_s)
+        mach = radar_mach(shot, atmosphere, data.t_s)
         if mach is None:
             raise InputError(
                 "mach_source 'radar' but the shot has no radar",

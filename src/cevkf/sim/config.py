@@ -347,3 +347,25 @@ def load_config(path: str | Path | None) -> SimConfig:
 def config_to_dict(cfg: SimConfig) -> dict[str, Any]:
     """Plain nested dict (JSON/TOML friendly) of a configuration."""
     return dataclasses.asdict(cfg)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")  # pragma: no cover
+
+
+def config_to_toml(cfg: SimConfig) -> str:
+    """The configuration as a TOML document that :func:`load_config` reads back."""
+    lines = ["# cevkf simulation configuration (units in the key names)"]
+    for section, table in config_to_dict(cfg).items():
+        lines.append(f"\n[{section}]")
+        for key, value in table.items():
+            lines.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"

@@ -126,3 +126,23 @@ def test_config_file_overrides_and_errors(tmp_path: Path) -> None:
     bad.write_text("[lunch]\nmach = 2\n")
     with pytest.raises(InputError, match="unknown section"):
         load_config(bad)
+
+
+def test_printed_config_reads_back_and_bundled_configs_load(tmp_path: Path) -> None:
+    from cevkf.resources import data_path
+    from cevkf.sim.config import config_to_toml
+
+    path = tmp_path / "all.toml"
+    path.write_text(config_to_toml(SimConfig()))
+    assert load_config(path) == SimConfig()
+    harp = load_config(data_path("configs", "harp_7inch.toml"))
+    assert harp.vehicle.diameter_m == pytest.approx(0.1778)
+    # Geometric scaling keeps the trim angle: the CG offset is the same fraction of d.
+    assert harp.vehicle.cg_offset_z_m / harp.vehicle.diameter_m == pytest.approx(
+        SimConfig().vehicle.cg_offset_z_m / SimConfig().vehicle.diameter_m, rel=0.01
+    )
+    short = dataclasses.replace(
+        harp, telemetry=dataclasses.replace(harp.telemetry, duration_s=0.01)
+    )
+    shot = simulate_shot(load_layout("5tap"), short, 0).shot
+    assert shot.meta.vehicle["name"].startswith("CEV-TM 7-inch")
