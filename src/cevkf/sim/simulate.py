@@ -17,7 +17,7 @@ import numpy as np
 from cevkf import __version__
 from cevkf.aerodb import bind, default_database
 from cevkf.atmosphere import AtmosphereModel, StandardAtmosphere, read_sounding
-from cevkf.core.rigid_body import quat_to_euler_321, ref_to_body
+from cevkf.core.rigid_body import euler_rate_derivative, quat_to_euler_321, ref_to_body
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.layouts import TapLayout
@@ -311,9 +311,13 @@ def simulate_shot(
             if kind == "accel":
                 d = traj.air_data(t)
                 om = y[:, 10:13]
-                # Specific force at the IMU: CG value plus rotation terms (w x (w x r);
-                # the w-dot x r term is left out, a few % of it at these offsets).
-                true = d["specific_force_body_m_s2"][:, k] + np.cross(om, np.cross(om, r_imu))[:, k]
+                # Specific force at the IMU: the CG's plus dw/dt x r + w x (w x r),
+                # with dw/dt from Euler's equations at the same instants.
+                om_dot = euler_rate_derivative(om, d["moment_body_n_m"], traj.model.inertia_kg_m2)
+                true = (
+                    d["specific_force_body_m_s2"][:, k]
+                    + (np.cross(om_dot, r_imu) + np.cross(om, np.cross(om, r_imu)))[:, k]
+                )
             elif kind == "gyro":
                 true = np.degrees(y[:, 10 + k])
             else:

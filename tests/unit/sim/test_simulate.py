@@ -146,3 +146,38 @@ def test_printed_config_reads_back_and_bundled_configs_load(tmp_path: Path) -> N
     )
     shot = simulate_shot(load_layout("5tap"), short, 0).shot
     assert shot.meta.vehicle["name"].startswith("CEV-TM 7-inch")
+
+
+def test_offset_imu_sees_the_rotation_terms() -> None:
+    # An accelerometer off the CG measures f_cg + dw/dt x r + w x (w x r). Check it
+    # against the truth's rates differentiated numerically (independent of Euler's
+    # equations in the simulator).
+    cfg = _cfg(0.01)
+    r = (0.02, 0.01, -0.015)
+    cfg = dataclasses.replace(
+        cfg,
+        vehicle=dataclasses.replace(cfg.vehicle, imu_position_m=r),
+        accelerometer=dataclasses.replace(
+            cfg.accelerometer,
+            noise_density_m_s2_per_rthz=0.0,
+            bias_sigma_m_s2=0.0,
+            scale_sigma=0.0,
+            bits=24,
+        ),
+    )
+    res = simulate_shot(load_layout("5tap"), cfg, 0)
+    ch = res.shot.channels["ay"]
+    traj = res.trajectory
+    h = 1e-6
+    om = traj.state(ch.t_s)[:, 10:13]
+    om_dot = (traj.state(ch.t_s + h)[:, 10:13] - traj.state(ch.t_s - h)[:, 10:13]) / (2 * h)
+    rr = np.array(r)
+    expect = (
+        traj.air_data(ch.t_s)["specific_force_body_m_s2"]
+        + np.cross(om_dot, rr)
+        + np.cross(om, np.cross(om, rr))
+    )[:, 1]
+    lsb = 2 * cfg.accelerometer.range_m_s2 / 2**24
+    assert np.max(np.abs(ch.values - expect)) < 2 * lsb + 1e-3
+    # The rotation terms matter here: several m/s^2.
+    assert np.max(np.abs(expect - traj.air_data(ch.t_s)["specific_force_body_m_s2"][:, 1])) > 1.0
