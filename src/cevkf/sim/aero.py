@@ -24,7 +24,7 @@ class AeroModel:
     """Interpolants of the coefficient tables and the reference geometry."""
 
     ca0: PchipInterpolator
-    ca_alpha2: float
+    ca_alpha2_per_rad2: float
     cn_alpha: PchipInterpolator
     cm_alpha: PchipInterpolator
     cmq: PchipInterpolator
@@ -46,7 +46,7 @@ class AeroModel:
         d = vehicle.diameter_m
         return cls(
             PchipInterpolator(m, aero.ca0, extrapolate=True),
-            aero.ca_alpha2,
+            aero.ca_alpha2_per_rad2,
             PchipInterpolator(m, aero.cn_alpha_per_rad, extrapolate=True),
             PchipInterpolator(m, aero.cm_alpha_per_rad, extrapolate=True),
             PchipInterpolator(m, aero.cmq_per_rad, extrapolate=True),
@@ -85,7 +85,7 @@ class AeroModel:
         s = np.hypot(xi, zeta)
         at = np.arctan2(s, c0)
         g = np.where(s > 1e-12, at / np.where(s > 1e-12, s, 1.0), 1.0)  # aT / sin aT
-        ca = self.ca0(mach) * np.maximum(1.0 - self.ca_alpha2 * at * at, 0.05)
+        ca = self.ca0(mach) * np.maximum(1.0 - self.ca_alpha2_per_rad2 * at * at, 0.05)
         cn = self.cn_alpha(mach) * g  # CN_alpha aT / sin aT, times (xi, zeta) below
         qs = qbar * self.area_m2
         force = np.stack([-qs * ca, -qs * cn * xi, -qs * cn * zeta], axis=-1)
@@ -115,7 +115,7 @@ class AeroModel:
             # Pitch moment per q S d at alpha = aT, beta = 0 about the CG: the axial
             # force acts along the axis, an arm z_cg from the CG; the normal force
             # (along z) passes through the CG's station and adds no pitch moment.
-            ca = float(self.ca0(mach)) * max(1.0 - self.ca_alpha2 * at * at, 0.05)
+            ca = float(self.ca0(mach)) * max(1.0 - self.ca_alpha2_per_rad2 * at * at, 0.05)
             return float(self.cm_alpha(mach)) * at + (z / self.diameter_m) * ca
 
         return float(brentq(balance, 1e-9, 1.2))

@@ -42,7 +42,7 @@ class VehicleConfig:
 class AeroConfig:
     """Capsule aerodynamics, tabulated over Mach and interpolated monotonically (PCHIP).
 
-    ``CA = CA0(M) (1 - ca_alpha2 aT^2)``; normal force ``CN = CN_alpha aT``;
+    ``CA = CA0(M) (1 - ca_alpha2_per_rad2 aT^2)``; normal force ``CN = CN_alpha aT``;
     pitching moment ``Cm = Cm_alpha(M) aT`` about the axis point at the CG
     station; pitch damping ``Cmq + Cm_alphadot`` per unit ``q d / 2V``
     (positive: dynamically unstable); roll damping ``Clp`` per unit ``p d / 2V``.
@@ -50,7 +50,7 @@ class AeroConfig:
 
     mach: tuple[float, ...] = (0.1, 0.5, 0.7, 0.9, 1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0)
     ca0: tuple[float, ...] = (0.95, 0.98, 1.00, 1.08, 1.18, 1.33, 1.42, 1.47, 1.47, 1.46, 1.45)
-    ca_alpha2: float = 0.6
+    ca_alpha2_per_rad2: float = 0.6
     cn_alpha_per_rad: tuple[float, ...] = (0.20,) * 11
     cm_alpha_per_rad: tuple[float, ...] = (
         -0.130,
@@ -92,7 +92,7 @@ def static_moment_only(cm_alpha_per_rad: float = 0.0) -> AeroConfig:
     return AeroConfig(
         mach=(0.5, 1.5, 3.0),
         ca0=(0.0,) * n,
-        ca_alpha2=0.0,
+        ca_alpha2_per_rad2=0.0,
         cn_alpha_per_rad=(0.0,) * n,
         cm_alpha_per_rad=(cm_alpha_per_rad,) * n,
         cmq_per_rad=(0.0,) * n,
