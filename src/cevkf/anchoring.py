@@ -17,7 +17,7 @@ cubic spline). Coefficients the table holds at zero for regularity
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -133,13 +133,13 @@ def anchor(
     corrections = np.zeros((wt_mach.shape[0], N_COEFFS))
     rms_before = np.empty(wt_mach.shape[0])
     rms_after = np.empty(wt_mach.shape[0])
-    base = replace(db, cone_rad=cone, coeffs=coeffs)
+    # The table at this cone angle (now a grid column), through the same C2 spline
+    # in Mach that the model uses.
+    table_at_cone = CubicSpline(db.mach, coeffs[:, j, :], axis=0)
     for w, mw in enumerate(wt_mach):
         sel = np.abs(points.mach - mw) <= 1e-6
         B = series_basis(points.alpha_t_rad[sel], points.clock_rad[sel])
-        c_here = base.cone_coefficients(np.array([lam]))
-        # The table at the WT Mach, through the same C2 spline the model uses.
-        c_model = CubicSpline(db.mach, c_here[:, 0, :], axis=0)(mw)
+        c_model = table_at_cone(mw)
         resid = points.cp[sel] - B @ c_model
         X = B[:, free]
         if np.linalg.matrix_rank(X) < len(free):

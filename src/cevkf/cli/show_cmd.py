@@ -81,12 +81,10 @@ def run(args: argparse.Namespace) -> int:
         )
     if shot.truth is not None:
         tr = shot.truth.table
-        print(
-            f"truth: Mach {tr['mach'].iloc[0]:.3f} -> {tr['mach'].iloc[-1]:.3f}, "
-            f"alpha_t {tr['alpha_t_deg'].min():.1f}-{tr['alpha_t_deg'].max():.1f} deg"
-            if "alpha_t_deg" in tr
-            else ""
-        )
+        line = f"truth: Mach {tr['mach'].iloc[0]:.3f} -> {tr['mach'].iloc[-1]:.3f}"
+        if "alpha_t_deg" in tr:
+            line += f", alpha_t {tr['alpha_t_deg'].min():.1f}-{tr['alpha_t_deg'].max():.1f} deg"
+        print(line)
     if shot.truth_taps is not None:
         tt = shot.truth_taps
         print(

@@ -463,12 +463,12 @@ def solve_batch(
         x = np.where(informative, prior.x_mean, x)
     local_prior = prior if use_prior else None
     x = _solve_locals(model, data, w, valid, x, g, local_prior, opt.local_iter)
-    x_mean = prior.x_mean if use_prior else x
     n_outliers = 0
     # First outlier screen on the per-instant fits: a spike in one tap cannot be
     # absorbed by three local parameters, so it stands out before the global solve.
     if opt.outlier_sigma > 0:
-        w, valid, found = _reject_outliers(model, data, x, g, w, valid, opt.outlier_sigma)
+        r0 = data.y_pa - _linearise(model, data, x, g).h
+        w, valid, found = _reject_outliers(r0, w, valid, opt.outlier_sigma)
         if found:
             n_outliers += found
             x = _solve_locals(model, data, w, valid, x, g, local_prior, opt.local_iter)
@@ -477,39 +477,43 @@ def solve_batch(
     converged = False
     criterion = "max_iter"
     iterations = 0
-    step: _Step | None = None
+    cost_prior = prior if use_prior else None
+    x_ref = prior.x_mean if use_prior else None
+
+    def total_cost(r: FloatArray, x: FloatArray, g: FloatArray) -> float:
+        return float(
+            _cost(
+                r, w, x, g, cost_prior, x_info if use_prior else None, g_info if use_prior else None
+            ).sum()
+        )
+
+    def normal_step(lin: _Linearisation, r: FloatArray, x: FloatArray, g: FloatArray) -> _Step:
+        # Without a priori the local prior terms vanish: x_info is zero except on
+        # invalid instants, whose reference is then their own value.
+        return arrow_step(
+            lin.p,
+            lin.b,
+            w,
+            r,
+            x,
+            g,
+            x_info,
+            x if x_ref is None else x_ref,
+            g_info,
+            prior.g_mean,
+            free_g,
+        )
+
+    lin = _linearise(model, data, x, g)
+    r = data.y_pa - lin.h
     for _pass in range(3):  # outlier rejection passes
         converged = False
+        cost = total_cost(r, x, g)
         for _ in range(opt.max_iter):
             iterations += 1
-            lin = _linearise(model, data, x, g)
-            r = data.y_pa - lin.h
-            cost = float(
-                _cost(
-                    r,
-                    w,
-                    x,
-                    g,
-                    prior if use_prior else None,
-                    x_info if use_prior else None,
-                    g_info if use_prior else None,
-                ).sum()
-            )
             history.append(cost)
             try:
-                step = arrow_step(
-                    lin.p,
-                    lin.b,
-                    w,
-                    r,
-                    x,
-                    g,
-                    x_info,
-                    x_mean if use_prior else x,
-                    g_info,
-                    prior.g_mean,
-                    free_g,
-                )
+                step = normal_step(lin, r, x, g)
             except np.linalg.LinAlgError as exc:
                 raise np.linalg.LinAlgError(
                     f"normal equations are singular ({exc}); scale and bias may not be "
@@ -523,21 +527,11 @@ def solve_batch(
                 g_t = g + frac * step.dg
                 lin_t = _linearise(model, data, x_t, g_t)
                 r_t = data.y_pa - lin_t.h
-                c_t = float(
-                    _cost(
-                        r_t,
-                        w,
-                        x_t,
-                        g_t,
-                        prior if use_prior else None,
-                        x_info if use_prior else None,
-                        g_info if use_prior else None,
-                    ).sum()
-                )
+                c_t = total_cost(r_t, x_t, g_t)
                 if c_t <= cost * (1 + 1e-12):
                     break
                 frac *= 0.5
-            x, g = x_t, g_t
+            x, g, lin, r, cost_before, cost = x_t, g_t, lin_t, r_t, cost, c_t
             sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
             sg = np.sqrt(np.maximum(np.diag(step.cov_g), 1e-300))
             small_x = np.all(np.abs(frac * step.dx[valid]) <= opt.tol * sx[valid])
@@ -545,7 +539,7 @@ def solve_batch(
             if small_x and small_g:
                 converged, criterion = True, f"|step| < {opt.tol:g} sigma for every parameter"
                 break
-            if abs(cost - c_t) <= opt.cost_rtol * max(cost, 1.0):
+            if abs(cost_before - cost) <= opt.cost_rtol * max(cost_before, 1.0):
                 converged, criterion = True, f"relative cost change < {opt.cost_rtol:g}"
                 break
             tiny_x = np.all(np.abs(frac * step.dx[valid]) <= 1e-10 * (1.0 + np.abs(x[valid])))
@@ -555,18 +549,13 @@ def solve_batch(
                 break
         if opt.outlier_sigma <= 0 or not converged:
             break
-        w, valid, found = _reject_outliers(model, data, x, g, w, valid, opt.outlier_sigma)
+        w, valid, found = _reject_outliers(r, w, valid, opt.outlier_sigma)
         if not found:
             break
         n_outliers += found
         x_info[~valid] = 1.0
-    assert step is not None
-    # Final covariance at the converged point.
-    lin = _linearise(model, data, x, g)
-    r = data.y_pa - lin.h
-    final = arrow_step(
-        lin.p, lin.b, w, r, x, g, x_info, x_mean if use_prior else x, g_info, prior.g_mean, free_g
-    )
+    # Final covariance at the converged point (lin and r are already there).
+    final = normal_step(lin, r, x, g)
     # chi2 of the data term alone, against the degrees of freedom of the data
     # (observations minus estimated parameters): chi2/dof ~ 1 when the noise
     # model is right and the prior is not pulling hard.
@@ -609,13 +598,7 @@ def solve_batch(
 
 
 def _reject_outliers(
-    model: PressureModel,
-    data: PressureData,
-    x: FloatArray,
-    g: FloatArray,
-    w: FloatArray,
-    valid: np.ndarray,
-    k: float,
+    r: FloatArray, w: FloatArray, valid: np.ndarray, k: float
 ) -> tuple[FloatArray, np.ndarray, int]:
     """Zero the weight of residuals beyond ``k`` robust sigmas; instants left with < 3 taps drop.
 
@@ -623,8 +606,6 @@ def _reject_outliers(
     by their MAD (never below the nominal sigma), so that an uncalibrated
     bias or a still-converging fit does not look like a field of outliers.
     """
-    lin = _linearise(model, data, x, g)
-    r = data.y_pa - lin.h
     z = r * np.sqrt(np.where(w > 0, w, 0.0))
     zm = np.where(w > 0, z, np.nan)
     centre = np.nanmedian(zm, axis=0)

@@ -15,7 +15,6 @@ import pandas as pd
 
 from cevkf.aerodb import bind, load_database
 from cevkf.atmosphere import AtmosphereModel, StandardAtmosphere, read_sounding
-from cevkf.core.flow import mach_from_stagnation_ratio
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError, is_number
 from cevkf.estimators.batch import (
@@ -222,9 +221,7 @@ def build_prior(
         inside = np.sum((shot.radar.t_s >= data.t_s[0]) & (shot.radar.t_s <= data.t_s[-1]))
         mach_sigma *= np.sqrt(data.n_instants / max(int(inside), 1))
     elif source == "nose":
-        nose = int(np.argmin(layout.cone_rad))
-        ratio = (data.y_pa[:, nose] - g_mean[n + nose]) / g_mean[nose] / data.p_inf_pa
-        mach = mach_from_stagnation_ratio(np.maximum(ratio, 1.0))
+        mach = initial_mach(data, layout.cone_rad, g_mean)
     else:
         mach_sigma = np.inf
     if mach is None:

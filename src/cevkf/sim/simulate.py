@@ -188,6 +188,8 @@ def simulate_shot(
         Called with a short message at each stage.
     """
     say = progress or (lambda _msg: None)
+    if pressure_truth not in PRESSURE_TRUTHS:  # raises the named error before the flight
+        truth_pressure_model(pressure_truth, layout)
     tel = cfg.telemetry
     if tel.duration_s <= 0 or tel.frame_rate_hz <= 0:
         raise InputError(
@@ -238,7 +240,6 @@ def simulate_shot(
     scales = 1.0 + pc.scale_sigma * cal_rng.standard_normal(layout.n_taps)
     biases = pc.bias_sigma_pa * cal_rng.standard_normal(layout.n_taps)
     p_rng = _rng(seed, "pressure")
-    truth_pressure_model(pressure_truth, layout)  # validate the name before the work
     for j, tap in enumerate(layout.tap_ids):
         t = channel_times(fl, t_frames, tap)
         d = traj.air_data(t)
@@ -307,10 +308,9 @@ def simulate_shot(
         for k, axis in enumerate("xyz"):
             name = f"{prefix}{axis}"
             t = channel_times(fl, t_frames, name)
-            y = traj.state(t)
             if kind == "accel":
                 d = traj.air_data(t)
-                om = y[:, 10:13]
+                om = d["state"][:, 10:13]
                 # Specific force at the IMU: the CG's plus dw/dt x r + w x (w x r),
                 # with dw/dt from Euler's equations at the same instants.
                 om_dot = euler_rate_derivative(om, d["moment_body_n_m"], traj.model.inertia_kg_m2)
@@ -319,9 +319,9 @@ def simulate_shot(
                     + (np.cross(om_dot, r_imu) + np.cross(om, np.cross(om, r_imu)))[:, k]
                 )
             elif kind == "gyro":
-                true = np.degrees(y[:, 10 + k])
+                true = np.degrees(traj.state(t)[:, 10 + k])
             else:
-                true = ref_to_body(y[:, 6:10], b_range)[:, k]
+                true = ref_to_body(traj.state(t)[:, 6:10], b_range)[:, k]
             rate = fl.frame_rate_hz * len(fl.slots[name])
             adc = Adc(-spec.range, spec.range, spec.bits)
             codes = measure(
