@@ -1,0 +1,165 @@
+#!/usr/bin/env python3
+"""Pressure-model error: batch and smoother with and without calibration and consider.
+
+    python tools/model_error.py [--seeds 3] [--duration 1.0] [--truths table,newtonian,fads]
+                                [--database default] [--record-start S] [--workers 2]
+
+For every pressure truth and seed, simulates a default full-rate 9-tap shot and
+runs ``cevkf batch`` (minvar) and ``cevkf smooth`` (EKF) through the same code
+as the command line, in the four modes of ``--no-model-cal`` x ``--no-consider``:
+
+- ``cal+consider`` (the default): the FADS epsilon estimated with the calibration,
+  kept if the correction is significant; what is not estimated is considered;
+- ``cal``: calibrated, the covariances as if the model were exact;
+- ``consider``: the table as it is, the database's uncertainty as consider covariance;
+- ``exact``: the table as it is, taken as exact.
+
+Prints per (truth, estimator, mode) the RMS error of Mach, alpha, beta over every
+instant of every seed, the fraction of instants with the truth within +-3 sigma
+(Mach, alpha, beta), the mean calibration NEES (2n = 18 when consistent; its 99 %
+bound is printed), the mean correction chi-square and how often calibration was
+kept, and the RMS factor against ``exact``. Then, per truth, the estimated epsilon
+at each knot against the simulator's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import warnings
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+MODES = {
+    "cal+consider": (True, True),
+    "cal": (True, False),
+    "consider": (False, True),
+    "exact": (False, False),
+}
+
+
+def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Both estimators in every mode on one simulated shot."""
+    from cevkf.core.newtonian import fads_epsilon
+    from cevkf.estimators.batch import EstimationWarning
+    from cevkf.layouts import load_layout
+    from cevkf.pipeline.batch_job import run_batch
+    from cevkf.pipeline.metrics import calibration_nees, score_flight, truth_flight
+    from cevkf.pipeline.model_error import OUTCOME_CALIBRATED, ModelErrorOptions
+    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.sim.config import SimConfig
+    from cevkf.sim.simulate import simulate_shot
+
+    warnings.simplefilter("ignore", EstimationWarning)
+    cfg = SimConfig()
+    tel = cfg.telemetry
+    tel = dataclasses.replace(
+        tel,
+        duration_s=args.duration,
+        record_start_s=tel.record_start_s if args.record_start is None else args.record_start,
+    )
+    shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), seed,
+                         pressure_truth=truth).shot  # fmt: skip
+    assert shot.truth_taps is not None
+    tt = shot.truth_taps
+    rows = []
+    for mode, (cal, cons) in MODES.items():
+        opt = ModelErrorOptions(calibrate=cal, consider=cons)
+        b = run_batch(shot, database=args.database, model_error=opt)
+        sol = b.solution
+        ok = sol.valid
+        tr = truth_flight(shot, b.data.t_s)[ok]
+        sc = score_flight(sol.x[ok], sol.x_cov[ok], tr)
+        rows.append(_row(truth, seed, "batch", mode, sc, calibration_nees(
+            sol.g, sol.g_cov, tt.scale, tt.bias_pa), b.model_calibration, OUTCOME_CALIBRATED,
+            fads_epsilon))  # fmt: skip
+        s = run_smooth(shot, database=args.database, model_error=opt)
+        est = s.smoothed_flight
+        tr = truth_flight(shot, s.build.stream.epoch_t_s)
+        sc = score_flight(est.x, est.cov, tr)
+        c = s.model.state.cal
+        nees = calibration_nees(s.smoothed.x[0, c:], s.smoothed.p_first[c:, c:], tt.scale,
+                                tt.bias_pa)  # fmt: skip
+        rows.append(_row(truth, seed, "smoother", mode, sc, nees, s.model_calibration,
+                         OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
+    return rows
+
+
+def _row(truth, seed, est, mode, sc, cal_nees, mc, calibrated, fads_epsilon):  # type: ignore[no-untyped-def]
+    out = {
+        "truth": truth,
+        "seed": seed,
+        "estimator": est,
+        "mode": mode,
+        "sq": sc.rms**2,  # mean squares, pooled over seeds below
+        "in3": sc.within_3sigma,
+        "cal_nees": cal_nees,
+        "chi2": np.nan if mc is None else mc.chi2,
+        "kept": mc is not None and mc.outcome == calibrated,
+        "eps": None,
+    }
+    if mc is not None and mc.names and mode == "cal+consider":
+        true = fads_epsilon(mc.mach)[0] if truth == "fads" else np.zeros_like(mc.mach)
+        out["eps"] = (mc.mach, mc.estimate, mc.sigma, true)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=1)
+    ap.add_argument("--duration", type=float, default=1.0)
+    ap.add_argument("--record-start", type=float, default=None, help="default: the simulator's")
+    ap.add_argument("--truths", default="table,newtonian,fads")
+    ap.add_argument("--database", default="default")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    from cevkf.pipeline.metrics import chi2_ppf
+
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    jobs = [(t, s) for t in args.truths.split(",") for s in seeds]
+    with ProcessPoolExecutor(args.workers) as pool:
+        results = list(pool.map(run_one, *zip(*jobs, strict=True), [args] * len(jobs)))
+    rows = [r for res in results for r in res]
+    bound = float(chi2_ppf(0.99, 18))
+    print(f"{args.seeds} seeds x {args.duration:g} s, 9 taps, database {args.database}; "
+          f"calibration NEES 99 % bound {bound:.1f} (18 dof)")  # fmt: skip
+    head = (f"{'truth':<10}{'estimator':<10}{'mode':<14}{'M rms':>8}{'a rms':>8}{'b rms':>8}"
+            f"{'M in3':>7}{'a in3':>7}{'b in3':>7}{'calNEES':>9}{'chi2':>8}{'kept':>6}"
+            f"{'a x':>6}{'b x':>6}")  # fmt: skip
+    print(head)
+    print("-" * len(head))
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        groups[(r["truth"], r["estimator"], r["mode"])].append(r)
+    for (truth, est, mode), rs in groups.items():
+        rms = np.sqrt(np.mean([r["sq"] for r in rs], axis=0))
+        ref = np.sqrt(np.mean([r["sq"] for r in groups[(truth, est, "exact")]], axis=0))
+        in3 = np.mean([r["in3"] for r in rs], axis=0)
+        nees = np.mean([r["cal_nees"] for r in rs])
+        chi2 = np.nanmean([r["chi2"] for r in rs]) if mode.startswith("cal") else np.nan
+        kept = sum(r["kept"] for r in rs)
+        gain = ref / rms
+        print(f"{truth:<10}{est:<10}{mode:<14}{rms[0]:8.4f}{np.degrees(rms[1]):8.3f}"
+              f"{np.degrees(rms[2]):8.3f}{in3[0]:7.3f}{in3[1]:7.3f}{in3[2]:7.3f}{nees:9.1f}"
+              f"{chi2:8.1f}{kept:>4}/{len(rs)}{gain[1]:6.1f}{gain[2]:6.1f}")  # fmt: skip
+    print("\nepsilon at the knots (cal+consider; estimate +- sigma, simulator's value, |z|):")
+    for r in rows:
+        if r["eps"] is None:
+            continue
+        mach, est, sig, true = r["eps"]
+        z = np.abs(est - true) / sig
+        cells = "  ".join(
+            f"M{m:.2f} {e:+.4f}+-{s:.4f} ({t:+.4f}, {q:.1f})"
+            for m, e, s, t, q in zip(mach, est, sig, true, z, strict=True)
+        )
+        print(f"{r['truth']:<10}{r['estimator']:<10}seed {r['seed']}: {cells}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
