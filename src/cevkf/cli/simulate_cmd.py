@@ -56,7 +56,7 @@ def register(sub: Any) -> None:
         "--start",
         type=nonnegative_float,
         metavar="S",
-        help="record start after muzzle exit (s) (default: telemetry.record_start_s, 0.3)",
+        help="record start after muzzle exit (s) (default: telemetry.record_start_s, 0.2)",
     )
     p.add_argument(
         "--rate",

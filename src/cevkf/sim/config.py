@@ -23,6 +23,12 @@ from typing import Any, TypeVar
 
 from cevkf.errors import InputError, is_number
 
+# A radial CG offset (2.8 % of the diameter, body +z) that trims the 120 mm model at the
+# CEV-PTM design trim angles, aT = 21.46 deg at Mach 2.5 and 12.21 deg at Mach 0.7
+# (thesis line 1231). An option (``vehicle.cg_offset_z_m``), not the default: the flown
+# article had no mass offset (thesis line 467).
+DESIGN_TRIM_CG_OFFSET_Z_M = 2.83e-3
+
 
 @dataclass(frozen=True)
 class VehicleConfig:
@@ -33,8 +39,10 @@ class VehicleConfig:
     diameter_m: float = 0.1016
     ix_kg_m2: float = 1.75e-3
     it_kg_m2: float = 1.27e-3
-    # Radial centre-of-gravity offset (body z) from the axis; sets the trim angle.
-    cg_offset_z_m: float = 2.83e-3
+    # Radial centre-of-gravity offset (body z) from the axis; a non-zero offset trims the
+    # capsule. The flown article had none (thesis line 467), so neither has the default;
+    # DESIGN_TRIM_CG_OFFSET_Z_M reproduces the CEV-PTM design trim angles.
+    cg_offset_z_m: float = 0.0
     imu_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
@@ -102,20 +110,35 @@ def static_moment_only(cm_alpha_per_rad: float = 0.0) -> AeroConfig:
 
 @dataclass(frozen=True)
 class LaunchConfig:
-    """Conditions at muzzle exit (t = 0)."""
+    """Conditions at muzzle exit (t = 0): nominal values and the tip-off at sabot discard.
+
+    The flown launch (:func:`cevkf.sim.simulate.flown_launch`) adds to the nominal
+    total angle of attack, taken as the vector ``aT (cos clock, sin clock)`` of the
+    cross-flow, a tip-off angle of magnitude ``N(tip_off_angle_deg,
+    tip_off_angle_sigma_deg)`` (folded at zero) in a uniformly random direction, and to
+    the nominal transverse rates ``(q, r)`` a tip-off rate of magnitude
+    ``N(tip_off_rate_deg_s, tip_off_rate_sigma_deg_s)`` in another uniformly random
+    direction; the spin gets ``N(0, roll_rate_sigma_deg_s)``. The magnitudes belong to
+    the launch package (sabot discard), the directions do not: the package spins. All
+    tip-off values zero: the nominal launch, the same flight for every seed.
+    """
 
     mach: float = 2.7
     elevation_deg: float = 8.0
     # Firing azimuth from true north (orients the range frame for the magnetometers).
     azimuth_deg: float = 45.0
     altitude_m: float = 100.0
-    alpha_t_deg: float = 18.0
-    # The CG offset along +z trims the wind on +z (clock 90 deg); start near it.
-    wind_clock_deg: float = 90.0
+    alpha_t_deg: float = 0.0
+    wind_clock_deg: float = 0.0
     roll_rate_deg_s: float = 1200.0
-    pitch_rate_deg_s: float = 400.0
-    yaw_rate_deg_s: float = -300.0
+    pitch_rate_deg_s: float = 0.0
+    yaw_rate_deg_s: float = 0.0
     wind_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tip_off_angle_deg: float = 5.0
+    tip_off_angle_sigma_deg: float = 1.5
+    tip_off_rate_deg_s: float = 650.0
+    tip_off_rate_sigma_deg_s: float = 200.0
+    roll_rate_sigma_deg_s: float = 50.0
 
 
 @dataclass(frozen=True)
@@ -129,7 +152,16 @@ class AtmosphereConfig:
 
 @dataclass(frozen=True)
 class PressureSensorConfig:
-    """Pressure transducers (Kulite XCEL-100; BRIEF s.4)."""
+    """Pressure transducers (Kulite XCEL-100; BRIEF s.4, thesis figure 4.2).
+
+    ``static_error`` on (default): each transducer's combined non-linearity,
+    hysteresis and repeatability (``static_error_pct_fso``, the data sheet's
+    +-0.1 % FSO typical) is a fixed smooth curve of pressure drawn once per shot,
+    and the white noise per sample is the transducer bridge and amplifier floor
+    ``noise_density_pa_per_rthz`` (quantisation is the ADC's own). Off: no curve,
+    and white noise of the layout's ``noise_sigma_pa`` per sample (the
+    estimators' assumption). See ``docs/simulator.md`` for the numbers.
+    """
 
     scale_sigma: float = 0.01
     bias_sigma_pa: float = 6895.0
@@ -137,6 +169,9 @@ class PressureSensorConfig:
     lag_s: float = 0.0
     accel_sensitivity_pct_fs_per_g: float = 1.0e-4
     blind: bool = True
+    static_error: bool = True
+    static_error_pct_fso: float = 0.1
+    noise_density_pa_per_rthz: float = 0.136
 
 
 @dataclass(frozen=True)
@@ -176,13 +211,19 @@ class AccelerometerConfig:
 
 @dataclass(frozen=True)
 class GyroConfig:
-    """Rate-gyro triad; clips at ``range_deg_s`` as on the thesis's flights."""
+    """Rate-gyro triad; clips at ``range_deg_s`` as on the thesis's flight (thesis line 343).
+
+    The default range, 1500 deg/s, lies below the +-2000 deg/s axis of the thesis's
+    figure 3.4, which holds the clipped spans bridged by parabolas (their vertices
+    overshoot the rail), so its rail was lower; with the default tip-off, a third of
+    the shots clip (``python tools/shot_stats.py``).
+    """
 
     noise_density_deg_s_per_rthz: float = 0.05
     bias_sigma_deg_s: float = 2.0
     scale_sigma: float = 0.005
     bias_walk_deg_s_per_rts: float = 0.05
-    range_deg_s: float = 2000.0
+    range_deg_s: float = 1500.0
     bits: int = 12
 
     def errors(self) -> SensorErrors:
@@ -246,7 +287,9 @@ class TelemetryConfig:
     frame_rate_hz: float = 11500.0
     supercom_channel: str = "ax"
     supercom_factor: int = 6
-    record_start_s: float = 0.3
+    # 0.2 s after muzzle exit: the thesis's records (its clock 0.3-0.8 s) match a flight
+    # clock 0.1 s earlier (docs/simulator.md, "Record window").
+    record_start_s: float = 0.2
     duration_s: float = 0.5
     dropout_rate_per_s: float = 0.0
     dropout_mean_frames: float = 20.0
@@ -340,12 +383,19 @@ _BOUNDS: dict[tuple[str, str], tuple[float | None, float | None, bool, bool]] = 
     ("launch", "mach"): (0.0, 10.0, False, True),
     ("launch", "elevation_deg"): (-90.0, 90.0, True, True),
     ("launch", "alpha_t_deg"): (0.0, 90.0, True, False),
+    ("launch", "tip_off_angle_deg"): (0.0, 45.0, True, True),
+    ("launch", "tip_off_angle_sigma_deg"): (0.0, 30.0, True, True),
+    ("launch", "tip_off_rate_deg_s"): (0.0, None, True, True),
+    ("launch", "tip_off_rate_sigma_deg_s"): (0.0, None, True, True),
+    ("launch", "roll_rate_sigma_deg_s"): (0.0, None, True, True),
     ("atmosphere", "delta_t_k"): (-100.0, 100.0, True, True),
     ("pressure", "scale_sigma"): (0.0, 1.0, True, False),
     ("pressure", "bias_sigma_pa"): (0.0, None, True, True),
     ("pressure", "bits"): (1.0, 32.0, True, True),
     ("pressure", "lag_s"): (0.0, None, True, True),
     ("pressure", "accel_sensitivity_pct_fs_per_g"): (0.0, None, True, True),
+    ("pressure", "static_error_pct_fso"): (0.0, 10.0, True, True),
+    ("pressure", "noise_density_pa_per_rthz"): (0.0, None, True, True),
     ("magnetic_field", "field_ut"): (0.0, None, False, True),
     ("magnetic_field", "inclination_deg"): (-90.0, 90.0, True, True),
     ("radar", "rate_hz"): (0.0, None, False, True),

@@ -44,6 +44,70 @@ class Adc:
         return mask
 
 
+# Legendre degrees of the static-error curve: from 2 (orthogonal to a straight line over
+# the calibrated range, so the curve is a deviation from the best-fit straight line) to 5.
+STATIC_ERROR_DEGREES = (2, 3, 4, 5)
+
+
+@dataclass(frozen=True)
+class StaticErrorCurve:
+    """A transducer's fixed static error: a smooth function of the pressure it reads.
+
+    ``e(p) = sum_k c_k P_k(x)``, ``x = 2 p / full_scale - 1``, with Legendre
+    polynomials ``P_k`` of degrees :data:`STATIC_ERROR_DEGREES`. Degrees 0 and 1 are
+    absent, so the least-squares straight line through ``e`` over ``[0, full_scale]``
+    is zero: ``e`` is the deviation from the best-fit straight line (BFSL) that a
+    data sheet's combined non-linearity, hysteresis and repeatability figure bounds.
+
+    Attributes
+    ----------
+    full_scale_pa : float
+        Calibrated range ``[0, full_scale_pa]`` (Pa).
+    coefficients_pa : ndarray, shape (len(STATIC_ERROR_DEGREES),)
+        ``c_k`` (Pa) for the degrees of :data:`STATIC_ERROR_DEGREES`.
+    """
+
+    full_scale_pa: float
+    coefficients_pa: FloatArray
+
+    def __call__(self, p_pa: FloatArray) -> FloatArray:
+        """Static error (Pa) at pressures ``p_pa`` (Pa)."""
+        c = np.zeros(max(STATIC_ERROR_DEGREES) + 1)
+        c[list(STATIC_ERROR_DEGREES)] = self.coefficients_pa
+        x = 2.0 * np.asarray(p_pa, dtype=float) / self.full_scale_pa - 1.0
+        out: FloatArray = np.asarray(np.polynomial.legendre.legval(x, c), dtype=float)
+        return out
+
+
+def draw_static_error(
+    full_scale_pa: float, bound_pct_fso: float, rng: np.random.Generator
+) -> StaticErrorCurve:
+    """One transducer's static-error curve, drawn once per shot.
+
+    Shape: coefficients ``c_k ~ N(0, 1) / k`` (smoother terms dominate). Size: the
+    peak ``max |e|`` over ``[0, full_scale]`` is ``u * bound``, ``u ~ U(0.5, 1)``, with
+    ``bound = bound_pct_fso / 100 * full_scale``, so every curve stays within the
+    data sheet's typical band and none is negligible.
+
+    Parameters
+    ----------
+    full_scale_pa : float
+        Full-scale pressure (Pa); the data sheet's FSO corresponds to it.
+    bound_pct_fso : float
+        Combined non-linearity, hysteresis and repeatability (% FSO).
+    rng : numpy.random.Generator
+        Source of the shape (4 normals) and the size (1 uniform), in that order.
+    """
+    degrees = np.asarray(STATIC_ERROR_DEGREES, dtype=float)
+    shape = rng.standard_normal(degrees.shape[0]) / degrees
+    size = rng.uniform(0.5, 1.0)
+    unit = StaticErrorCurve(full_scale_pa, shape)
+    grid = np.linspace(0.0, full_scale_pa, 2001)
+    peak = float(np.max(np.abs(unit(grid))))
+    bound = bound_pct_fso / 100.0 * full_scale_pa
+    return StaticErrorCurve(full_scale_pa, shape * (size * bound / peak))
+
+
 def white_noise_sigma(noise_density_per_rthz: float, rate_hz: float) -> float:
     """One-sample standard deviation of white noise of density ``ND`` sampled at ``rate``.
 

@@ -8,6 +8,7 @@ for bit.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,10 +25,18 @@ from cevkf.pressure import NewtonianPressureModel, PressureModel, fads_model, ta
 from cevkf.progress import NULL_TASK, Task
 from cevkf.shot.model import Calibration, Channel, RadarTrack, Shot, ShotMetadata, TapTruth, Truth
 from cevkf.sim.aero import AeroModel
-from cevkf.sim.config import SimConfig, config_to_dict, validate_config
+from cevkf.sim.config import LaunchConfig, SimConfig, config_to_dict, validate_config
 from cevkf.sim.flight import FlightModel, Trajectory, fly, initial_state
 from cevkf.sim.names import PRESSURE_TRUTHS
-from cevkf.sim.sensors import Adc, first_order_lag, measure, white_noise_sigma
+from cevkf.sim.sensors import (
+    STATIC_ERROR_DEGREES,
+    Adc,
+    StaticErrorCurve,
+    draw_static_error,
+    first_order_lag,
+    measure,
+    white_noise_sigma,
+)
 from cevkf.sim.telemetry import (
     channel_times,
     dropped_frames,
@@ -46,11 +55,76 @@ _STREAMS = {
     "dropouts": 6,
     "bit_errors": 7,
     "imu_units": 8,
+    "launch": 9,
+    "static_error": 10,
 }
 
 
 def _rng(seed: int, stream: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_STREAMS[stream],)))
+
+
+def flown_launch(launch: LaunchConfig, seed: int) -> LaunchConfig:
+    """The launch a shot flies: the nominal conditions plus the tip-off drawn from ``seed``.
+
+    Five draws from the seed's own ``launch`` stream, always in this order: the
+    tip-off angle's magnitude (normal, folded at zero) and direction (uniform), the
+    tip-off rate's magnitude and direction, the spin's offset (normal). The angle is
+    added to the vector ``aT (cos clock, sin clock)`` (deg), the rate to ``(q, r)``
+    (deg/s). A quantity whose tip-off is zero keeps its nominal value exactly. The
+    result has every tip-off set to zero: flying it again gives the same flight
+    whatever the seed.
+
+    Parameters
+    ----------
+    launch : LaunchConfig
+        Nominal conditions at muzzle exit and the tip-off magnitudes and sigmas.
+    seed : int
+        The shot's seed.
+
+    Returns
+    -------
+    LaunchConfig
+        The conditions flown, with zero tip-off.
+    """
+    rng = _rng(seed, "launch")
+    z_angle, u_angle, z_rate, u_rate, z_roll = (
+        rng.standard_normal(),
+        rng.random(),
+        rng.standard_normal(),
+        rng.random(),
+        rng.standard_normal(),
+    )
+    at, clock = launch.alpha_t_deg, launch.wind_clock_deg
+    if launch.tip_off_angle_deg > 0.0 or launch.tip_off_angle_sigma_deg > 0.0:
+        size = abs(launch.tip_off_angle_deg + launch.tip_off_angle_sigma_deg * z_angle)
+        c, d = np.radians(clock), 2.0 * np.pi * u_angle
+        y = at * np.cos(c) + size * np.cos(d)
+        w = at * np.sin(c) + size * np.sin(d)
+        at = float(np.hypot(y, w))
+        clock = float(np.degrees(np.arctan2(w, y)) % 360.0)
+    q, r = launch.pitch_rate_deg_s, launch.yaw_rate_deg_s
+    if launch.tip_off_rate_deg_s > 0.0 or launch.tip_off_rate_sigma_deg_s > 0.0:
+        size = abs(launch.tip_off_rate_deg_s + launch.tip_off_rate_sigma_deg_s * z_rate)
+        d = 2.0 * np.pi * u_rate
+        q = float(q + size * np.cos(d))
+        r = float(r + size * np.sin(d))
+    p = launch.roll_rate_deg_s
+    if launch.roll_rate_sigma_deg_s > 0.0:
+        p = float(p + launch.roll_rate_sigma_deg_s * z_roll)
+    return dataclasses.replace(
+        launch,
+        alpha_t_deg=at,
+        wind_clock_deg=clock,
+        roll_rate_deg_s=p,
+        pitch_rate_deg_s=q,
+        yaw_rate_deg_s=r,
+        tip_off_angle_deg=0.0,
+        tip_off_angle_sigma_deg=0.0,
+        tip_off_rate_deg_s=0.0,
+        tip_off_rate_sigma_deg_s=0.0,
+        roll_rate_sigma_deg_s=0.0,
+    )
 
 
 def atmosphere_from_config(cfg: SimConfig, base_dir: Path | None = None) -> AtmosphereModel:
@@ -95,8 +169,13 @@ class SimulationResult:
     trajectory: Trajectory
 
 
-def simulate_trajectory(cfg: SimConfig, atmosphere: AtmosphereModel, t_end_s: float) -> Trajectory:
+def simulate_trajectory(
+    cfg: SimConfig, atmosphere: AtmosphereModel, t_end_s: float, seed: int = 0
+) -> Trajectory:
     """Fly the configured vehicle from muzzle exit to ``t_end_s``.
+
+    The launch flown is ``flown_launch(cfg.launch, seed)``: the flight of the shot
+    ``simulate_shot(..., seed)`` (with zero tip-off sigmas, the nominal launch).
 
     Raises
     ------
@@ -106,9 +185,10 @@ def simulate_trajectory(cfg: SimConfig, atmosphere: AtmosphereModel, t_end_s: fl
         configuration, not the program, is at fault).
     """
     aero = AeroModel.from_config(cfg.aero, cfg.vehicle)
-    h0 = cfg.launch.altitude_m
+    launch = flown_launch(cfg.launch, seed)
+    h0 = launch.altitude_m
     try:
-        model = FlightModel.from_config(cfg.vehicle, aero, cfg.launch, atmosphere)
+        model = FlightModel.from_config(cfg.vehicle, aero, launch, atmosphere)
         a0 = float(np.asarray(atmosphere.at(h0).a_m_s))
     except ValueError as exc:
         raise InputError(
@@ -116,7 +196,7 @@ def simulate_trajectory(cfg: SimConfig, atmosphere: AtmosphereModel, t_end_s: fl
             f"altitude {h0:g} m: {exc}",
             field="launch.altitude_m",
         ) from None
-    y0 = initial_state(cfg.launch, cfg.launch.mach * a0)
+    y0 = initial_state(launch, launch.mach * a0)
     # Check before working: drag only shortens a flight, so the vacuum parabola down to
     # the ground event (500 m below the range) bounds its length from above.
     v_up = float(y0[4])
@@ -254,7 +334,7 @@ def simulate_shot(
     fl = frame_layout(names, tel)
     t_end = float(t_frames[-1] + 1.0 / tel.frame_rate_hz)
     say(f"integrating the 6-DOF flight to {t_end:.3f} s", 0.0)
-    traj = simulate_trajectory(cfg, atmosphere, max(t_end, cfg.radar.start_s))
+    traj = simulate_trajectory(cfg, atmosphere, max(t_end, cfg.radar.start_s), seed)
     say("flight integrated")
     lost = dropped_frames(t_frames.shape[0], tel, _rng(seed, "dropouts"))
     bit_rng = _rng(seed, "bit_errors")
@@ -292,6 +372,28 @@ def simulate_shot(
     scales = 1.0 + pc.scale_sigma * cal_rng.standard_normal(layout.n_taps)
     biases = pc.bias_sigma_pa * cal_rng.standard_normal(layout.n_taps)
     p_rng = _rng(seed, "pressure")
+    static_rng = _rng(seed, "static_error")
+    static_curves: dict[str, StaticErrorCurve] = {}
+
+    def transducer_errors(
+        name: str, fs: float, p: FloatArray, t: FloatArray, layout_sigma_pa: float
+    ) -> tuple[FloatArray, float]:
+        """Additive errors other than scale and bias, and the white-noise sigma per sample."""
+        d = traj.air_data(t)
+        err = (
+            pc.accel_sensitivity_pct_fs_per_g
+            * 0.01
+            * fs
+            * (d["specific_force_body_m_s2"][:, 0] / 9.80665)
+        )
+        if not pc.static_error:
+            return err, layout_sigma_pa
+        curve = draw_static_error(fs, pc.static_error_pct_fso, static_rng)
+        static_curves[name] = curve
+        rate = fl.frame_rate_hz * len(fl.slots[name])
+        return err + curve(p), white_noise_sigma(pc.noise_density_pa_per_rthz, rate)
+
+    p_true_frames: dict[str, FloatArray] = {}
     for j, tap in enumerate(layout.tap_ids):
         t = channel_times(fl, t_frames, tap)
         d = traj.air_data(t)
@@ -300,48 +402,40 @@ def simulate_shot(
         p_true = tap_pressures(
             single, d["mach"], d["alpha_rad"], d["beta_rad"], d["p_inf_pa"]
         ).p_pa[:, 0]
+        p_true_frames[tap] = p_true
         p_lag = first_order_lag(t, p_true, pc.lag_s)
         fs = float(layout.full_scale_pa[j])
-        accel_err = (
-            pc.accel_sensitivity_pct_fs_per_g
-            * 0.01
-            * fs
-            * (d["specific_force_body_m_s2"][:, 0] / 9.80665)
-        )
+        extra, sigma = transducer_errors(tap, fs, p_lag, t, float(layout.noise_sigma_pa[j]))
         adc = Adc(0.0, fs, pc.bits)
         codes = measure(
             p_lag,
             t,
             scale=float(scales[j]),
             bias=float(biases[j]),
-            noise_sigma=float(layout.noise_sigma_pa[j]),
+            noise_sigma=sigma,
             adc=adc,
             rng=p_rng,
-            extra=accel_err,
+            extra=extra,
         )
         finish(tap, "pressure", codes, adc, 1.0, t, tap=tap)
     if pc.blind:
         t = channel_times(fl, t_frames, "blind")
-        d = traj.air_data(t)
         fs = float(np.max(layout.full_scale_pa))
-        accel_err = (
-            pc.accel_sensitivity_pct_fs_per_g
-            * 0.01
-            * fs
-            * (d["specific_force_body_m_s2"][:, 0] / 9.80665)
-        )
         adc = Adc(0.0, fs, pc.bits)
         # A sealed port: reads its reference (ambient at launch) plus the errors.
         ref = np.full(t.shape[0], float(np.asarray(atmosphere.at(cfg.launch.altitude_m).p_pa)))
+        extra, sigma = transducer_errors(
+            "blind", fs, ref, t, float(np.median(layout.noise_sigma_pa))
+        )
         codes = measure(
             ref,
             t,
             scale=1.0,
             bias=float(pc.bias_sigma_pa * cal_rng.standard_normal()),
-            noise_sigma=float(np.median(layout.noise_sigma_pa)),
+            noise_sigma=sigma,
             adc=adc,
             rng=p_rng,
-            extra=accel_err,
+            extra=extra,
         )
         finish("blind", "blind_pressure", codes, adc, 1.0, t)
 
@@ -404,7 +498,10 @@ def simulate_shot(
     say("sampled radar")
     import pandas as pd
 
-    truth = Truth(pd.DataFrame(_truth_table(traj, t_frames)))
+    # True port pressure of every tap at its own sample of each frame (before lag and
+    # every transducer error), to score pressure residuals against.
+    true_p = {f"p_true_{tap}_pa": p_true_frames[tap] for tap in layout.tap_ids}
+    truth = Truth(pd.DataFrame({**_truth_table(traj, t_frames), **true_p}))
     taps_truth = TapTruth(layout.tap_ids, scales, biases)
     cal = Calibration(
         np.ones(layout.n_taps),
@@ -413,13 +510,14 @@ def simulate_shot(
         np.full(layout.n_taps, pc.bias_sigma_pa),
     )
     conf = config_to_dict(cfg)
+    traj_launch = flown_launch(cfg.launch, seed)
     meta = ShotMetadata(
         shot_id=f"sim-{layout.name}-seed{seed}",
         source="simulated",
         layout=layout,
         calibration=cal,
         vehicle=conf["vehicle"],
-        launch=conf["launch"],
+        launch=dataclasses.asdict(traj_launch),
         atmosphere=conf["atmosphere"],
         telemetry={
             **conf["telemetry"],
@@ -434,6 +532,13 @@ def simulate_shot(
             "cevkf_version": __version__,
             "config": conf,
             "integrator_steps": traj.n_steps,
+            "pressure_static_error": {
+                "model": "e(p) = sum_k c_k P_k(2 p / full_scale_pa - 1), Legendre P_k",
+                "degrees": list(STATIC_ERROR_DEGREES),
+                "coefficients_pa": {
+                    k: [float(c) for c in v.coefficients_pa] for k, v in static_curves.items()
+                },
+            },
         },
     )
     say("tabulated truth")

@@ -17,7 +17,7 @@ from scipy.optimize import brentq
 
 from cevkf.atmosphere import StandardAtmosphere
 from cevkf.sim.aero import AeroModel
-from cevkf.sim.config import LaunchConfig, SimConfig, VehicleConfig
+from cevkf.sim.config import DESIGN_TRIM_CG_OFFSET_Z_M, LaunchConfig, SimConfig, VehicleConfig
 from cevkf.sim.flight import FlightModel, fly, initial_state
 
 
@@ -64,7 +64,10 @@ def test_normal_force_points_as_newtonian_pressure_pushes(alpha: float, beta: fl
 
 def test_trim_is_on_the_cg_offset_side_at_the_balance_angle() -> None:
     cfg = SimConfig()
-    aero = _aero()
+    cfg = dataclasses.replace(
+        cfg, vehicle=dataclasses.replace(cfg.vehicle, cg_offset_z_m=DESIGN_TRIM_CG_OFFSET_Z_M)
+    )
+    aero = _aero(cg_offset_z_m=DESIGN_TRIM_CG_OFFSET_Z_M)
     mach = 2.5
     a_sound = 340.0
     speed = mach * a_sound
@@ -82,8 +85,9 @@ def test_trim_is_on_the_cg_offset_side_at_the_balance_angle() -> None:
     zd = v.cg_offset_z_m / v.diameter_m
     closed = brentq(lambda at: cma * at + zd * ca0 * (1 - k * at * at), 1e-6, 1.0)
     assert trim == pytest.approx(closed, rel=1e-6)
-    # A +z CG offset trims the wind on the +z side (alpha > 0 at beta = 0): BRIEF s.7 ~21.5 deg.
-    assert 19.0 < np.degrees(trim) < 24.0
+    # A +z CG offset trims the wind on the +z side (alpha > 0 at beta = 0); the design
+    # offset gives the CEV-PTM design trim, 21.46 deg at Mach 2.5 (thesis line 1231).
+    assert np.degrees(trim) == pytest.approx(21.46, abs=0.5)
     # Statically stable: above trim the moment pushes alpha back down. With the
     # inertial velocity fixed, a positive pitch rate q raises alpha (dw/dt = q u), so a
     # restoring moment about +y is negative above trim and positive below it.
@@ -100,12 +104,37 @@ def test_trim_is_on_the_cg_offset_side_at_the_balance_angle() -> None:
     )
 
 
-def test_simulated_flight_trims_with_the_wind_on_the_plus_z_side(short_sim) -> None:  # type: ignore[no-untyped-def]
-    tr = short_sim.shot.truth.table
-    clock = np.radians(tr["phi_w_deg"].to_numpy())
+def test_default_vehicle_has_no_trim_and_an_offset_one_trims_on_plus_z() -> None:
+    # The flown article had no mass offset (thesis line 467): no static trim by default.
+    assert SimConfig().vehicle.cg_offset_z_m == 0.0
+    assert _aero().trim_alpha_t(2.5) == 0.0
+    # With the design offset configured, a flight started at zero incidence and no
+    # tip-off oscillates about the trim with the wind on the +z side (clock 90 deg).
+    cfg = SimConfig()
+    cfg = dataclasses.replace(
+        cfg,
+        vehicle=dataclasses.replace(cfg.vehicle, cg_offset_z_m=DESIGN_TRIM_CG_OFFSET_Z_M),
+        launch=dataclasses.replace(
+            cfg.launch,
+            alpha_t_deg=0.0,
+            tip_off_angle_deg=0.0,
+            tip_off_angle_sigma_deg=0.0,
+            tip_off_rate_deg_s=0.0,
+            tip_off_rate_sigma_deg_s=0.0,
+            roll_rate_sigma_deg_s=0.0,
+        ),
+    )
+    aero = AeroModel.from_config(cfg.aero, cfg.vehicle)
+    atm = StandardAtmosphere()
+    model = FlightModel.from_config(cfg.vehicle, aero, cfg.launch, atm)
+    speed = cfg.launch.mach * float(atm.at(cfg.launch.altitude_m).a_m_s)
+    traj = fly(model, initial_state(cfg.launch, speed), 0.1)
+    d = traj.air_data(np.linspace(0.02, 0.1, 400))
+    a, b = d["alpha_rad"], d["beta_rad"]
+    clock = np.arctan2(np.sin(a) * np.cos(b), np.sin(b))
     mean_clock = np.degrees(np.arctan2(np.mean(np.sin(clock)), np.mean(np.cos(clock))))
     assert 60.0 < mean_clock < 120.0  # the CG offset is along body +z (clock 90 deg)
-    assert np.mean(tr["alpha_deg"]) > 5.0
+    assert np.degrees(np.mean(a)) > 5.0
 
 
 def _oscillation_growth_rate(mach: float) -> tuple[float, float]:

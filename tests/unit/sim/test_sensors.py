@@ -7,6 +7,7 @@ from cevkf.sim.config import TelemetryConfig
 from cevkf.sim.sensors import (
     Adc,
     bias_random_walk,
+    draw_static_error,
     first_order_lag,
     measure,
     white_noise_sigma,
@@ -101,3 +102,30 @@ def test_dropouts_and_bit_errors() -> None:
     diff = codes[hit] ^ flipped[hit]
     assert np.all((diff & (diff - 1)) == 0) and np.all(diff > 0)  # exactly one bit each
     np.testing.assert_array_equal(codes[~hit], flipped[~hit])
+
+
+def test_static_error_curve_is_a_deviation_from_the_best_fit_straight_line() -> None:
+    fs = 1378951.0
+    p = np.linspace(0.0, fs, 20001)
+    peaks = []
+    for seed in range(50):
+        curve = draw_static_error(fs, 0.1, np.random.default_rng(seed))
+        e = curve(p)
+        # BFSL: the least-squares line through the error over the calibrated range is
+        # zero (a straight-line part would be a scale or bias error, modelled apart).
+        slope, intercept = np.polyfit(p / fs, e, 1)
+        assert abs(slope) < 1e-6 * fs and abs(intercept) < 1e-6 * fs
+        # Within the data sheet's +-0.1 % FSO band, and at least half of it.
+        peak = np.max(np.abs(e))
+        assert 0.5e-3 * fs * 0.999 <= peak <= 1e-3 * fs * 1.0001
+        peaks.append(peak)
+        # Smooth: a polynomial of degree 5 (the sixth difference vanishes).
+        assert np.max(np.abs(np.diff(curve(np.linspace(0, fs, 12)), 6))) < 1e-6 * peak
+    assert np.std(peaks) > 0.05e-3 * fs  # the sizes differ from unit to unit
+    # Drawn from the generator only: the same stream gives the same curve.
+    a = draw_static_error(fs, 0.1, np.random.default_rng(3))
+    b = draw_static_error(fs, 0.1, np.random.default_rng(3))
+    np.testing.assert_array_equal(a.coefficients_pa, b.coefficients_pa)
+    assert not np.array_equal(
+        a.coefficients_pa, draw_static_error(fs, 0.1, np.random.default_rng(4)).coefficients_pa
+    )
