@@ -374,6 +374,7 @@ def simulate_shot(
     p_rng = _rng(seed, "pressure")
     static_rng = _rng(seed, "static_error")
     static_curves: dict[str, StaticErrorCurve] = {}
+    white_sigmas: dict[str, float] = {}
 
     def transducer_errors(
         name: str, fs: float, p: FloatArray, t: FloatArray, layout_sigma_pa: float
@@ -387,11 +388,13 @@ def simulate_shot(
             * (d["specific_force_body_m_s2"][:, 0] / 9.80665)
         )
         if not pc.static_error:
+            white_sigmas[name] = layout_sigma_pa
             return err, layout_sigma_pa
         curve = draw_static_error(fs, pc.static_error_pct_fso, static_rng)
         static_curves[name] = curve
         rate = fl.frame_rate_hz * len(fl.slots[name])
-        return err + curve(p), white_noise_sigma(pc.noise_density_pa_per_rthz, rate)
+        white_sigmas[name] = white_noise_sigma(pc.noise_density_pa_per_rthz, rate)
+        return err + curve(p), white_sigmas[name]
 
     p_true_frames: dict[str, FloatArray] = {}
     for j, tap in enumerate(layout.tap_ids):
@@ -532,6 +535,8 @@ def simulate_shot(
             "cevkf_version": __version__,
             "config": conf,
             "integrator_steps": traj.n_steps,
+            # White noise per sample actually added (before the ADC's quantisation).
+            "pressure_white_sigma_pa": white_sigmas,
             "pressure_static_error": {
                 "model": "e(p) = sum_k c_k P_k(2 p / full_scale_pa - 1), Legendre P_k",
                 "degrees": list(STATIC_ERROR_DEGREES),

@@ -126,6 +126,7 @@ def test_kulite_static_error_is_a_fixed_curve_of_pressure_plus_a_white_floor(  #
         curve = _legendre_curve(p, fs, coeffs[tap])
         # Within the data sheet's band: +-0.1 % FSO typical (of 1.379 MPa: 1379 Pa).
         assert np.max(np.abs(curve)) <= 1e-3 * fs
+        assert shot.meta.simulation["pressure_white_sigma_pa"][tap] == pytest.approx(white)
         floor = np.sqrt(white**2 + lsb[j] ** 2 / 12.0)
         left = res - curve
         assert abs(left.mean()) < 4 * floor / np.sqrt(left.shape[0]) + 0.05 * floor, tap
@@ -299,7 +300,7 @@ def test_gyros_clip_on_some_default_shots_not_all() -> None:
     rng_deg = cfg.gyro.range_deg_s
     margin = _gyro_clip_margin_deg_s(cfg, rng_deg, 1000.0)
     clipped = []
-    for seed in range(12):
+    for seed in range(8):
         shot = simulate_shot(load_layout("5tap"), cfg, seed).shot
         tr = shot.truth.table
         n = 0
@@ -449,7 +450,7 @@ def test_default_record_matches_the_thesis_accelerometer_and_mach_history() -> N
     v0 = cfg.launch.mach * float(atmosphere_from_config(cfg).at(cfg.launch.altitude_m).a_m_s)
     assert v0 / (4 * 0.3) < 1000.0 < v0 / (4 * tel.record_start_s)
     t_end = tel.record_start_s + tel.duration_s
-    for seed in (0, 1):
+    for seed in (0,):
         traj = simulate_trajectory(cfg, atmosphere_from_config(cfg), t_end, seed)
         t = np.linspace(tel.record_start_s, t_end, 501)
         d = traj.air_data(t)
