@@ -81,9 +81,7 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
         est = s.smoothed_flight
         tr = truth_flight(shot, s.build.stream.epoch_t_s)
         sc = score_flight(est.x, est.cov, tr)
-        c = s.model.state.cal
-        nees = calibration_nees(s.smoothed.x[0, c:], s.smoothed.p_first[c:, c:], tt.scale,
-                                tt.bias_pa)  # fmt: skip
+        nees = calibration_nees(*s.calibration(), tt.scale, tt.bias_pa)
         rows.append(_row(truth, seed, "smoother", mode, sc, nees, s.model_calibration,
                          OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
     return rows

@@ -51,6 +51,16 @@ from cevkf.pipeline.model_error import (
     hold_batch,
     off_calibration,
 )
+from cevkf.pipeline.static_error import (
+    curvature_terms,
+    instant_readings,
+    local_line_columns,
+    local_prior,
+    nominal_calibration,
+    outer_sum,
+    perturbed_readings,
+    static_error_covariance,
+)
 from cevkf.pressure import PressureModel
 from cevkf.progress import Task
 from cevkf.shot.checks import check_shot
@@ -304,6 +314,7 @@ class BatchRun:
     frame: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     t_frame_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     model_calibration: ModelCalibration | None = None
+    local_calibration: tuple[FloatArray, FloatArray] | None = None
 
 
 def run_batch(
@@ -352,6 +363,11 @@ def run_batch(
                     "and biases the estimate unless it is real knowledge at that level "
                     "(docs/batch.md)"
                 )
+    # The estimators fit each tap's local line (scale and bias over this shot's pressures).
+    s_cov = static_error_covariance(
+        shot.meta.layout, shot.meta.calibration, instant_readings(data.y_pa, data.weight)
+    )
+    prior = local_prior(prior, s_cov)
     db = load_database(database)
     model = bind(db, shot.meta.layout)
     opt = options or BatchOptions()
@@ -372,15 +388,46 @@ def run_batch(
         except np.linalg.LinAlgError as exc:
             raise NotConvergedError(str(exc)) from None
     notes += [str(w.message) for w in caught if issubclass(w.category, EstimationWarning)]
+    # The static error's curvature: the same solve's response to each tap's one-sigma
+    # curvature (the module docstring of cevkf.pipeline.static_error).
+    responses = []
+    terms = curvature_terms(shot.meta.layout, shot.meta.calibration,
+                            instant_readings(data.y_pa, data.weight))  # fmt: skip
+    for term in terms if mopt.consider else []:
+        y2 = data.y_pa.copy()
+        col = np.full(y2.shape[0], term.tap)
+        y2[:, term.tap] = perturbed_readings(y2[:, term.tap], col, term)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", EstimationWarning)
+            responses.append(solve_batch(model, dataclasses.replace(data, y_pa=y2), method=method,
+                                         prior=prior, options=opt, model_params=mp))  # fmt: skip
     calibration = off_calibration()
     if mp is not None:
         names = tuple(f"fads_epsilon_{b}" for b in range(mp.knots.shape[0]))
-        d = decide(names, mp.knots, sol.theta, sol.theta_cov, mp.sigma, mopt)
-        x, x_cov, g, g_cov = hold_batch(sol.x, sol.x_cov, sol.x_theta_cov, sol.g, sol.g_cov,
-                                        sol.g_theta_cov, sol.theta, sol.theta_cov, d)  # fmt: skip
+        extra = outer_sum([r.theta - sol.theta for r in responses]) if responses else None
+        d = decide(names, mp.knots, sol.theta, sol.theta_cov, mp.sigma, mopt, extra)
+
+        def held(x: FloatArray, g: FloatArray, theta: FloatArray) -> tuple[FloatArray, ...]:
+            return hold_batch(x, sol.x_cov, sol.x_theta_cov, g, sol.g_cov, sol.g_theta_cov,
+                              theta, sol.theta_cov, d)  # fmt: skip
+
+        x, x_cov, g, g_cov = held(sol.x, sol.g, sol.theta)
+        moved = [held(r.x, r.g, r.theta) for r in responses]
+        d_x, d_g = [m[0] - x for m in moved], [m[2] - g for m in moved]
         sol = dataclasses.replace(sol, x=x, x_cov=x_cov, g=g, g_cov=g_cov)
         calibration = d.calibration
-    return BatchRun(sol, data, prior, source, model, notes, frame, t_frame, calibration)
+    else:
+        d_x, d_g = [r.x - sol.x for r in responses], [r.g - sol.g for r in responses]
+    if responses:
+        sol = dataclasses.replace(
+            sol, x_cov=sol.x_cov + outer_sum(d_x), g_cov=sol.g_cov + outer_sum(d_g)
+        )
+    # The fit is of the local lines; report the transducers' own (their static error).
+    est = sol.g_estimated if sol.g_estimated.size else np.full(s_cov.shape[0], opt.estimate_global)
+    local = (sol.g, sol.g_cov)
+    g, g_cov = nominal_calibration(sol.g, sol.g_cov, prior, s_cov, est)
+    sol = dataclasses.replace(sol, g=g, g_cov=g_cov)
+    return BatchRun(sol, data, prior, source, model, notes, frame, t_frame, calibration, local)
 
 
 def truth_at_estimates(estimates: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
@@ -463,6 +510,7 @@ def write_outputs(
             "scale_sigma": gs[:n],
             "bias_pa": sol.bias_pa,
             "bias_sigma_pa": gs[n:],
+            **local_line_columns(run.local_calibration, shot.meta.calibration, layout),
             "residual_rms_pa": np.sqrt(rms),
             "samples_used": n_used,
             "estimated": est_mask[:n] & est_mask[n:],

@@ -164,8 +164,8 @@ def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
         )  # fmt: skip
     st = run.model.state
     tt = shot.truth_taps
-    cal = calibration_nees(run.smoothed.x[0, st.cal :], run.smoothed.p_first[st.cal :, st.cal :],
-                           tt.scale, tt.bias_pa)  # fmt: skip
+    g, g_cov = run.calibration()
+    cal = calibration_nees(g, g_cov, tt.scale, tt.bias_pa)
     dof = 2 * st.n_taps
     lim_c = float(chi2_ppf(0.99, dof))
     out.append(

@@ -151,7 +151,7 @@ def epsilon_knots(data: PressureData, prior_mach: FloatArray | None = None) -> t
 
 
 def _correction_test(
-    est: FloatArray, post: FloatArray, prior: FloatArray
+    est: FloatArray, post: FloatArray, prior: FloatArray, extra: FloatArray | None = None
 ) -> tuple[float, int, float]:
     """Chi-square of an estimated correction against its spread when the table is right.
 
@@ -160,12 +160,16 @@ def _correction_test(
     data and ``e_ls ~ N(0, I^-1)`` if the true parameters are zero; so it is
     distributed ``N(0, P I P) = N(0, P - P P0^-1 P)``. Directions the data do
     not inform (eigenvalues below 1e-9 of the largest) are left out of the test.
+    ``extra`` is the estimate's consider covariance from errors outside the
+    model (the transducers' static error), added to that spread.
     """
     if est.shape[0] == 0:
         return float("nan"), 0, float("nan")
     from scipy.special import chdtrc
 
     cov = post - post @ np.linalg.solve(prior, post)
+    if extra is not None:
+        cov = cov + extra
     d = 0.5 * (cov + cov.T)
     w, v = np.linalg.eigh(d)
     keep = w > 1e-9 * max(float(w.max()), 0.0)
@@ -194,6 +198,7 @@ def decide(
     post: FloatArray,
     prior_sigma: FloatArray,
     options: ModelErrorOptions,
+    extra: FloatArray | None = None,
 ) -> _Decision:
     """The decision of the module docstring from the estimated parameters' posterior.
 
@@ -207,10 +212,15 @@ def decide(
     prior_sigma : ndarray (m,)
         A priori one-sigma.
     options : ModelErrorOptions
+    extra : ndarray (m, m), optional
+        Consider covariance of the estimate from the transducers' static error
+        (:mod:`cevkf.pipeline.static_error`): in the significance test and the
+        reported sigma.
     """
     m = estimate.shape[0]
+    extra_m = np.zeros((m, m)) if extra is None else extra
     prior = np.diag(prior_sigma**2)
-    sigma = np.sqrt(np.maximum(np.diag(post), 0.0))
+    sigma = np.sqrt(np.maximum(np.diag(post + extra_m), 0.0))
     information = 1.0 - np.diag(post) / prior_sigma**2
     observable = np.asarray(information >= options.min_information, dtype=bool)
     zero = np.zeros(m)
@@ -222,8 +232,9 @@ def decide(
     else:
         obs = np.flatnonzero(observable)
         chi2, dof, p_value = _correction_test(
-            estimate[obs], post[np.ix_(obs, obs)], prior[np.ix_(obs, obs)]
-        )
+            estimate[obs], post[np.ix_(obs, obs)], prior[np.ix_(obs, obs)],
+            extra_m[np.ix_(obs, obs)],
+        )  # fmt: skip
         if dof > 0 and p_value < options.significance:
             outcome = OUTCOME_CALIBRATED
             # What the shot does not inform is held at the a priori (its uncertainty
@@ -247,7 +258,21 @@ def resolve_model_error(
     filt: FilterResult,
     sm: SmootherResult | None,
     options: ModelErrorOptions,
+    extra: FloatArray | None = None,
 ) -> tuple[FilterResult, SmootherResult | None, ModelCalibration]:
+    """:func:`model_error_hold` applied to the run: the held results and the report."""
+    hold, calibration = model_error_hold(model, filt, sm, options, extra)
+    filt2, sm2 = hold_parameters(filt, sm, hold)
+    return filt2, sm2, calibration
+
+
+def model_error_hold(
+    model: FilterModel,
+    filt: FilterResult,
+    sm: SmootherResult | None,
+    options: ModelErrorOptions,
+    extra: FloatArray | None = None,
+) -> tuple[Hold, ModelCalibration]:
     """Decide what to report about the model parameters and hold them accordingly.
 
     Parameters
@@ -258,17 +283,19 @@ def resolve_model_error(
         The run. Without a smoother the filter's last epoch informs the
         decision.
     options : ModelErrorOptions
+    extra : ndarray (n, n), optional
+        Consider covariance of the first epoch's state from the static error.
 
     Returns
     -------
-    filt, sm
-        The results with the parameters held as decided.
+    Hold
+        What to hold (:func:`cevkf.estimators.sequential.hold_parameters`).
     ModelCalibration
     """
     st = model.state
     idx = np.arange(st.lead, st.lead + st.n_model)
     if idx.shape[0] == 0:
-        return filt, sm, off_calibration()
+        return Hold(idx, np.zeros(0), np.zeros((0, 0))), off_calibration()
     names = tuple(st.names()[st.lead : st.lead + st.n_model])
     mach = np.array([*model.eps_knots, *([np.nan] if st.kappa else [])], dtype=float)
     prior_sigma = np.array(
@@ -278,9 +305,9 @@ def resolve_model_error(
         x_theta, p_full = sm.x[0, idx], sm.p_first
     else:
         x_theta, p_full = filt.x[-1, idx], filt.covariance(filt.x.shape[0] - 1)
-    d = decide(names, mach, x_theta, p_full[np.ix_(idx, idx)], prior_sigma, options)
-    filt2, sm2 = hold_parameters(filt, sm, Hold(idx[d.held], d.value, d.cov))
-    return filt2, sm2, d.calibration
+    ex = None if extra is None else extra[np.ix_(idx, idx)]
+    d = decide(names, mach, x_theta, p_full[np.ix_(idx, idx)], prior_sigma, options, ex)
+    return Hold(idx[d.held], d.value, d.cov), d.calibration
 
 
 def off_calibration() -> ModelCalibration:

@@ -9,6 +9,7 @@ default when the shot has gyros and accelerometers on all three axes.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import platform
 import resource
@@ -25,6 +26,7 @@ from cevkf.aerodb import ModelUncertainty, bind, load_database
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.estimators.batch import Prior
+from cevkf.estimators.consider import Hold
 from cevkf.estimators.ekf import STATUS_GATED, STATUS_UNUSABLE, STATUS_USED
 from cevkf.estimators.sequential import (
     FilterModel,
@@ -34,9 +36,10 @@ from cevkf.estimators.sequential import (
     ProcessNoise,
     SmootherResult,
     flight_estimate,
+    hold_parameters,
     smooth,
 )
-from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout
+from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout, flight_batch
 from cevkf.pipeline.ambient import shot_atmosphere
 from cevkf.pipeline.batch_job import INSTANT_TIME, build_prior, instant_frames, read_prior_file
 from cevkf.pipeline.metrics import chi2_ppf
@@ -45,7 +48,17 @@ from cevkf.pipeline.model_error import (
     ModelCalibration,
     ModelErrorOptions,
     epsilon_knots,
-    resolve_model_error,
+    model_error_hold,
+)
+from cevkf.pipeline.static_error import (
+    curvature_terms,
+    instant_readings,
+    local_line_columns,
+    local_prior,
+    nominal_calibration,
+    outer_sum,
+    perturbed_readings,
+    static_error_covariance,
 )
 from cevkf.pipeline.stream_build import StreamBuild, build_stream
 from cevkf.pressure import SeriesPressureModel
@@ -54,6 +67,20 @@ from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic
 
 DEFAULT_ITERATIONS = {KIND_IMU: 1, KIND_NCR: 5}
+
+
+@dataclass(frozen=True)
+class StaticConsider:
+    """Consider covariances of the taps' static-error curvature (``n_terms`` taps).
+
+    ``filtered`` and ``smoothed`` (K, 3, 3) for (M, alpha, beta) at every epoch,
+    ``calibration`` (2n, 2n) for the taps' scales and biases.
+    """
+
+    filtered: FloatArray
+    smoothed: FloatArray
+    calibration: FloatArray
+    n_terms: int
 
 
 @dataclass(frozen=True)
@@ -72,6 +99,26 @@ class SmoothRun:
     # The filter and smoother as run, before the model parameters were held (what the
     # internal consistency checks examine); None when nothing was held.
     estimated: tuple[FilterResult, SmootherResult] | None = None
+    # Covariance of the taps' local lines against their own (static error; zeros if none).
+    static_cov: FloatArray | None = None
+    # Consider covariances of the static error's curvature (None: not considered).
+    static_consider: StaticConsider | None = None
+
+    def local_calibration(self) -> tuple[FloatArray, FloatArray]:
+        """Smoothed local lines (s..., b...) of the taps and their covariance."""
+        cal = self.model.state.cal
+        return self.smoothed.x[0, cal:], self.smoothed.p_first[cal:, cal:]
+
+    def calibration(self) -> tuple[FloatArray, FloatArray]:
+        """Smoothed tap scales and biases (s..., b...) and their covariance against the
+        transducers' own calibration (:mod:`cevkf.pipeline.static_error`)."""
+        g, cov = self.local_calibration()
+        if self.static_consider is not None:
+            cov = cov + self.static_consider.calibration
+        if self.static_cov is None:
+            return g, cov
+        est = np.ones(g.shape[0], dtype=bool)
+        return nominal_calibration(g, cov, self.prior, self.static_cov, est)
 
     @property
     def as_run(self) -> tuple[FilterResult, SmootherResult]:
@@ -81,16 +128,22 @@ class SmoothRun:
     @property
     def filtered_flight(self) -> FlightEstimate:
         """Causal (M, alpha, beta) and covariances."""
-        return flight_estimate(
+        est = flight_estimate(
             self.model.state, self.build.stream, self.filtered.x, self.filtered.lead_covariances()
         )
+        if self.static_consider is None:
+            return est
+        return FlightEstimate(est.x, est.cov + self.static_consider.filtered)
 
     @property
     def smoothed_flight(self) -> FlightEstimate:
         """Smoothed (M, alpha, beta) and covariances."""
-        return flight_estimate(
+        est = flight_estimate(
             self.model.state, self.build.stream, self.smoothed.x, self.smoothed.p_lead
         )
+        if self.static_consider is None:
+            return est
+        return FlightEstimate(est.x, est.cov + self.static_consider.smoothed)
 
 
 def filter_model(
@@ -161,6 +214,10 @@ def run_smooth(
     prior, source = build_prior(
         shot, build.instants, atmosphere, doc, None if prior_path is None else Path(prior_path)
     )
+    # The filter fits each tap's local line (scale and bias over this shot's pressures).
+    readings = instant_readings(build.instants.y_pa, build.instants.weight)
+    s_cov = static_error_covariance(shot.meta.layout, shot.meta.calibration, readings)
+    prior = local_prior(prior, s_cov)
     db = load_database(database)
     pressure = bind(db, shot.meta.layout)
     # The radar Mach prior, when there is one, sets the epsilon knots' Mach range.
@@ -173,10 +230,25 @@ def run_smooth(
     iters = DEFAULT_ITERATIONS[model.state.kind] if iterations is None else iterations
     filt, sm = smooth(model, build.stream, prior, method=method, engine=engine, iterations=iters)
     raw = (filt, sm)
-    filt, sm_held, calibration = resolve_model_error(model, filt, sm, mopt)
+    # The static error's curvature: the same filter and smoother's response to each
+    # tap's one-sigma curvature (the module docstring of cevkf.pipeline.static_error).
+    terms = curvature_terms(shot.meta.layout, shot.meta.calibration, readings)
+    responses = []
+    for term in terms if mopt.consider else []:
+        st2 = dataclasses.replace(
+            build.stream, p_pa=perturbed_readings(build.stream.p_pa, build.stream.tap, term)
+        )
+        f2, s2 = smooth(model, st2, prior, method=method, engine=engine, iterations=iters)
+        responses.append((f2.x, s2.x))
+    extra0 = outer_sum([s2x[0] - sm.x[0] for _, s2x in responses]) if responses else None
+    hold, calibration = model_error_hold(model, filt, sm, mopt, extra0)
+    filt_h, sm_held = hold_parameters(filt, sm, hold)
     assert sm_held is not None
+    consider = None
+    if responses:
+        consider = _static_consider(model, build, filt, sm, filt_h, sm_held, hold, responses)
     estimated = None if sm_held is sm else raw
-    sm = sm_held
+    filt, sm = filt_h, sm_held
     t2 = time.perf_counter()
     notes = [*check_shot(shot), *build.notes]
     if method == "ekf" and iters > 1 and not sm.converged:
@@ -186,7 +258,46 @@ def run_smooth(
         left = ", ".join(n for n, o in zip(calibration.names, calibration.observable,
                                           strict=True) if not o)  # fmt: skip
         notes.append(f"model parameters not observable on this shot, held at the table: {left}")
-    return SmoothRun(build, prior, source, model, filt, sm, timings, notes, calibration, estimated)
+    return SmoothRun(build, prior, source, model, filt, sm, timings, notes, calibration,
+                     estimated, s_cov, consider)  # fmt: skip
+
+
+def _static_consider(
+    model: FilterModel,
+    build: StreamBuild,
+    filt: FilterResult,
+    sm: SmootherResult,
+    filt_h: FilterResult,
+    sm_h: SmootherResult,
+    hold: Hold,
+    responses: list[tuple[FloatArray, FloatArray]],
+) -> StaticConsider:
+    """Consider covariances of the outputs from the responses to each curvature term.
+
+    The responses are held like the run itself, with the run's covariances (the
+    linearised map), so they are what the reported estimates would have moved.
+    """
+    st = model.state
+
+    def flight(x: FloatArray) -> FloatArray:
+        kk = x.shape[0]
+        out, jac = np.empty((kk, 3)), np.empty((kk, 3, st.lead))
+        flight_batch(st.kind, np.ascontiguousarray(x[:, : st.lead]),
+                     np.ascontiguousarray(build.stream.sound_speed_m_s[:kk], dtype=float),
+                     st.imu_scales, out, jac)  # fmt: skip
+        return out
+
+    f0, s0 = flight(filt_h.x), flight(sm_h.x)
+    d_f, d_s, d_g = [], [], []
+    for fx, sx in responses:
+        fh, shh = hold_parameters(
+            dataclasses.replace(filt, x=fx), dataclasses.replace(sm, x=sx), hold
+        )
+        assert shh is not None
+        d_f.append(flight(fh.x) - f0)
+        d_s.append(flight(shh.x) - s0)
+        d_g.append(shh.x[0, st.cal :] - sm_h.x[0, st.cal :])
+    return StaticConsider(outer_sum(d_f), outer_sum(d_s), outer_sum(d_g), len(responses))
 
 
 def _estimates_frame(
@@ -260,9 +371,9 @@ def write_smooth_outputs(
         _estimates_frame(run, shot, run.filtered_flight, status), out_dir / "filtered.csv"
     )
     layout = shot.meta.layout
-    n, lead, cal = layout.n_taps, st.lead, st.cal
-    g = sm.x[0, cal:]
-    gs = np.sqrt(np.maximum(np.diag(sm.p_first)[cal:], 0.0))
+    n, lead = layout.n_taps, st.lead
+    g, g_cov = run.calibration()
+    gs = np.sqrt(np.maximum(np.diag(g_cov), 0.0))
     stream = run.build.stream
     resid = _smoothed_residuals(run)
     taps = pd.DataFrame(
@@ -272,6 +383,7 @@ def write_smooth_outputs(
             "scale_sigma": gs[:n],
             "bias_pa": g[n:],
             "bias_sigma_pa": gs[n:],
+            **local_line_columns(run.local_calibration(), shot.meta.calibration, layout),
             "residual_rms_pa": [
                 float(np.sqrt(np.mean(resid[(stream.tap == j) & (status == STATUS_USED)] ** 2)))
                 if np.any((stream.tap == j) & (status == STATUS_USED))

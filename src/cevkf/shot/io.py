@@ -83,6 +83,8 @@ def _metadata_doc(shot: Shot, fmt: str, tables: dict[str, str]) -> dict[str, Any
     taps["scale_sigma"] = cal.scale_sigma
     taps["bias_prior_pa"] = cal.bias_pa
     taps["bias_sigma_pa"] = cal.bias_sigma_pa
+    if cal.static_error_pa is not None:
+        taps["static_error_pa"] = cal.static_error_pa
     channels = []
     for ch in shot.channels.values():
         tcol, vcol = _channel_columns(ch)
@@ -359,11 +361,17 @@ def _layout(doc: dict[str, Any], path: Path) -> tuple[TapLayout, Calibration]:
         col("scale_sigma", 0.01),
         col("bias_prior_pa", 0.0),
         col("bias_sigma_pa", 0.005 * float(np.max(layout.full_scale_pa))),
+        col("static_error_pa", 0.0) if "static_error_pa" in frame.columns else None,
     )
     for name, arr in (("scale_sigma", cal.scale_sigma), ("bias_sigma_pa", cal.bias_sigma_pa)):
         if np.any(arr <= 0):
             i = int(np.flatnonzero(arr <= 0)[0])
             raise InputError("must be positive", path=path, field=f"layout.taps[{i}].{name}")
+    if cal.static_error_pa is not None and np.any(cal.static_error_pa < 0):
+        i = int(np.flatnonzero(cal.static_error_pa < 0)[0])
+        raise InputError(
+            "must be zero or positive", path=path, field=f"layout.taps[{i}].static_error_pa"
+        )
     return layout, cal
 
 

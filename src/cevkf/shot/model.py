@@ -124,14 +124,34 @@ class Channel:
         return out
 
 
+# The Kulite XCEL-100's typical combined non-linearity, hysteresis and repeatability
+# (0.1 % FSO), assumed for a shot that does not give its transducers' figure.
+DEFAULT_STATIC_ERROR_FSO = 1e-3
+
+
 @dataclass(frozen=True)
 class Calibration:
-    """A priori transducer calibration: per-tap scale and bias with one-sigma uncertainty."""
+    """A priori transducer calibration: per-tap scale and bias with one-sigma uncertainty.
+
+    ``static_error_pa`` is each transducer's data-sheet static error bound
+    ``±E`` (combined non-linearity, hysteresis and repeatability, Pa): a fixed
+    error curve that the in-flight calibration absorbs into a local line (see
+    :mod:`cevkf.core.staticerror`). ``None`` means the default,
+    :data:`DEFAULT_STATIC_ERROR_FSO` of each tap's full scale.
+    """
 
     scale: FloatArray
     scale_sigma: FloatArray
     bias_pa: FloatArray
     bias_sigma_pa: FloatArray
+    static_error_pa: FloatArray | None = None
+
+    def static_error_bounds(self, full_scale_pa: FloatArray) -> FloatArray:
+        """The static error bound of every tap (Pa), the default where not given."""
+        if self.static_error_pa is not None:
+            return np.asarray(self.static_error_pa, dtype=float)
+        out: FloatArray = DEFAULT_STATIC_ERROR_FSO * np.asarray(full_scale_pa, dtype=float)
+        return out
 
 
 @dataclass(frozen=True)

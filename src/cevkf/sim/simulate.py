@@ -397,6 +397,7 @@ def simulate_shot(
         return err + curve(p), white_sigmas[name]
 
     p_true_frames: dict[str, FloatArray] = {}
+    sample_sigmas = np.empty(layout.n_taps)
     for j, tap in enumerate(layout.tap_ids):
         t = channel_times(fl, t_frames, tap)
         d = traj.air_data(t)
@@ -421,6 +422,9 @@ def simulate_shot(
             extra=extra,
         )
         finish(tap, "pressure", codes, adc, 1.0, t, tap=tap)
+        # What the shot declares: the white noise per sample with the ADC's quantisation
+        # (uniform over one LSB), and the static error bound (0 when there is none).
+        sample_sigmas[j] = float(np.hypot(sigma, adc.lsb / np.sqrt(12.0)))
     if pc.blind:
         t = channel_times(fl, t_frames, "blind")
         fs = float(np.max(layout.full_scale_pa))
@@ -511,13 +515,16 @@ def simulate_shot(
         np.full(layout.n_taps, pc.scale_sigma),
         np.zeros(layout.n_taps),
         np.full(layout.n_taps, pc.bias_sigma_pa),
+        pc.static_error_pct_fso / 100.0 * layout.full_scale_pa
+        if pc.static_error
+        else np.zeros(layout.n_taps),
     )
     conf = config_to_dict(cfg)
     traj_launch = flown_launch(cfg.launch, seed)
     meta = ShotMetadata(
         shot_id=f"sim-{layout.name}-seed{seed}",
         source="simulated",
-        layout=layout,
+        layout=dataclasses.replace(layout, noise_sigma_pa=sample_sigmas),
         calibration=cal,
         vehicle=conf["vehicle"],
         launch=dataclasses.asdict(traj_launch),

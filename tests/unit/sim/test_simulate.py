@@ -63,9 +63,11 @@ def test_pressure_taps_without_static_error_measure_the_truth_model() -> None:
     assert np.all(np.abs(res.std(axis=1) / lay.noise_sigma_pa - 1.0) < 0.1)
     # Acceleration sensitivity: 1e-4 %FS/g x ~110 g ~ 150 Pa; noise mean ~ 1379/sqrt(460).
     assert np.all(np.abs(res.mean(axis=1)) < 4 * sigma[:, 0] / np.sqrt(res.shape[1]) + 200.0)
-    # Against the estimators' table the residual carries the model error too.
+    # Against the estimators' table (Newtonian theory) the residual carries the model
+    # error too: FADS epsilon ~ 0.05 of the Newtonian pressure rise, ~800 Pa RMS here.
     res_table = _tap_residuals(shot, bind(default_database(), lay))
-    assert np.sqrt(np.mean(res_table**2)) > 1.2 * np.sqrt(np.mean(res**2))
+    excess = np.mean(res_table**2) - np.mean(res**2)
+    assert excess > 100 * np.mean(res**2) / np.sqrt(res.size)
 
 
 def _legendre_curve(p_pa: np.ndarray, fs_pa: float, c: list[float]) -> np.ndarray:

@@ -1,0 +1,104 @@
+"""What a transducer's static error does to its in-flight calibration.
+
+A pressure transducer's static error ``e(P)`` (combined non-linearity,
+hysteresis and repeatability, bounded by a data sheet's ``±E`` figure) is a
+fixed, smooth function of the pressure it reads. Over the pressure range one
+shot covers, it is nearly a straight line ``e(P) ~ d_b + d_s P``, which a
+scale-and-bias calibration cannot tell from the transducer's own scale and bias:
+the flight determines the *local* line ``(s + d_s, b + d_b)``. Its difference
+from the transducer's nominal line has the covariance computed here.
+
+Model: ``e`` is a zero-mean Gaussian process over ``P`` with a squared-exponential
+covariance of standard deviation ``E / sqrt(3)`` (the variance of a uniform
+error within ``±E``) and correlation length ``full_scale / 8`` (a curve that
+turns a few times over the calibrated range). ``(d_s, d_b)`` is the
+least-squares line through ``e`` at the pressures the shot reads, a linear map
+``L`` of ``e``, so ``Cov = L K L^T`` exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cevkf.core.types import FloatArray
+
+STATIC_ERROR_SIGMA_PER_BOUND = 1.0 / np.sqrt(3.0)
+STATIC_ERROR_LENGTH_PER_FULL_SCALE = 1.0 / 8.0
+
+
+def static_error_kernel(p_pa: FloatArray, bound_pa: float, full_scale_pa: float) -> FloatArray:
+    """Prior covariance (Pa^2) of the static error at pressures ``p_pa`` (m,)."""
+    sig = STATIC_ERROR_SIGMA_PER_BOUND * bound_pa
+    ell = STATIC_ERROR_LENGTH_PER_FULL_SCALE * full_scale_pa
+    d = (p_pa[:, None] - p_pa[None, :]) / ell
+    out: FloatArray = sig * sig * np.exp(-0.5 * d * d)
+    return out
+
+
+def local_line_covariance(p_pa: FloatArray, bound_pa: float, full_scale_pa: float) -> FloatArray:
+    """Covariance of the static error's least-squares line over the pressures read.
+
+    Parameters
+    ----------
+    p_pa : ndarray (m,)
+        Pressures the transducer read during the shot (Pa), e.g. quantiles of its
+        samples; at least two distinct values.
+    bound_pa : float
+        Data-sheet static error bound ``E`` (Pa); 0 gives a zero matrix.
+    full_scale_pa : float
+        Full-scale range (Pa), which sets the curve's correlation length.
+
+    Returns
+    -------
+    ndarray (2, 2)
+        Covariance of ``(d_s, d_b)``: slope (dimensionless, a scale-factor error)
+        and intercept at zero reading (Pa).
+    """
+    p = np.asarray(p_pa, dtype=float)
+    if bound_pa <= 0.0 or p.shape[0] < 2 or np.ptp(p) <= 0.0:
+        return np.zeros((2, 2))
+    # Centre and scale the design matrix for conditioning, then map back.
+    mid, half = 0.5 * (p.max() + p.min()), 0.5 * np.ptp(p)
+    a = np.column_stack([(p - mid) / half, np.ones_like(p)])
+    q, r = np.linalg.qr(a)
+    lmap = np.linalg.solve(r, q.T)  # (2, m): the least-squares line of a curve
+    # (slope per unit u, value at mid) -> (slope per Pa, intercept at P = 0).
+    back = np.array([[1.0 / half, 0.0], [-mid / half, 1.0]])
+    full = back @ lmap
+    out: FloatArray = full @ static_error_kernel(p, bound_pa, full_scale_pa) @ full.T
+    return 0.5 * (out + out.T)
+
+
+def curvature_basis(p_pa: FloatArray, mid_pa: float, half_pa: float) -> FloatArray:
+    """The quadratic the static error leaves beyond its local line: ``u^2 - 1/3``.
+
+    ``u = (p - mid) / half`` spans [-1, 1] over the pressures a tap read; the
+    basis is orthogonal to straight lines over that span.
+    """
+    u = (np.asarray(p_pa, dtype=float) - mid_pa) / half_pa
+    out: FloatArray = u * u - 1.0 / 3.0
+    return out
+
+
+def curvature_sigma(
+    p_pa: FloatArray, bound_pa: float, full_scale_pa: float
+) -> tuple[float, float, float]:
+    """Standard deviation (Pa) of the static error's curvature over the pressures read.
+
+    The coefficient ``c`` of :func:`curvature_basis` in the least-squares fit of a
+    line plus that quadratic to the static error at ``p_pa`` (the line is absorbed
+    by the scale and bias; the curvature is what is left, correlated over the
+    whole shot). Returns ``(sigma_c, mid, half)``.
+    """
+    p = np.asarray(p_pa, dtype=float)
+    if p.shape[0] < 3 or np.ptp(p) <= 0.0:
+        return 0.0, float(np.mean(p)) if p.size else 0.0, 1.0
+    mid, half = 0.5 * (p.max() + p.min()), 0.5 * np.ptp(p)
+    if bound_pa <= 0.0:
+        return 0.0, float(mid), float(half)
+    u = (p - mid) / half
+    a = np.column_stack([u, np.ones_like(p), curvature_basis(p, mid, half)])
+    q, r = np.linalg.qr(a)
+    row = np.linalg.solve(r, q.T)[2]
+    var = float(row @ static_error_kernel(p, bound_pa, full_scale_pa) @ row)
+    return float(np.sqrt(max(var, 0.0))), float(mid), float(half)

@@ -1,0 +1,212 @@
+"""The transducers' static error in a shot's reported calibration.
+
+The estimators fit each tap's *local* line (scale and bias over the pressures
+this shot read); a transducer's static error curve shifts that line from the
+transducer's own by an amount no flight can separate
+(:mod:`cevkf.core.staticerror`). Reported scale and bias are compared with the
+transducer's calibration, so their covariance gets that shift's covariance
+added; the flight parameters are unaffected (the local line is what the
+pressures obey).
+
+What is left beyond the local line, the curve's curvature over the shot's
+pressures, is an error correlated over the whole shot that more samples do not
+average away. It is carried as consider covariance: each tap's curvature
+coefficient (:func:`cevkf.core.staticerror.curvature_sigma`) is a parameter the
+estimators do not estimate, and its effect on every output is the estimators'
+own linear response to it, measured by running them once more on the readings
+with that tap's one-sigma curvature added (:func:`curvature_terms`,
+:func:`perturbed_readings`, :func:`outer_sum`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from cevkf.core.staticerror import curvature_basis, curvature_sigma, local_line_covariance
+from cevkf.core.types import FloatArray
+from cevkf.estimators.batch import Prior
+from cevkf.layouts import TapLayout
+from cevkf.shot.model import Calibration
+
+
+@dataclass(frozen=True)
+class CurvatureTerm:
+    """One tap's static-error curvature: ``sigma_pa * (u^2 - 1/3)``, ``u = (p - mid) / half``."""
+
+    tap: int
+    mid_pa: float
+    half_pa: float
+    sigma_pa: float
+
+
+# Quantiles of a tap's readings that stand for its samples in the line fit.
+N_QUANTILES = 65
+
+
+def instant_readings(y_pa: FloatArray, weight: FloatArray) -> list[FloatArray]:
+    """Usable readings (Pa) of every tap from per-instant tables (N, n); weight 0 is unusable."""
+    return [y_pa[weight[:, j] > 0, j] for j in range(y_pa.shape[1])]
+
+
+def static_error_covariance(
+    layout: TapLayout, cal: Calibration, readings: Sequence[FloatArray]
+) -> FloatArray:
+    """Covariance (2n, 2n) of the local lines' shift, in the order (s_1..s_n, b_1..b_n).
+
+    Parameters
+    ----------
+    layout : TapLayout
+        The taps (full scale of each).
+    cal : Calibration
+        Their static error bounds (the default where the shot gives none).
+    readings : sequence of ndarray
+        What each tap read during the shot (Pa); a tap with fewer than two
+        distinct readings gets no term.
+    """
+    n = layout.n_taps
+    bounds = cal.static_error_bounds(layout.full_scale_pa)
+    out = np.zeros((2 * n, 2 * n))
+    for j in range(n):
+        r = np.asarray(readings[j], dtype=float)
+        r = r[np.isfinite(r)]
+        if r.shape[0] < 2:
+            continue
+        q = np.quantile(r, np.linspace(0.0, 1.0, N_QUANTILES))
+        c = local_line_covariance(q, float(bounds[j]), float(layout.full_scale_pa[j]))
+        idx = np.array([j, n + j])
+        out[np.ix_(idx, idx)] = c
+    return out
+
+
+def local_prior(prior: Prior, static_cov: FloatArray) -> Prior:
+    """The a priori of the local lines: the transducers' calibration widened by the shift.
+
+    Only the variances are added (the estimators take a diagonal calibration prior);
+    :func:`nominal_calibration` undoes exactly this widening.
+    """
+    var = prior.g_sigma**2 + np.diag(static_cov)
+    return dataclasses.replace(prior, g_sigma=np.sqrt(var))
+
+
+def nominal_calibration(
+    g_local: FloatArray,
+    cov_local: FloatArray,
+    prior: Prior,
+    static_cov: FloatArray,
+    estimated: np.ndarray,
+) -> tuple[FloatArray, FloatArray]:
+    """The transducers' own scale and bias from the estimated local lines.
+
+    With ``g' = g + d``, ``g ~ N(mu, G)`` (the transducers' calibration) and the
+    shift ``d ~ N(0, S)`` independent of it, the data inform ``g'`` only, so
+
+        E[g | data] = mu + K (g'_hat - mu),   Cov = G - K G + K P' K^T,
+        K = G (G + S)^-1,
+
+    exact for the linear-Gaussian problem whose prior on ``g'`` is ``G + S``.
+
+    Parameters
+    ----------
+    g_local, cov_local : ndarray (2n,), (2n, 2n)
+        The estimated local lines and their covariance ``P'``.
+    prior : Prior
+        The a priori the estimator used (:func:`local_prior`: ``G + diag S``).
+    static_cov : ndarray (2n, 2n)
+        ``S`` (:func:`static_error_covariance`).
+    estimated : ndarray of bool (2n,)
+        Parameters the estimator fitted; the others (held at the prior mean) get
+        the transducers' own prior variance.
+    """
+    est = np.asarray(estimated, dtype=bool)
+    keep = np.flatnonzero(est)
+    g, cov = np.array(g_local, dtype=float), np.array(cov_local, dtype=float)
+    # Held at the prior: the transducers' calibration itself, with its own variance.
+    held = np.flatnonzero(~est)
+    cov[held, held] = prior.g_sigma[held] ** 2 - np.diag(static_cov)[held]
+    if keep.size == 0 or not np.any(static_cov[np.ix_(keep, keep)]):
+        return g, cov
+    if not np.all(np.isfinite(prior.g_sigma[keep])):
+        # No prior on some: K = I, the shift's covariance simply adds.
+        return g, against_nominal(cov, static_cov, np.asarray(estimated, dtype=bool))
+    s = static_cov[np.ix_(keep, keep)]
+    gam = np.diag(prior.g_sigma[keep] ** 2 - np.diag(s))
+    # K^T = (G + S)^-1 G by a Cholesky solve (G + S is a covariance).
+    kt = cho_solve(cho_factor(gam + s), gam)
+    k = kt.T
+    mu = prior.g_mean[keep]
+    g[keep] = mu + k @ (g[keep] - mu)
+    # Rows and columns of the fitted parameters map by K; those held at the prior stay.
+    m = np.eye(g.shape[0])
+    m[np.ix_(keep, keep)] = k
+    cov = m @ cov @ m.T
+    cov[np.ix_(keep, keep)] += gam - k @ gam
+    return g, 0.5 * (cov + cov.T)
+
+
+def against_nominal(g_cov: FloatArray, static_cov: FloatArray, estimated: np.ndarray) -> FloatArray:
+    """Covariance of the estimated calibration against the transducers' own lines.
+
+    Parameters not estimated (held at their prior) are the transducers' prior
+    calibration already and get nothing added.
+    """
+    keep = np.asarray(estimated, dtype=bool)
+    add = static_cov * keep[:, None] * keep[None, :]
+    out: FloatArray = g_cov + add
+    return out
+
+
+def local_line_columns(
+    local: tuple[FloatArray, FloatArray] | None, cal: Calibration, layout: TapLayout
+) -> dict[str, FloatArray]:
+    """``taps.csv`` columns of the local lines (the fit itself) and the static error bound."""
+    n = layout.n_taps
+    nan = np.full(2 * n, np.nan)
+    g, cov = (nan, np.diag(nan)) if local is None else local
+    sig = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return {
+        "scale_local": g[:n],
+        "scale_local_sigma": sig[:n],
+        "bias_local_pa": g[n:],
+        "bias_local_sigma_pa": sig[n:],
+        "static_error_pa": cal.static_error_bounds(layout.full_scale_pa),
+    }
+
+
+def curvature_terms(
+    layout: TapLayout, cal: Calibration, readings: Sequence[FloatArray]
+) -> list[CurvatureTerm]:
+    """The taps' static-error curvature terms (taps without a static error have none)."""
+    bounds = cal.static_error_bounds(layout.full_scale_pa)
+    out = []
+    for j in range(layout.n_taps):
+        r = np.asarray(readings[j], dtype=float)
+        r = r[np.isfinite(r)]
+        if r.shape[0] < 3:
+            continue
+        q = np.quantile(r, np.linspace(0.0, 1.0, N_QUANTILES))
+        sig, mid, half = curvature_sigma(q, float(bounds[j]), float(layout.full_scale_pa[j]))
+        if sig > 0.0:
+            out.append(CurvatureTerm(j, mid, half, sig))
+    return out
+
+
+def perturbed_readings(values: FloatArray, tap: np.ndarray, term: CurvatureTerm) -> FloatArray:
+    """``values`` with ``term``'s one-sigma curvature added to its tap's samples."""
+    out = np.array(values, dtype=float)
+    mine = tap == term.tap
+    out[mine] += term.sigma_pa * curvature_basis(out[mine], term.mid_pa, term.half_pa)
+    return out
+
+
+def outer_sum(deltas: Sequence[FloatArray]) -> FloatArray:
+    """``sum_j d_j d_j^T`` over the last axis: the consider covariance of the responses."""
+    first = np.asarray(deltas[0])
+    out = np.zeros((*first.shape, first.shape[-1]))
+    for d in deltas:
+        out += d[..., :, None] * d[..., None, :]
+    return out

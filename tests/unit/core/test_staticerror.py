@@ -1,0 +1,64 @@
+"""Static error of a transducer against its in-flight calibration: Monte Carlo checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cevkf.core.staticerror import (
+    curvature_basis,
+    curvature_sigma,
+    local_line_covariance,
+    static_error_kernel,
+)
+
+FS = 1378951.0
+BOUND = 1e-3 * FS
+
+
+def _draws(p: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """Curves drawn from the documented Gaussian process, by an eigen-decomposition."""
+    k = static_error_kernel(p, BOUND, FS)
+    w, v = np.linalg.eigh(k)
+    root = v * np.sqrt(np.clip(w, 0.0, None))
+    rng = np.random.default_rng(seed)
+    out: np.ndarray = rng.standard_normal((n, p.shape[0])) @ root.T
+    return out
+
+
+@pytest.mark.parametrize("lo, hi", [(110e3, 285e3), (20e3, 60e3), (0.0, FS)])
+def test_line_covariance_matches_least_squares_lines_of_drawn_curves(lo: float, hi: float) -> None:
+    p = np.linspace(lo, hi, 41)
+    e = _draws(p, 20000, 1)
+    # np.polyfit: slope (per Pa) and intercept at p = 0 of each curve.
+    coef = np.polyfit(p, e.T, 1)
+    mc = np.cov(coef)
+    cov = local_line_covariance(p, BOUND, FS)
+    sd_mc, sd = np.sqrt(np.diag(mc)), np.sqrt(np.diag(cov))
+    assert np.allclose(sd, sd_mc, rtol=0.03)
+    corr_mc = mc[0, 1] / (sd_mc[0] * sd_mc[1])
+    assert cov[0, 1] / (sd[0] * sd[1]) == pytest.approx(corr_mc, abs=0.02)
+
+
+def test_curvature_sigma_matches_quadratic_fits_of_drawn_curves() -> None:
+    p = np.linspace(110e3, 285e3, 41)
+    e = _draws(p, 20000, 2)
+    sig, mid, half = curvature_sigma(p, BOUND, FS)
+    assert mid == pytest.approx(197.5e3) and half == pytest.approx(87.5e3)
+    u = (p - mid) / half
+    # u^2 - 1/3 = (2/3) P2(u): the quadratic coefficient of polyfit times 1.
+    c2 = np.polyfit(u, e.T, 2)[0]
+    assert sig == pytest.approx(float(np.std(c2)), rel=0.03)
+    assert np.allclose(curvature_basis(p, mid, half), u * u - 1.0 / 3.0)
+
+
+def test_no_bound_or_no_range_gives_nothing() -> None:
+    p = np.linspace(1e5, 2e5, 9)
+    assert not np.any(local_line_covariance(p, 0.0, FS))
+    assert not np.any(local_line_covariance(np.full(9, 1e5), BOUND, FS))
+    assert curvature_sigma(p, 0.0, FS)[0] == 0.0
+
+
+def test_line_covariance_scales_with_the_bound_squared() -> None:
+    p = np.linspace(1e5, 3e5, 17)
+    assert np.allclose(local_line_covariance(p, 2 * BOUND, FS), 4 * local_line_covariance(p, BOUND, FS))
