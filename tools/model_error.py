@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Pressure-model error: batch and smoother with and without calibration and consider.
 
-    python tools/model_error.py [--seeds 3] [--duration 1.0] [--truths table,newtonian,fads]
+    python tools/model_error.py [--seeds 3] [--duration 1.0] [--truths table,newtonian,fads,shifted]
                                 [--database default] [--record-start S] [--workers 2]
 
 For every pressure truth and seed, simulates a default full-rate 9-tap shot and
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--record-start", type=float, default=None, help="default: the simulator's")
-    ap.add_argument("--truths", default="table,newtonian,fads")
+    ap.add_argument("--truths", default="table,newtonian,fads,shifted")
     ap.add_argument("--database", default="default")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)

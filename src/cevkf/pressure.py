@@ -148,6 +148,41 @@ class EpsilonCorrectedModel:
         return out
 
 
+@dataclass(frozen=True)
+class ShiftedPressureModel:
+    """A model whose stagnation point lies ``kappa`` further than the flow direction.
+
+    ``Cp(M, alpha, beta) = base.Cp(M, (1 + kappa) alpha, (1 + kappa) beta)``: the
+    stagnation-point shift of :mod:`cevkf.core.modelerror` (a flow-angle
+    calibration error such as a FADS sees from upwash), as a truth to simulate.
+    """
+
+    base: PressureModel
+    kappa: float
+
+    @property
+    def layout(self) -> TapLayout:
+        """The base model's taps."""
+        return self.base.layout
+
+    @property
+    def gamma(self) -> float:
+        """The base model's ratio of specific heats."""
+        return self.base.gamma
+
+    def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
+        """The base model at the scaled flow angles, with the chain rule on the partials."""
+        f = 1.0 + self.kappa
+        a = f * np.asarray(alpha_rad, dtype=float)
+        b = f * np.asarray(beta_rad, dtype=float)
+        cp, dm, da, db = self.base.cp(mach, a, b)
+        return cp, dm, f * da, f * db
+
+
+# The simulator's ``shifted`` truth: Newtonian with the stagnation point 10 % further.
+SHIFTED_TRUTH_KAPPA = 0.1
+
+
 def _unit_epsilon(mach: FloatArray) -> tuple[FloatArray, FloatArray]:
     """``eps = 1``: with ``eps = 0`` subtracted, the epsilon term's shape ``Cp_max sin^2 eta``."""
     m = np.asarray(mach, dtype=float)

@@ -211,24 +211,40 @@ def test_batch_calibration_nees_without_flight_model_error(tmp_path: Path, truth
     assert _calibration_nees(tmp_path / "out", shot) < chi2.ppf(0.999, 18)
 
 
+def _flow_angle_coverage(out: Path, shot: Path) -> float:
+    """Fraction of instants with alpha and beta both within 3 sigma of the truth."""
+    est = pd.read_csv(out / "estimates.csv")
+    truth = pd.read_csv(shot / "truth.csv")
+    inside = np.ones(len(est), dtype=bool)
+    for col in ("alpha_deg", "beta_deg"):
+        true = np.interp(est.t_s, truth.t_s, truth[col])
+        inside &= np.abs(est[col] - true) <= 3.0 * est[col.replace("_deg", "_sigma_deg")]
+    return float(np.mean(inside))
+
+
 @pytest.mark.parametrize(
     ("flags", "consistent"),
     [((), True), (("--no-model-cal",), True), (("--no-model-cal", "--no-consider"), False)],
     ids=["calibrated", "considered", "model-taken-as-exact"],
 )
-def test_batch_calibration_nees_on_the_sample_shot(
+def test_batch_uncertainty_on_the_sample_shot(
     tmp_path: Path, flags: tuple[str, ...], consistent: bool
 ) -> None:
-    # FADS truth: the table lacks the truth's epsilon. Taken as exact, its model error
-    # biases the differential scales that the data pin down to ~0.03 % and the joint
-    # calibration NEES is ~300 against a chi2(18) 99.9 % bound of 42; estimating epsilon,
-    # or carrying its uncertainty as consider covariance, makes the sigmas honest.
+    # FADS truth with the Kulite static error: the table lacks the truth's epsilon.
+    # Estimating epsilon, or carrying its uncertainty (and the static error's curvature)
+    # as consider covariance, keeps the truth within 3 sigma; taking the table as exact
+    # biases alpha and beta by more than their sigma on most instants. The calibration
+    # NEES (against the transducers' own lines) stays within its bound in every mode:
+    # the static error's shift of the local lines dominates those sigmas.
     from cevkf.resources import data_path
 
-    out = _run("batch", str(data_path("sample_shot")), "-o", str(tmp_path / "out"), *flags)
+    shot = data_path("sample_shot")
+    out = _run("batch", str(shot), "-o", str(tmp_path / "out"), *flags)
     assert out.returncode == 0, out.stderr
-    nees = _calibration_nees(tmp_path / "out", data_path("sample_shot"))
-    assert (nees < chi2.ppf(0.999, 18)) == consistent, nees
+    nees = _calibration_nees(tmp_path / "out", shot)
+    assert nees < chi2.ppf(0.999, 18), nees
+    coverage = _flow_angle_coverage(tmp_path / "out", shot)
+    assert (coverage >= 0.95) == consistent, coverage
 
 
 def test_batch_bad_prior_file(tmp_path: Path) -> None:

@@ -1,6 +1,7 @@
 """``cevkf smooth`` and ``cevkf check`` as a user drives them: simulate, estimate, compare.
 
-A short full-rate shot with table truth (no model error) is simulated once;
+A short full-rate shot with table truth (no model error) and white pressure
+noise (no static error curve) is simulated once;
 the smoother's estimates are compared with the truth, with ``cevkf batch`` on
 the same shot (same rows, and better), and the consistency checks must pass
 there and fail where the noise model is wrong.
@@ -29,9 +30,14 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
 
 @pytest.fixture(scope="module")
 def shot_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    d = tmp_path_factory.mktemp("smooth") / "shot"
+    # Consistent with the estimators' assumptions: no static error curve, so the taps
+    # carry the white noise their layout declares (1379 Pa), and the table's pressures.
+    base = tmp_path_factory.mktemp("smooth")
+    cfg = base / "white.toml"
+    cfg.write_text("[pressure]\nstatic_error = false\n")
+    d = base / "shot"
     out = _run("simulate", "-o", str(d), "--seed", "31", "--duration", "0.15", "--start", "0.1",
-               "--pressure-truth", "table", "-q")  # fmt: skip
+               "--pressure-truth", "table", "--config", str(cfg), "-q")  # fmt: skip
     assert out.returncode == 0, out.stderr
     return d
 

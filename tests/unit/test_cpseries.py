@@ -283,3 +283,20 @@ def test_bundled_harmonic_table_reproduces_newtonian_theory() -> None:
     # Seven-term table: 1.8 % of Cp_max. Here the Mach spline of Cp_max (0.05 steps)
     # and the cone spline (1 deg steps) are all that is left.
     assert np.max(err / cp_max(M)[:, None]) < 1e-5
+
+
+def test_shifted_model_is_the_base_at_scaled_angles_with_finite_difference_partials() -> None:
+    from cevkf.layouts import load_layout
+    from cevkf.pressure import ShiftedPressureModel
+
+    lay = load_layout("9tap")
+    base = NewtonianPressureModel(lay)
+    model = ShiftedPressureModel(base, 0.1)
+    m, a, b = np.array([1.3]), np.array([np.radians(12.0)]), np.array([np.radians(-7.0)])
+    cp, dm, da, db = model.cp(m, a, b)
+    assert np.allclose(cp, base.cp(m, 1.1 * a, 1.1 * b)[0])
+    h = 1e-6
+    for d, (dx, dy, dz) in ((dm, (h, 0, 0)), (da, (0, h, 0)), (db, (0, 0, h))):
+        hi = model.cp(m + dx, a + dy, b + dz)[0]
+        lo = model.cp(m - dx, a - dy, b - dz)[0]
+        assert np.allclose(d, (hi - lo) / (2 * h), rtol=1e-6, atol=1e-8)

@@ -24,12 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cevkf.core.staticerror import curvature_basis
 from cevkf.estimators.batch import BatchOptions, PressureData, Prior, solve_batch
 from cevkf.estimators.sequential import run_filter, run_smoother, smooth
 from cevkf.estimators.statespace import KIND_RESET, StateLayout
 from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.metrics import calibration_nees, chi2_ppf, score_flight, truth_flight
 from cevkf.pipeline.smooth_job import SmoothRun, nis_statistics
+from cevkf.pipeline.static_error import curvature_terms, instant_readings
 from cevkf.shot.model import Shot
 
 # Relative tolerance on the shot's overall NIS / dof for a tap noise sigma known to 1 %.
@@ -133,6 +135,27 @@ def check_smoother_covariance(run: SmoothRun) -> list[CheckResult]:
     ]  # fmt: skip
 
 
+def static_nis_excess(run: SmoothRun, shot: Shot) -> float:
+    """Expected relative rise of NIS / dof from the taps' static-error curvature.
+
+    Each tap's curvature term (:mod:`cevkf.pipeline.static_error`) adds
+    ``sigma_c^2 <phi^2>`` over its readings to the variance of its innovations
+    beyond the white noise the filter assumes; weighted by the samples of each tap.
+    """
+    data = run.build.instants
+    readings = instant_readings(data.y_pa, data.weight)
+    layout = shot.meta.layout
+    terms = curvature_terms(layout, shot.meta.calibration, readings)
+    if not terms:
+        return 0.0
+    n = np.array([r.shape[0] for r in readings], dtype=float)
+    share = np.zeros(layout.n_taps)
+    for t in terms:
+        phi = curvature_basis(readings[t.tap], t.mid_pa, t.half_pa)
+        share[t.tap] = t.sigma_pa**2 * float(np.mean(phi * phi)) / layout.noise_sigma_pa[t.tap] ** 2
+    return float(np.sum(n * share) / max(float(np.sum(n)), 1.0))
+
+
 def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
     """(d): NIS against its chi-square bounds; with truth, NEES of flight and calibration."""
     nis = nis_statistics(run.filtered)
@@ -140,12 +163,18 @@ def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
     # The taps' noise sigma is a transducer specification, known to about 1 %: the
     # shot's NIS / dof must lie in its chi-square interval widened by +-2 %.
     lo, hi = lo * (1.0 - NOISE_TOLERANCE), hi * (1.0 + NOISE_TOLERANCE)
+    # The transducers' static-error curvature is not in the filter's noise: it can only
+    # raise the NIS, by up to its expected share of the innovation variance.
+    excess = static_nis_excess(run, shot)
+    hi *= 1.0 + excess
     frac = nis["fraction_of_epochs_in_95_bounds"]
     ratio = nis["nis_per_dof"]
     out = [
         CheckResult("(d) NIS / dof over the shot",
                     f"{ratio:.4f} (noise x{np.sqrt(ratio):.4f})",
-                    f"in [{lo:.4f}, {hi:.4f}]", lo <= ratio <= hi),
+                    f"in [{lo:.4f}, {hi:.4f}]" + (f" (static error +{excess:.1%})"
+                                                  if excess else ""),
+                    lo <= ratio <= hi),
         CheckResult("(d) epochs with NIS in 95 % bounds", f"{frac:.3f}", ">= 0.90",
                     frac >= 0.90),
     ]  # fmt: skip

@@ -2,5 +2,5 @@
 
 from __future__ import annotations
 
-PRESSURE_TRUTHS = ("table", "newtonian", "fads")
+PRESSURE_TRUTHS = ("table", "newtonian", "fads", "shifted")
 SHOT_FORMATS = ("csv", "parquet")

@@ -21,7 +21,14 @@ from cevkf.core.rigid_body import euler_rate_derivative, quat_to_euler_321, ref_
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.layouts import TapLayout
-from cevkf.pressure import NewtonianPressureModel, PressureModel, fads_model, tap_pressures
+from cevkf.pressure import (
+    SHIFTED_TRUTH_KAPPA,
+    NewtonianPressureModel,
+    PressureModel,
+    ShiftedPressureModel,
+    fads_model,
+    tap_pressures,
+)
 from cevkf.progress import NULL_TASK, Task
 from cevkf.shot.model import Calibration, Channel, RadarTrack, Shot, ShotMetadata, TapTruth, Truth
 from cevkf.sim.aero import AeroModel
@@ -148,13 +155,16 @@ def atmosphere_from_config(cfg: SimConfig, base_dir: Path | None = None) -> Atmo
 
 
 def truth_pressure_model(kind: str, layout: TapLayout) -> PressureModel:
-    """Where true tap pressures come from: ``table``, ``newtonian`` or ``fads`` (default)."""
+    """Where true tap pressures come from: ``table``, ``newtonian``, ``fads`` (default) or
+    ``shifted`` (Newtonian, stagnation point :data:`SHIFTED_TRUTH_KAPPA` further)."""
     if kind == "table":
         return bind(default_database(), layout)
     if kind == "newtonian":
         return NewtonianPressureModel(layout)
     if kind == "fads":
         return fads_model(layout)
+    if kind == "shifted":
+        return ShiftedPressureModel(NewtonianPressureModel(layout), SHIFTED_TRUTH_KAPPA)
     raise InputError(
         f"unknown pressure truth {kind!r} (choose from {', '.join(PRESSURE_TRUTHS)})",
         field="--pressure-truth",

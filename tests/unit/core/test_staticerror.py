@@ -61,4 +61,5 @@ def test_no_bound_or_no_range_gives_nothing() -> None:
 
 def test_line_covariance_scales_with_the_bound_squared() -> None:
     p = np.linspace(1e5, 3e5, 17)
-    assert np.allclose(local_line_covariance(p, 2 * BOUND, FS), 4 * local_line_covariance(p, BOUND, FS))
+    one = local_line_covariance(p, BOUND, FS)
+    assert np.allclose(local_line_covariance(p, 2 * BOUND, FS), 4 * one)

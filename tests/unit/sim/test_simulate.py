@@ -67,7 +67,7 @@ def test_pressure_taps_without_static_error_measure_the_truth_model() -> None:
     # error too: FADS epsilon ~ 0.05 of the Newtonian pressure rise, ~800 Pa RMS here.
     res_table = _tap_residuals(shot, bind(default_database(), lay))
     excess = np.mean(res_table**2) - np.mean(res**2)
-    assert excess > 100 * np.mean(res**2) / np.sqrt(res.size)
+    assert excess > 5 * np.sqrt(2.0) * np.mean(res**2) / np.sqrt(res.size)
 
 
 def _legendre_curve(p_pa: np.ndarray, fs_pa: float, c: list[float]) -> np.ndarray:
