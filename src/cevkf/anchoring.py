@@ -32,6 +32,7 @@ from scipy.interpolate import CubicSpline
 
 from cevkf.aerodb import AeroDatabase, irregular_terms
 from cevkf.core.cpseries import series_basis
+from cevkf.core.flow import cp_max
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.tables import read_csv_table
@@ -64,6 +65,25 @@ class AnchorReport:
     rms_before: FloatArray
     rms_after: FloatArray
     uncorrected: tuple[tuple[int, ...], ...] = ()  # per wind-tunnel Mach: terms left alone
+    # The table's discrepancy from the wind tunnel in units of the FADS epsilon's shape.
+    epsilon_sigma: float = float("nan")
+
+
+def epsilon_equivalent(
+    resid: FloatArray, mach: FloatArray, cone_rad: float, alpha_t_rad: FloatArray,
+    clock_rad: FloatArray, gamma: float,
+) -> float:  # fmt: skip
+    """RMS of a Cp discrepancy in units of the FADS epsilon term ``Cp_max sin^2 eta``.
+
+    ``sqrt(sum r^2 / sum t^2)``: the epsilon that spreads as much pressure error as
+    the discrepancy does, where ``cos eta = cos lam cos aT + sin lam sin aT cos D``.
+    """
+    cos_eta = np.cos(cone_rad) * np.cos(alpha_t_rad) + np.sin(cone_rad) * np.sin(
+        alpha_t_rad
+    ) * np.cos(clock_rad)
+    t = cp_max(mach, gamma) * (1.0 - cos_eta**2)
+    den = float(np.sum(t * t))
+    return float(np.sqrt(np.sum(resid * resid) / den)) if den > 0.0 else float("nan")
 
 
 def read_wind_tunnel_points(path: str | Path) -> list[WindTunnelPoints]:
@@ -163,6 +183,7 @@ def anchor(
     rms_before = np.empty(wt_mach.shape[0])
     rms_after = np.empty(wt_mach.shape[0])
     uncorrected: list[tuple[int, ...]] = []
+    before = np.empty(points.cp.shape[0])
     # The table at this cone angle (now a grid column), through the same C2 spline
     # in Mach that the model uses.
     table_at_cone = CubicSpline(db.mach, coeffs[:, j, :], axis=0)
@@ -171,6 +192,7 @@ def anchor(
         B = series_basis(points.alpha_t_rad[sel], points.clock_rad[sel], db.form)
         c_model = table_at_cone(mw)
         resid = points.cp[sel] - B @ c_model
+        before[sel] = resid
         used = _determined_terms(B, free, db.form)
         if used is None:
             need = len(free) if db.form == "series" else _HARMONIC_CORE
@@ -199,8 +221,21 @@ def anchor(
     prev = meta.get("anchored", "")
     entry = f"cone {np.degrees(lam):g} deg at Mach {', '.join(f'{x:g}' for x in wt_mach)}"
     meta["anchored"] = f"{prev}; {entry}" if prev else entry
+    # The uncertainty model: the tables at the cone angles not anchored are as wrong as
+    # this one was, so the discrepancy found here becomes the epsilon sigma (the largest
+    # over the anchorings), unless the table's author gave one.
+    eps_sigma = epsilon_equivalent(before, points.mach, lam, points.alpha_t_rad,
+                                   points.clock_rad, db.gamma)  # fmt: skip
+    given = "uncertainty_epsilon_sigma" in db.metadata
+    if not given or "uncertainty_epsilon_sigma_anchoring" in db.metadata:
+        old_sigma = float(meta.get("uncertainty_epsilon_sigma_anchoring", 0.0))
+        new_sigma = max(old_sigma, eps_sigma)
+        meta["uncertainty_epsilon_sigma_anchoring"] = f"{new_sigma:.6g}"
+        meta["uncertainty_epsilon_sigma"] = f"{new_sigma:.6g}"
     anchored = AeroDatabase(m.copy(), cone.copy(), coeffs, db.gamma, meta, form=db.form)
-    return anchored, AnchorReport(wt_mach, corrections, rms_before, rms_after, tuple(uncorrected))
+    return anchored, AnchorReport(
+        wt_mach, corrections, rms_before, rms_after, tuple(uncorrected), eps_sigma
+    )
 
 
 def points_frame(points: WindTunnelPoints) -> pd.DataFrame:

@@ -131,3 +131,35 @@ def test_anchoring_a_harmonic_table_recovers_all_ten_coefficients() -> None:
     )  # fmt: skip
     with pytest.raises(InputError, match="cannot determine the 4 Newtonian coefficients"):
         anchor(db, lonely)
+
+
+def test_anchoring_turns_the_wind_tunnel_discrepancy_into_the_epsilon_sigma() -> None:
+    # "Wind tunnel" = epsilon-Newtonian with a constant epsilon of 0.04; the table is
+    # Newtonian theory (harmonic, exact), so the discrepancy is exactly 0.04 times the
+    # epsilon term's shape and its epsilon-equivalent RMS is 0.04.
+    from cevkf.core.newtonian import newtonian_cp, zero_epsilon
+
+    db = builtin_database("harmonic")
+    lam = float(db.cone_rad[10])
+    at = np.radians([0.0, 5.0, 10.0, 15.0, 20.0])
+    clock = np.radians(np.arange(0.0, 360.0, 30.0))
+    M, A = (g.ravel() for g in np.meshgrid(WT_MACH, at, indexing="ij"))
+
+    def const(m):  # type: ignore[no-untyped-def]
+        return np.full_like(m, 0.04), np.zeros_like(m)
+
+    def points(eps):  # type: ignore[no-untyped-def]
+        # Pitch only (beta = 0): one tap per clock angle. The wind's clock angle is then
+        # 90 deg (docs/conventions.md), so the relative clock angle is the tap's - 90 deg.
+        cp = newtonian_cp(M, A, 0.0 * A, np.full(clock.shape, lam), clock, epsilon=eps)[0]
+        n = clock.shape[0]
+        rel = np.tile(clock - np.pi / 2, M.shape[0])
+        return WindTunnelPoints(np.repeat(M, n), lam, np.repeat(A, n), rel, cp.ravel())
+
+    # The table is the theory (same clock convention): no discrepancy without epsilon.
+    _, exact = anchor(db, points(zero_epsilon))
+    assert np.all(exact.rms_before < 1e-9)
+    anchored, rep = anchor(db, points(const))
+    assert "uncertainty_epsilon_sigma" not in db.metadata
+    assert rep.epsilon_sigma == pytest.approx(0.04, rel=1e-6)
+    assert anchored.uncertainty.epsilon_sigma == pytest.approx(0.04, rel=1e-5)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from cevkf.cli._args import DATABASE_HELP, add_output, positive_float
@@ -67,4 +68,11 @@ def run(args: argparse.Namespace) -> int:
     with output_file(args.output, force=args.force, inputs=inputs) as out:
         write_database(db, out.path)
     print("\n".join(lines))
+    unc = db.uncertainty
+    print(
+        f"cevkf anchor: uncertainty model: FADS epsilon sigma {unc.epsilon_sigma:.4g}"
+        + (" (the table's discrepancy from the wind tunnel)"
+           if "uncertainty_epsilon_sigma_anchoring" in db.metadata else " (the table's own)"),
+        file=sys.stderr,
+    )  # fmt: skip
     return 0
