@@ -95,8 +95,24 @@ class NewtonianPressureModel:
         )
 
 
+class _OverBase:
+    """A model built on another: its taps and gas are the base model's."""
+
+    base: PressureModel
+
+    @property
+    def layout(self) -> TapLayout:
+        """The base model's taps."""
+        return self.base.layout
+
+    @property
+    def gamma(self) -> float:
+        """The base model's ratio of specific heats."""
+        return self.base.gamma
+
+
 @dataclass(frozen=True)
-class EpsilonCorrectedModel:
+class EpsilonCorrectedModel(_OverBase):
     """A model plus the in-flight FADS epsilon: ``Cp + eps(M) Cp_max(M) sin^2 eta``.
 
     ``eps(M)`` is piecewise linear through ``theta`` at the Mach ``knots``
@@ -108,16 +124,6 @@ class EpsilonCorrectedModel:
     base: PressureModel
     knots: FloatArray
     theta: FloatArray
-
-    @property
-    def layout(self) -> TapLayout:
-        """The base model's taps."""
-        return self.base.layout
-
-    @property
-    def gamma(self) -> float:
-        """The base model's ratio of specific heats."""
-        return self.base.gamma
 
     def _term(
         self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike
@@ -149,7 +155,7 @@ class EpsilonCorrectedModel:
 
 
 @dataclass(frozen=True)
-class ShiftedPressureModel:
+class ShiftedPressureModel(_OverBase):
     """A model whose stagnation point lies ``kappa`` further than the flow direction.
 
     ``Cp(M, alpha, beta) = base.Cp(M, (1 + kappa) alpha, (1 + kappa) beta)``: the
@@ -159,16 +165,6 @@ class ShiftedPressureModel:
 
     base: PressureModel
     kappa: float
-
-    @property
-    def layout(self) -> TapLayout:
-        """The base model's taps."""
-        return self.base.layout
-
-    @property
-    def gamma(self) -> float:
-        """The base model's ratio of specific heats."""
-        return self.base.gamma
 
     def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
         """The base model at the scaled flow angles, with the chain rule on the partials."""

@@ -204,9 +204,10 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
         "--no-consider",
         dest="consider",
         action="store_false",
-        help="report sigmas as if the pressure model were exact; by default the uncertainty "
-        "of model parameters not estimated (the database's own) is carried as consider "
-        "covariance",
+        help="report sigmas as if the pressure model and the transducers were exact; by "
+        "default the uncertainty of model parameters not estimated (the database's own) and "
+        "the transducers' static-error curvature (one extra estimator run per tap) are "
+        "carried as consider covariance (docs/model_error.md)",
     )
     if stagnation_shift:
         p.add_argument(
