@@ -62,8 +62,9 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
         duration_s=args.duration,
         record_start_s=tel.record_start_s if args.record_start is None else args.record_start,
     )
-    shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), seed,
-                         pressure_truth=truth).shot  # fmt: skip
+    pc = dataclasses.replace(cfg.pressure, static_error=not args.no_static_error)
+    cfg = dataclasses.replace(cfg, telemetry=tel, pressure=pc)
+    shot = simulate_shot(load_layout("9tap"), cfg, seed, pressure_truth=truth).shot
     assert shot.truth_taps is not None
     tt = shot.truth_taps
     rows = []
@@ -115,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--truths", default="table,newtonian,fads,shifted")
     ap.add_argument("--database", default="default")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-static-error", action="store_true",
+                    help="simulate without the transducers' static error curve (white noise of "
+                    "the layout's sigma, 1379 Pa)")  # fmt: skip
     args = ap.parse_args(argv)
     from cevkf.pipeline.metrics import chi2_ppf
 
@@ -124,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         results = list(pool.map(run_one, *zip(*jobs, strict=True), [args] * len(jobs)))
     rows = [r for res in results for r in res]
     bound = float(chi2_ppf(0.99, 18))
-    print(f"{args.seeds} seeds x {args.duration:g} s, 9 taps, database {args.database}; "
+    print(f"{args.seeds} seeds x {args.duration:g} s, 9 taps, database {args.database}, "
+          f"static error {'off' if args.no_static_error else 'on'}; "
           f"calibration NEES 99 % bound {bound:.1f} (18 dof)")  # fmt: skip
     head = (f"{'truth':<10}{'estimator':<10}{'mode':<14}{'M rms':>8}{'a rms':>8}{'b rms':>8}"
             f"{'M in3':>7}{'a in3':>7}{'b in3':>7}{'calNEES':>9}{'chi2':>8}{'kept':>6}"
