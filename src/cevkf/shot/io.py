@@ -10,6 +10,7 @@ whole directory beside the target and renames it into place.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -407,8 +408,25 @@ def _check_metadata_numbers(doc: dict[str, Any], path: Path) -> None:
         )
 
 
-def read_shot(directory: str | Path) -> Shot:
-    """Read and validate a shot directory.
+def read_shot(
+    directory: str | Path,
+    *,
+    document: dict[str, Any] | None = None,
+    frames: Mapping[str, pd.DataFrame] | None = None,
+) -> Shot:
+    """Read and validate a shot directory, or a shot held in memory.
+
+    Parameters
+    ----------
+    directory : str or Path
+        The shot directory. With ``document`` and ``frames`` it is only the
+        name used in messages (e.g. where live telemetry came from).
+    document : dict, optional
+        The metadata (the content of ``shot.json``) instead of the file.
+    frames : mapping of table name to DataFrame, optional
+        The tables (file columns and units, as in the table files) instead of
+        the files ``tables`` names; the truth files are then not read.
+        Everything else is validated as for files.
 
     Raises
     ------
@@ -416,12 +434,15 @@ def read_shot(directory: str | Path) -> Shot:
         With the file, column (or metadata field) and row of the first problem.
     """
     root = Path(directory)
-    if not root.is_dir():
-        raise InputError("shot directory not found", path=root)
     meta_path = root / METADATA_FILE
-    doc = read_json_object(
-        meta_path, what="metadata", missing="missing metadata file (every shot needs shot.json)"
-    )
+    if document is None:
+        if not root.is_dir():
+            raise InputError("shot directory not found", path=root)
+        doc = read_json_object(
+            meta_path, what="metadata", missing="missing metadata file (every shot needs shot.json)"
+        )
+    else:
+        doc = document
     if _require(doc, "format", str, meta_path) != FORMAT_NAME:
         raise InputError(f"not a {FORMAT_NAME} file", path=meta_path, field="format")
     version = _require(doc, "format_version", int, meta_path)
@@ -452,7 +473,12 @@ def read_shot(directory: str | Path) -> Shot:
                     field=f"tables.{name}",
                 )
             p = root / fname
-            loaded[name] = (_read_table(p, f"table {name!r}", notes), p)
+            if frames is None:
+                loaded[name] = (_read_table(p, f"table {name!r}", notes), p)
+            elif name in frames:
+                loaded[name] = (frames[name], p)
+            else:
+                raise InputError(f"table {name!r} was not received", path=p)
         return loaded[name]
 
     channels: dict[str, Channel] = {}
@@ -537,8 +563,10 @@ def read_shot(directory: str | Path) -> Shot:
             resolution=float("nan") if res is None else float(res) * factor,
         )
     _check_consistency(doc, channels, layout, meta_path)
-    radar = _read_radar(doc, root, tables, meta_path, notes)
-    truth, truth_taps = _read_truth(doc, root, layout, meta_path, notes)
+    radar = _read_radar(doc, root, tables, meta_path, notes, frames)
+    truth, truth_taps = (
+        _read_truth(doc, root, layout, meta_path, notes) if frames is None else (None, None)
+    )
     meta = ShotMetadata(
         shot_id=str(doc.get("shot_id", root.name)),
         source=str(doc.get("source", "recorded")),
@@ -587,7 +615,12 @@ def _check_consistency(
 
 
 def _read_radar(
-    doc: dict[str, Any], root: Path, tables: dict[str, Any], meta_path: Path, notes: list[str]
+    doc: dict[str, Any],
+    root: Path,
+    tables: dict[str, Any],
+    meta_path: Path,
+    notes: list[str],
+    frames: Mapping[str, pd.DataFrame] | None = None,
 ) -> RadarTrack | None:
     if "radar" not in doc:
         return None
@@ -597,8 +630,13 @@ def _read_radar(
         raise InputError(
             f"radar table {name!r} is not listed in 'tables'", path=meta_path, field="radar.table"
         )
-    p = root / tables[name]
-    df = _read_table(p, "radar", notes)
+    p = root / str(tables[name])
+    if frames is None:
+        df = _read_table(p, "radar", notes)
+    elif name in frames:
+        df = frames[name]
+    else:
+        raise InputError("the radar table was not received", path=p)
     cols = {c: _numeric_column(df, c, p) for c in RADAR_COLUMNS}
     _check_time(cols["t_s"], "t_s", p)
     pos = np.column_stack([cols["x_m"], cols["y_m"], cols["z_m"]])

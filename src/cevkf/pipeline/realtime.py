@@ -1,0 +1,561 @@
+"""The causal filter driven as the epochs become ready: blocks, degraded mode, latency.
+
+:class:`RealtimeEstimator` takes the ready epochs of a
+:class:`~cevkf.pipeline.live_stream.CausalStream` a block at a time and runs
+the compiled EKF or UKF over them through
+:class:`cevkf.estimators.sequential.Stepper`, writes decimated estimates as
+they come, and measures how long each estimate took.
+
+**Degraded mode.** With a frame step ``m`` only the frames whose minor-frame
+number is a multiple of ``m`` are epochs of the filter; the pressure samples of
+the other frames are not used (counted as ``samples_skipped``) and the filter
+predicts across them through the IMU inputs. The cost per second of data then
+falls about ``m`` times (the UKF's prediction costs as much as its update, so
+dropping samples alone would not help). Paced runs choose ``m`` themselves
+(``adaptive``): the wall time spent per second of data (the utilisation) is
+followed as a moving average; above ``util_high`` the step doubles, below
+``util_low`` it halves (not within ``hold_s`` of shot time of the last change),
+between 1 and ``max_frame_step``; every change is reported. A frame number is
+a property of the frame, so a step gives the same epochs whatever the blocks,
+the losses or the clock.
+
+**Blocks and the stepper.** Each block is handed to the stepper as a stream of
+its own holding the previous processed epoch and the block's epochs, with the
+stepper positioned at the second one (the first supplies only the time the
+prediction starts from), and the IMU segments from the one holding that
+epoch: the work per block does not grow with the length of the shot, and the
+result equals one pass of the filter over the same epochs bit for bit (a
+test holds it so).
+
+**Latency** of an epoch's estimate is measured two ways: from the moment the
+epoch became ready (its last sample, or the IMU inputs it waited for,
+arrived) to the moment its estimate exists, and — when the source maps shot
+time to the wall clock (paced replay, live reception) — from its instant
+``t_s`` to then ("age": sample timestamp to estimate written).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cevkf.aerodb import bind, load_database
+from cevkf.core.types import FloatArray
+from cevkf.errors import CevkfError, InputError
+from cevkf.estimators.batch import Prior
+from cevkf.estimators.ekf import STATUS_GATED, STATUS_UNUSABLE, STATUS_USED
+from cevkf.estimators.sequential import (
+    FilterDivergenceError,
+    FilterModel,
+    FilterResult,
+    Stepper,
+    flight_estimate,
+)
+from cevkf.estimators.stream import SampleStream
+from cevkf.pipeline.batch_job import DEFAULT_LOCAL_PRIOR, build_prior
+from cevkf.pipeline.live_stream import CausalStream
+from cevkf.pipeline.smooth_job import filter_model
+from cevkf.pipeline.stream_build import build_stream
+from cevkf.shot.model import Shot
+from cevkf.telemetry.buffers import GrowingArray
+
+Clock = Callable[[], float]
+
+
+def mach_prior_sigma(shot: Shot, doc: dict[str, Any], path: Path | None = None) -> float:
+    """One radar fix's Mach sigma under the prior file ``doc`` (inf: no Mach prior).
+
+    The batch method's rule: radar Mach by default when the shot has radar,
+    ``mach_source: none`` turns it off, ``mach_sigma`` sets it (null: none).
+    """
+    source = doc.get("mach_source", "radar" if shot.radar is not None else "none")
+    if source != "radar":
+        return float("inf")
+    if shot.radar is None:
+        raise InputError("mach_source 'radar' but the shot has no radar", path=path,
+                         field="mach_source")  # fmt: skip
+    value = doc.get("mach_sigma", DEFAULT_LOCAL_PRIOR["mach_sigma"])
+    return float("inf") if value is None else float(value)
+
+
+@dataclass
+class RealtimeOptions:
+    """How the filter is driven.
+
+    Attributes
+    ----------
+    method : {"ekf", "ukf"}
+    imu : bool or None
+        IMU-aided model (None: when the shot has a full IMU).
+    frame_step : int
+        Frame step ``m`` to start with (1: every frame).
+    adaptive : bool
+        Let the step follow the utilisation (paced runs).
+    max_frame_step : int
+    util_high, util_low : float
+        Utilisation above which the step doubles, below which it halves.
+    hold_s : float
+        Shot time after a change before the step may fall again (s).
+    output_rate_hz : float
+        Estimates written per second of shot time (the first processed epoch of
+        every period); 0 writes every processed epoch.
+    max_lag_s : float
+        An epoch waiting longer than this (wall clock) counts as falling behind.
+    speed : float or None
+        Shot seconds per wall second of the source (None: as fast as possible).
+    gate_nis, database, prior_doc, prior_path
+        As for ``cevkf smooth``.
+    restart_on_divergence : bool
+        Live reception: restart the filter at the next epoch instead of stopping.
+    max_block_frames : int
+        Frames handed to the filter at once at most.
+    """
+
+    method: str = "ekf"
+    imu: bool | None = None
+    frame_step: int = 1
+    adaptive: bool = False
+    max_frame_step: int = 64
+    util_high: float = 0.85
+    util_low: float = 0.3
+    hold_s: float = 0.05
+    output_rate_hz: float = 200.0
+    max_lag_s: float = 0.05
+    speed: float | None = None
+    gate_nis: float = 25.0
+    database: str | None = None
+    prior_doc: dict[str, Any] = field(default_factory=dict)
+    prior_path: Path | None = None
+    restart_on_divergence: bool = False
+    max_block_frames: int = 2048
+
+
+@dataclass
+class StepChange:
+    """A change of the frame step."""
+
+    t_s: float
+    wall_s: float
+    old: int
+    new: int
+    utilisation: float
+
+
+def _percentiles(a: np.ndarray) -> dict[str, float | None]:
+    if a.size == 0:
+        return {"p50": None, "p90": None, "p99": None, "max": None, "mean": None}
+    q = np.percentile(a, [50, 90, 99])
+    return {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]), "max": float(a.max()),
+            "mean": float(a.mean())}  # fmt: skip
+
+
+class RealtimeEstimator:
+    """Run the causal filter over a :class:`CausalStream` as its epochs become ready.
+
+    Parameters
+    ----------
+    stream : CausalStream
+    options : RealtimeOptions
+    emit : callable, optional
+        Called with every estimate row (a dict: the columns of
+        :meth:`columns`) as soon as it is computed.
+    clock : callable
+        Wall clock (s), ``time.perf_counter`` by default.
+    to_wall : callable, optional
+        Shot time -> wall time of the source, for the ages (None: not known).
+    """
+
+    def __init__(
+        self,
+        stream: CausalStream,
+        options: RealtimeOptions,
+        *,
+        emit: Callable[[dict[str, Any]], None] | None = None,
+        clock: Clock = time.perf_counter,
+        to_wall: Callable[[float], float] | None = None,
+    ) -> None:
+        self.stream = stream
+        self.opt = options
+        self.emit = emit
+        self.clock = clock
+        self.to_wall = to_wall
+        self.step = max(1, int(options.frame_step))
+        self.model: FilterModel | None = None
+        self.pressure_db = load_database(options.database)
+        self.stepper: Stepper | None = None
+        self.next = 0  # next epoch (frame) of the stream to consider
+        self.prev = -1  # last epoch the filter processed
+        self.hint = 0  # IMU segment hint (absolute)
+        self.ready_wall = GrowingArray()
+        self.noted = 0
+        self._last_bin = -math.inf
+        self._util = float("nan")
+        self._last_change_t = -math.inf
+        self.changes: list[StepChange] = []
+        self.behind_warned = False
+        self.warnings: list[str] = []
+        self.notes: list[str] = []
+        # Statistics.
+        n = stream.layout.n_taps
+        self.samples = {k: np.zeros(n, dtype=np.int64)
+                        for k in ("used", "gated", "unusable", "skipped")}  # fmt: skip
+        self.epochs_processed = 0
+        self.frames_skipped = 0
+        self.start_skipped = 0
+        self.restarts = 0
+        self.rows_written = 0
+        self.latency = GrowingArray()
+        self.age = GrowingArray()
+        self.max_lag = 0.0
+        self.busy_s = 0.0
+        self.first_estimate_wall: float | None = None
+        self.step_frames = {}  # frame step -> frames considered at that step
+        self.g_mean = np.zeros(0)
+        self.g_sigma = np.zeros(0)
+        self.ab_mean = np.zeros(2)
+        self.ab_sigma = np.full(2, np.inf)
+        self.last_row: dict[str, Any] | None = None
+        self._idx_lead: np.ndarray | None = None
+        self._idx_diag: np.ndarray | None = None
+
+    # --- the model ------------------------------------------------------------------------
+
+    def columns(self) -> list[str]:
+        """The columns of every estimate row."""
+        cols = ["t_s", "frame", "t_frame_s", "mach", "mach_sigma", "alpha_deg",
+                "alpha_sigma_deg", "beta_deg", "beta_sigma_deg", "taps_used", "nis",
+                "frame_step", "latency_ms", "age_ms"]  # fmt: skip
+        for tap in self.stream.layout.tap_ids:
+            cols += [f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa",
+                     f"bias_{tap}_sigma_pa"]  # fmt: skip
+        return cols
+
+    def _build_model(self) -> None:
+        """The filter model from the rows received so far (the start of the record)."""
+        st = self.stream
+        head = st.head_shot()
+        build = build_stream(head, st.atmosphere, with_imu=st.imu is not None)
+        pressure = bind(self.pressure_db, head.meta.layout)
+        model = filter_model(pressure, head, build, imu=st.imu is not None,
+                             gate_nis=self.opt.gate_nis)  # fmt: skip
+        vel = st.radar_velocity_before(float(st.ep_t.view[self.next]))
+        sin_fp = None
+        if vel is not None and float(np.linalg.norm(vel)) > 0:
+            sin_fp = float(vel[1] / np.linalg.norm(vel))
+        self.model = dataclasses.replace(
+            model, imu_prior=dataclasses.replace(model.imu_prior, sin_flight_path=sin_fp)
+        )
+        doc = {**self.opt.prior_doc, "mach_source": "none"}
+        prior, _ = build_prior(head, build.instants, st.atmosphere, doc, self.opt.prior_path)
+        self.g_mean = np.asarray(prior.g_mean, dtype=float)
+        self.g_sigma = np.asarray(prior.g_sigma, dtype=float)
+        xs = np.broadcast_to(np.asarray(prior.x_sigma, dtype=float), (1, 3))[0]
+        self.ab_mean = np.asarray(prior.x_mean[0, 1:], dtype=float)
+        self.ab_sigma = np.asarray(xs[1:], dtype=float)
+        self.notes += build.notes
+        st.release_head()
+        lay = self.model.state
+        n, lead = lay.n, lay.lead
+
+        def packed(i: int, j: int) -> int:
+            i, j = min(i, j), max(i, j)
+            return i * n - i * (i - 1) // 2 + (j - i)
+
+        self._idx_lead = np.array([[packed(i, j) for j in range(lead)] for i in range(lead)])
+        self._idx_diag = np.array([packed(i, i) for i in range(n)])
+
+    # --- blocks ---------------------------------------------------------------------------
+
+    def note_ready(self) -> None:
+        """Record the wall time at which the epochs that just became ready did."""
+        k = self.stream.n_ready
+        if k > self.noted:
+            self.ready_wall.extend(np.full(k - self.noted, self.clock()))
+            self.noted = k
+
+    def _window(self, idx: np.ndarray) -> tuple[SampleStream, Prior, int]:
+        st = self.stream
+        first = st.first.view
+        a = first[idx]
+        counts = first[idx + 1] - a
+        total = int(counts.sum())
+        starts = np.repeat(a - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+        sidx = starts + np.arange(total)
+        imu = None
+        seg0 = 0
+        if st.imu is not None:
+            seg0 = st.imu.segment_of(float(st.ep_t.view[idx[0]]))
+            imu = st.imu.inputs(seg0)
+        stream = SampleStream(
+            st.ep_t.view[idx], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+            st.p_inf.view[idx], st.sound.view[idx], st.s_t.view[sidx], st.s_tap.view[sidx],
+            st.s_p.view[sidx], st.s_ok.view[sidx], imu,
+        )  # fmt: skip
+        kk = idx.shape[0]
+        x_mean = np.empty((kk, 3))
+        x_mean[:, 0] = st.mach_radar.view[idx]
+        x_mean[:, 1:] = self.ab_mean
+        x_sigma = np.empty((kk, 3))
+        x_sigma[:, 0] = st.mach_radar_sigma.view[idx]
+        x_sigma[:, 1:] = self.ab_sigma
+        return stream, Prior(x_mean, x_sigma, self.g_mean, self.g_sigma), seg0
+
+    def _count_skipped(self, k_a: int, k_b: int, keep: np.ndarray) -> None:
+        st = self.stream
+        skip = np.arange(k_a, k_b)[~keep]
+        if skip.size == 0:
+            return
+        first = st.first.view
+        for k in skip:  # frames of n samples each
+            taps = st.s_tap.view[first[k] : first[k + 1]]
+            np.add.at(self.samples["skipped"], taps, 1)
+        self.frames_skipped += int(skip.size)
+
+    def _start(self, sel: np.ndarray) -> np.ndarray:
+        """Start the filter at the first selected epoch that allows it; the epochs left."""
+        assert self.model is not None
+        while sel.size:
+            win, prior, _ = self._window(sel[:1])
+            try:
+                self.stepper = Stepper.start(self.model, win, prior, self.opt.method)
+                return sel
+            except CevkfError as exc:
+                # Fewer than 3 usable taps in that frame: start at the next one.
+                self.start_skipped += 1
+                if self.start_skipped <= 3:
+                    self.warnings.append(str(exc))
+                self._count_skipped(int(sel[0]), int(sel[0]) + 1, np.zeros(1, dtype=bool))
+                sel = sel[1:]
+        return sel
+
+    def process(self, budget_s: float = math.inf) -> int:
+        """Run the filter over the ready epochs (for about ``budget_s`` of wall time at most).
+
+        Returns the number of frames taken (processed or skipped).
+        """
+        st = self.stream
+        self.note_ready()
+        t_begin = self.clock()
+        taken = 0
+        while self.next < st.n_ready and self.clock() - t_begin < budget_s:
+            if self.model is None:
+                self._build_model()
+            t0 = self.clock()
+            lag = t0 - float(self.ready_wall.view[self.next])
+            self.max_lag = max(self.max_lag, lag)
+            k_a = self.next
+            k_b = min(st.n_ready, k_a + self.opt.max_block_frames)
+            frames = st.frames(k_a, k_b)
+            keep = frames % self.step == 0
+            self.step_frames[self.step] = self.step_frames.get(self.step, 0) + (k_b - k_a)
+            self._count_skipped(k_a, k_b, keep)
+            sel = np.arange(k_a, k_b)[keep]
+            first_block = self.stepper is None
+            if first_block and sel.size:
+                sel = self._start(sel)
+            if sel.size:
+                self._advance(sel, frames[sel - k_a], first_block)
+            self.next = k_b
+            taken += k_b - k_a
+            t1 = self.clock()
+            self.busy_s += t1 - t0
+            if not first_block:
+                self._follow(t1 - t0, k_b - k_a, frames)
+            if (
+                self.opt.adaptive
+                and lag > self.opt.max_lag_s
+                and self.step >= self.opt.max_frame_step
+                and not self.behind_warned
+            ):
+                self.behind_warned = True
+                self.warnings.append(
+                    f"cannot keep up even at frame step {self.step}: {1e3 * lag:.0f} ms behind "
+                    f"at t = {float(st.ep_t.view[k_a]):.4f} s"
+                )
+        return taken
+
+    def _follow(self, wall_s: float, n_frames: int, frames: np.ndarray) -> None:
+        """Utilisation (wall time per data time) and the frame-step controller."""
+        if self.opt.speed is None or n_frames == 0:
+            return
+        data_wall = n_frames / (self.stream.frame_rate() * self.opt.speed)
+        util = wall_s / data_wall
+        w = min(1.0, n_frames / 256.0)
+        self._util = util if not np.isfinite(self._util) else self._util + w * (util - self._util)
+        if not self.opt.adaptive:
+            return
+        t = float(self.stream.ep_t.view[self.next - 1])
+        old = self.step
+        if self._util > self.opt.util_high and self.step < self.opt.max_frame_step:
+            self.step *= 2
+        elif (
+            self._util < self.opt.util_low
+            and self.step > 1
+            and t - self._last_change_t > self.opt.hold_s
+        ):
+            self.step //= 2
+        if self.step != old:
+            self._last_change_t = t
+            self.changes.append(StepChange(t, self.clock(), old, self.step, self._util))
+            # The cost per frame changes with the step: measure afresh.
+            self._util = float("nan")
+
+    def _advance(self, sel: np.ndarray, frames: np.ndarray, first_block: bool) -> None:
+        assert self.model is not None and self.stepper is not None
+        idx = sel if first_block else np.concatenate([[self.prev], sel])
+        win, prior, seg0 = self._window(idx)
+        stp = self.stepper
+        stp.k = 0 if first_block else 1
+        stp.state[0] = max(self.hint - seg0, 0)
+        try:
+            res = stp.advance(win, prior, idx.shape[0])
+        except FilterDivergenceError as exc:
+            if not self.opt.restart_on_divergence:
+                raise
+            self.restarts += 1
+            self.warnings.append(f"{exc}; the filter restarts at the next epoch")
+            self.stepper = None
+            self.prev = -1
+            return
+        self.hint = int(stp.state[0]) + seg0
+        self.prev = int(sel[-1])
+        self.epochs_processed += int(sel.size)
+        status = res.sample_status
+        taps = win.tap[int(win.first[0 if first_block else 1]) :]
+        for key, code in (("used", STATUS_USED), ("gated", STATUS_GATED),
+                          ("unusable", STATUS_UNUSABLE)):  # fmt: skip
+            np.add.at(self.samples[key], taps[status == code], 1)
+        self._outputs(res, sel, frames, win, first_block)
+
+    def _outputs(self, res: FilterResult, sel: np.ndarray, frames: np.ndarray,
+                 win: SampleStream, first_block: bool) -> None:  # fmt: skip
+        assert self.model is not None and self._idx_lead is not None
+        assert self._idx_diag is not None
+        st = self.stream
+        t = st.ep_t.view[sel]
+        done = self.clock()
+        self.latency.extend(done - self.ready_wall.view[sel])
+        if self.to_wall is not None:
+            self.age.extend(done - np.array([self.to_wall(float(x)) for x in t]))
+        if self.first_estimate_wall is None:
+            self.first_estimate_wall = done
+        if self.opt.output_rate_hz > 0:
+            bins = np.floor(t * self.opt.output_rate_hz)
+            rows = []
+            last = self._last_bin
+            for r, b in enumerate(bins):
+                if b > last:
+                    rows.append(r)
+                    last = b
+            self._last_bin = last
+            out = np.array(rows, dtype=np.int64)
+        else:
+            out = np.arange(sel.size)
+        if out.size == 0:
+            return
+        lay = self.model.state
+        lead = lay.lead
+        x = res.x[out]
+        p_lead = res.p_packed[out][:, self._idx_lead]
+        off = 0 if first_block else 1
+        tiny = SampleStream(t[out], np.zeros(out.size + 1, dtype=np.int64),
+                            win.p_inf_pa[off + out], win.sound_speed_m_s[off + out],
+                            np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0),
+                            np.zeros(0, dtype=bool))  # fmt: skip
+        est = flight_estimate(lay, tiny, x, p_lead)
+        sig = est.sigma
+        var = res.p_packed[out][:, self._idx_diag[lead:]]
+        gsig = np.sqrt(np.maximum(var, 0.0))
+        n = lay.n_taps
+        tap_ids = st.layout.tap_ids
+        frame_no = frames[out]
+        t_frame = st.frame_start(frame_no)
+        for i, r in enumerate(out):
+            now = self.clock()
+            k = int(sel[r])
+            row: dict[str, Any] = {
+                "t_s": float(t[r]),
+                "frame": int(frame_no[i]),
+                "t_frame_s": float(t_frame[i]),
+                "mach": float(est.x[i, 0]),
+                "mach_sigma": float(sig[i, 0]),
+                "alpha_deg": float(np.degrees(est.x[i, 1])),
+                "alpha_sigma_deg": float(np.degrees(sig[i, 1])),
+                "beta_deg": float(np.degrees(est.x[i, 2])),
+                "beta_sigma_deg": float(np.degrees(sig[i, 2])),
+                "taps_used": int(res.epoch_m[r]),
+                "nis": float(res.epoch_nis[r]),
+                "frame_step": self.step,
+                "latency_ms": 1e3 * (now - float(self.ready_wall.view[k])),
+                "age_ms": None if self.to_wall is None else 1e3 * (now - self.to_wall(float(t[r]))),
+            }
+            for j, tap in enumerate(tap_ids):
+                row[f"scale_{tap}"] = float(x[i, lead + j])
+                row[f"scale_{tap}_sigma"] = float(gsig[i, j])
+                row[f"bias_{tap}_pa"] = float(x[i, lead + n + j])
+                row[f"bias_{tap}_sigma_pa"] = float(gsig[i, n + j])
+            self.last_row = row
+            self.rows_written += 1
+            if self.emit is not None:
+                self.emit(row)
+
+    # --- the end --------------------------------------------------------------------------
+
+    @property
+    def utilisation(self) -> float:
+        """Moving average of wall time per data time (nan before it is measured)."""
+        return self._util
+
+    def report(self, wall_s: float, data_s: float) -> dict[str, Any]:
+        """Throughput, latency, keeping up, degraded mode, sample counts."""
+        n_samples = int(sum(int(v.sum()) for v in self.samples.values()))
+        lat = 1e3 * self.latency.view
+        age = 1e3 * self.age.view
+        taps = self.stream.layout.tap_ids
+        kept_up = self.max_lag <= self.opt.max_lag_s
+        return {
+            "method": self.opt.method,
+            "process_model": None if self.model is None else (
+                "imu" if self.stream.imu is not None else "ncr"),
+            "speed": self.opt.speed,
+            "frames": self.next,
+            "epochs_processed": self.epochs_processed,
+            "frames_skipped": self.frames_skipped,
+            "start_frames_skipped": self.start_skipped,
+            "filter_restarts": self.restarts,
+            "rows_written": self.rows_written,
+            "pressure_samples": n_samples,
+            "samples_used": int(self.samples["used"].sum()),
+            "samples_gated": int(self.samples["gated"].sum()),
+            "samples_unusable": int(self.samples["unusable"].sum()),
+            "samples_skipped": int(self.samples["skipped"].sum()),
+            "samples_by_tap": {tap: {k: int(v[j]) for k, v in self.samples.items()}
+                               for j, tap in enumerate(taps)},  # fmt: skip
+            "wall_s": wall_s,
+            "data_s": data_s,
+            "filter_busy_s": self.busy_s,
+            "samples_per_s": n_samples / wall_s if wall_s > 0 else None,
+            "filter_samples_per_s": n_samples / self.busy_s if self.busy_s > 0 else None,
+            "real_time_multiple": data_s / wall_s if wall_s > 0 else None,
+            "filter_real_time_multiple": data_s / self.busy_s if self.busy_s > 0 else None,
+            "latency_ms": _percentiles(lat),
+            "age_ms": _percentiles(age) if age.size else None,
+            "max_lag_ms": 1e3 * self.max_lag,
+            "max_lag_allowed_ms": 1e3 * self.opt.max_lag_s,
+            "kept_up": kept_up,
+            "frame_step_final": self.step,
+            "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},
+            "step_changes": [dataclasses.asdict(c) for c in self.changes],
+            "warnings": self.warnings,
+            "notes": self.notes,
+        }
+
+
+__all__ = ["RealtimeEstimator", "RealtimeOptions", "StepChange", "mach_prior_sigma"]

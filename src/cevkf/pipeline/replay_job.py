@@ -1,0 +1,189 @@
+"""Replay of a recorded shot through the causal filter, paced by its timestamps.
+
+The shot's table rows are handed to a
+:class:`~cevkf.pipeline.live_stream.CausalStream` when they would have
+arrived — a telemetry row (a minor frame) once its last word is sampled, a
+radar fix at its time — mapped to the wall clock at ``speed`` times real
+time, or as fast as possible (``speed=None``: the rows are handed over
+``chunk_s`` of shot time at a time). The
+:class:`~cevkf.pipeline.realtime.RealtimeEstimator` takes the epochs as they
+become ready.
+
+Before the clock starts the compiled kernels are loaded and exercised on the
+first frames of the same shot (a throw-away run), so that loading code does
+not count as falling behind.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from cevkf.pipeline.ambient import shot_atmosphere
+from cevkf.pipeline.causal_imu import DEFAULT_WARMUP
+from cevkf.pipeline.live_stream import RADAR, CausalStream, TableRows, shot_rows, table_layouts
+from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions, mach_prior_sigma
+from cevkf.shot.model import Shot
+
+WARM_UP_FRAMES = 600
+
+
+@dataclass
+class ReplaySource:
+    """The rows of a shot and how far each table has been handed over."""
+
+    rows: dict[str, TableRows]
+    pos: dict[str, int]
+
+    @classmethod
+    def of(cls, shot: Shot) -> ReplaySource:
+        rows = shot_rows(shot)
+        return cls(rows, {k: 0 for k in rows})
+
+    @property
+    def t_first(self) -> float:
+        """Arrival of the first row (s)."""
+        return min(float(r.arrival_s[0]) for r in self.rows.values() if r.arrival_s.size)
+
+    @property
+    def t_last(self) -> float:
+        """Arrival of the last row (s)."""
+        return max(float(r.arrival_s[-1]) for r in self.rows.values() if r.arrival_s.size)
+
+    @property
+    def done(self) -> bool:
+        """Every row handed over."""
+        return all(self.pos[k] >= r.arrival_s.shape[0] for k, r in self.rows.items())
+
+    def next_arrival(self) -> float:
+        """Arrival of the next row not handed over (inf when done)."""
+        out = math.inf
+        for k, r in self.rows.items():
+            if self.pos[k] < r.arrival_s.shape[0]:
+                out = min(out, float(r.arrival_s[self.pos[k]]))
+        return out
+
+    def feed(self, stream: CausalStream, until_s: float) -> int:
+        """Hand over every row that has arrived by shot time ``until_s``; rows handed."""
+        n = 0
+        for k, r in self.rows.items():
+            a = self.pos[k]
+            b = int(np.searchsorted(r.arrival_s, until_s, side="right"))
+            if b <= a:
+                continue
+            if k == RADAR:
+                stream.add_radar(r.t_s[a:b, 0], r.values[a:b, 0:3], r.values[a:b, 3:6])
+            else:
+                stream.add_rows(k, r.t_s[a:b], r.values[a:b])
+            self.pos[k] = b
+            n += b - a
+        return n
+
+
+def make_stream(shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARMUP) -> CausalStream:
+    """The causal stream of a shot under the options' prior and process model."""
+    return CausalStream(
+        shot,
+        shot_atmosphere(shot),
+        with_imu=options.imu,
+        imu_warmup=imu_warmup,
+        mach_sigma=mach_prior_sigma(shot, options.prior_doc, options.prior_path),
+    )
+
+
+def head_of(shot: Shot, frames: int) -> Shot:
+    """The first ``frames`` minor frames of a shot (every table cut at the same time)."""
+    tap = shot.channels[shot.meta.layout.tap_ids[0]]
+    n = min(frames, tap.t_s.shape[0])
+    t_end = float(tap.t_s[n - 1]) + 5e-3 if n else -math.inf  # a little IMU beyond
+    channels = {}
+    for tl in table_layouts(shot).values():
+        chans = [shot.channels[c] for c in tl.channels]
+        arrival = np.max(np.column_stack([c.t_s for c in chans]), axis=1)
+        rows = int(np.searchsorted(arrival, t_end, side="right"))
+        for ch in chans:
+            channels[ch.name] = replace(ch, t_s=ch.t_s[:rows], values=ch.values[:rows])
+    radar = shot.radar
+    if radar is not None:
+        keep = radar.t_s <= t_end
+        radar = replace(radar, t_s=radar.t_s[keep], position_m=radar.position_m[keep],
+                        velocity_m_s=radar.velocity_m_s[keep])  # fmt: skip
+    return replace(shot, channels=channels, radar=radar)
+
+
+def warm_up(shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARMUP) -> float:
+    """Load and exercise the compiled code on the first frames of ``shot``; seconds taken."""
+    t0 = time.perf_counter()
+    head = head_of(shot, WARM_UP_FRAMES)
+    opts = replace(options, adaptive=False, output_rate_hz=0.0, speed=None, frame_step=1)
+    stream = make_stream(head, opts, imu_warmup)
+    src = ReplaySource.of(head)
+    est = RealtimeEstimator(stream, opts)
+    src.feed(stream, math.inf)
+    stream.finish()
+    est.process()
+    return time.perf_counter() - t0
+
+
+def replay(
+    shot: Shot,
+    options: RealtimeOptions,
+    *,
+    emit: Callable[[dict[str, Any]], None] | None = None,
+    imu_warmup: int = DEFAULT_WARMUP,
+    chunk_s: float = 0.01,
+    tick_s: float = 1e-3,
+    clock: Callable[[], float] = time.perf_counter,
+    sleep: Callable[[float], None] = time.sleep,
+    on_estimator: Callable[[RealtimeEstimator], None] | None = None,
+) -> dict[str, Any]:
+    """Replay ``shot`` through the causal filter; returns the report.
+
+    ``options.speed`` None replays as fast as possible. ``on_estimator`` gets
+    the estimator before the clock starts (so that an interrupted caller can
+    still report what was done).
+    """
+    stream = make_stream(shot, options, imu_warmup)
+    src = ReplaySource.of(shot)
+    paced = options.speed is not None
+    speed = float(options.speed) if options.speed is not None else 1.0
+    t_first = src.t_first
+    wall0 = clock()
+
+    def to_wall(t_s: float) -> float:
+        return wall0 + (t_s - t_first) / speed
+
+    est = RealtimeEstimator(stream, options, emit=emit, clock=clock,
+                            to_wall=to_wall if paced else None)  # fmt: skip
+    if on_estimator is not None:
+        on_estimator(est)
+    wall0 = clock()
+    t_feed = t_first
+    while not src.done:
+        if paced:
+            t_feed = t_first + (clock() - wall0) * speed
+        else:
+            t_feed += chunk_s
+        src.feed(stream, t_feed)
+        if src.done:
+            break
+        stream.update()
+        est.note_ready()
+        est.process(budget_s=0.02 if paced else math.inf)
+        if paced and est.next >= stream.n_ready:
+            wait = to_wall(src.next_arrival()) - clock()
+            if wait > 0:
+                sleep(min(wait + 1e-5, tick_s))
+    stream.finish()
+    est.note_ready()
+    est.process()
+    wall_s = clock() - wall0
+    return est.report(wall_s, src.t_last - t_first)
+
+
+__all__ = ["ReplaySource", "head_of", "make_stream", "replay", "warm_up"]

@@ -1,0 +1,56 @@
+"""Arrays that grow at the end in amortised constant time (live telemetry, causal streams)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+class GrowingArray:
+    """A numpy array of rows that can be appended to; :attr:`view` is the filled part.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Shape of one row (``()`` for a 1-D array of scalars).
+    dtype : numpy dtype
+    capacity : int
+        Rows allocated at first; doubled whenever full.
+    """
+
+    def __init__(self, shape: tuple[int, ...] = (), dtype: Any = float, capacity: int = 1024) -> None:
+        self._data = np.empty((max(int(capacity), 1), *shape), dtype=dtype)
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def view(self) -> np.ndarray:
+        """The filled rows (a view: valid until the next append)."""
+        return self._data[: self._n]
+
+    def _reserve(self, n: int) -> None:
+        if n <= self._data.shape[0]:
+            return
+        cap = self._data.shape[0]
+        while cap < n:
+            cap *= 2
+        new = np.empty((cap, *self._data.shape[1:]), dtype=self._data.dtype)
+        new[: self._n] = self._data[: self._n]
+        self._data = new
+
+    def extend(self, rows: Any) -> None:
+        """Append rows (an array of shape ``(k, *shape)``)."""
+        a = np.asarray(rows, dtype=self._data.dtype)
+        k = a.shape[0]
+        self._reserve(self._n + k)
+        self._data[self._n : self._n + k] = a
+        self._n += k
+
+    def append(self, row: Any) -> None:
+        """Append one row."""
+        self._reserve(self._n + 1)
+        self._data[self._n] = row
+        self._n += 1

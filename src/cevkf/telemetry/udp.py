@@ -1,0 +1,105 @@
+"""UDP endpoints: ``udp://HOST:PORT`` addresses, a sending socket, a listening socket."""
+
+from __future__ import annotations
+
+import errno
+import ipaddress
+import socket
+import time
+
+DEFAULT_RCVBUF = 8 * 2**20
+
+
+def parse_udp_url(url: str, *, listen: bool = False) -> tuple[str, int]:
+    """``udp://HOST:PORT`` -> ``(host, port)``; IPv6 hosts in brackets (``udp://[::1]:5000``).
+
+    Port 0 (the system picks one) is allowed only for listening.
+
+    Raises
+    ------
+    ValueError
+        With what is wrong and what was expected.
+    """
+    prefix = "udp://"
+    if not url.startswith(prefix):
+        raise ValueError(f"expected udp://HOST:PORT, got {url!r}")
+    rest = url[len(prefix) :]
+    if rest.startswith("["):
+        host, sep, tail = rest[1:].partition("]")
+        if not sep or not tail.startswith(":"):
+            raise ValueError(f"expected udp://[IPV6]:PORT, got {url!r}")
+        port_text = tail[1:]
+    else:
+        host, sep, port_text = rest.rpartition(":")
+        if not sep or not host:
+            raise ValueError(f"expected udp://HOST:PORT, got {url!r}")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f"port must be a number, got {port_text!r} in {url!r}") from None
+    if not (0 if listen else 1) <= port <= 65535:
+        raise ValueError(f"port {port} out of range in {url!r}")
+    return host, port
+
+
+def _family(host: str) -> socket.AddressFamily:
+    try:
+        return socket.AF_INET6 if ipaddress.ip_address(host).version == 6 else socket.AF_INET
+    except ValueError:  # a name: resolve it
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)
+        return infos[0][0]
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` names the loopback interface."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class UdpSender:
+    """A socket that sends datagrams to one address (retrying briefly when buffers are full)."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self.sock = socket.socket(_family(host), socket.SOCK_DGRAM)
+        self.address = (host, port)
+        self.sent = 0
+        self.send_errors = 0
+
+    def send(self, data: bytes) -> None:
+        """Send one datagram."""
+        for attempt in range(50):
+            try:
+                self.sock.sendto(data, self.address)
+                self.sent += 1
+                return
+            except OSError as exc:
+                if exc.errno in (errno.ENOBUFS, errno.EAGAIN) and attempt < 49:
+                    time.sleep(1e-4)
+                    continue
+                if exc.errno == errno.ECONNREFUSED:  # nobody listening (yet): UDP drops it
+                    self.send_errors += 1
+                    return
+                raise
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.sock.close()
+
+
+def open_listener(host: str, port: int, rcvbuf: int = DEFAULT_RCVBUF) -> socket.socket:
+    """A non-blocking UDP socket bound to ``(host, port)`` with a large receive buffer."""
+    sock = socket.socket(_family(host), socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    except OSError:  # pragma: no cover - the system refuses: keep its default
+        pass
+    sock.bind((host, port))
+    sock.setblocking(False)
+    return sock
+
+
+__all__ = ["UdpSender", "is_loopback", "open_listener", "parse_udp_url"]
