@@ -28,20 +28,93 @@ slowest IMU channel before the newest (a quarter of a millisecond at
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from cevkf.core.types import FloatArray
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.estimators.stream import ImuInputs
 from cevkf.pipeline.imu_inputs import ChannelReport, robust_noise_sigma
+from cevkf.pipeline.rails import Rails
 from cevkf.shot.model import Channel
 from cevkf.telemetry.buffers import GrowingArray
 
-DEFAULT_WARMUP = 128
+DEFAULT_WARMUP = 256
 SPIKE_WINDOW = 2  # neighbours on each side
+
+
+@numba.njit(cache=True)
+def _median_of(w: FloatArray) -> float:
+    """np.median of the finite values of a short window (NaN when none): the middle one
+    sorted, or the mean of the two middle ones."""
+    vals = np.empty(w.shape[0])
+    m = 0
+    for x in w:
+        if not np.isnan(x):
+            vals[m] = x
+            m += 1
+    if m == 0:
+        return np.nan
+    s = np.sort(vals[:m])
+    if m % 2 == 1:
+        return float(s[m // 2])
+    return float((s[m // 2 - 1] + s[m // 2]) / 2.0)
+
+
+@numba.njit(cache=True)
+def screen_samples(
+    t: FloatArray,
+    v: FloatArray,
+    bad: np.ndarray,
+    sat: np.ndarray,
+    lo: int,
+    hi: int,
+    sigma: float,
+    k: float,
+    dt: float,
+    noise_var: float,
+    sat_var: float,
+    kept: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    n_kept: int,
+) -> tuple[int, int, int, int]:
+    """Spike screening of samples ``lo .. hi - 1`` (``imu_inputs._spikes``), one at a time.
+
+    The window is the sample and its two neighbours each side, clipped to the
+    samples there are (the batch builder pads with the first and last), bad
+    samples left out. Kept samples (not bad, not a spike) are appended at
+    ``n_kept`` to ``kept = (times, values, noise densities, hold boundaries)``
+    (boundary ``j`` lies half-way between kept samples ``j`` and ``j + 1``).
+    Returns (kept in all, spikes, saturated, bad) of the range.
+    """
+    kt, kv, kq, kb = kept
+    n = t.shape[0]
+    w = np.empty(2 * SPIKE_WINDOW + 1)
+    spikes = 0
+    n_sat = 0
+    n_bad = 0
+    test = n >= 5 and sigma > 0
+    for i in range(lo, hi):
+        if bad[i]:
+            n_bad += 1
+            continue
+        if sat[i]:
+            n_sat += 1
+        elif test:
+            for j in range(-SPIKE_WINDOW, SPIKE_WINDOW + 1):
+                jj = min(max(i + j, 0), n - 1)
+                w[j + SPIKE_WINDOW] = np.nan if bad[jj] else v[jj]
+            if abs(v[i] - _median_of(w)) > k * sigma:
+                spikes += 1
+                continue
+        kt[n_kept] = t[i]
+        kv[n_kept] = v[i]
+        kq[n_kept] = (sat_var if sat[i] else noise_var) * dt
+        if n_kept > 0:
+            kb[n_kept - 1] = 0.5 * (kt[n_kept - 1] + kt[n_kept])
+        n_kept += 1
+    return n_kept, spikes, n_sat, n_bad
 
 
 @dataclass
@@ -107,6 +180,7 @@ class CausalImu:
         if len(channels) != len(IMU_INPUTS):
             raise ValueError("one channel per IMU input (gx gy gz ax ay az)")
         self.states = [_ChannelState(ch) for ch in channels]
+        self._rails: dict[tuple[int, ...], Rails] = {}
         self.r = np.asarray(imu_position_m, dtype=float)
         self.lever = bool(np.any(self.r != 0.0))
         self.warmup = max(int(warmup), 8)
@@ -126,17 +200,24 @@ class CausalImu:
 
     def add(self, index: int, t_s: FloatArray, values: FloatArray) -> None:
         """Samples of IMU input ``index`` (0..5), in time order, in memory units."""
+        self.add_many([index], t_s[:, None], values[:, None])
+
+    def add_many(self, indices: list[int], t_s: FloatArray, values: FloatArray) -> None:
+        """Samples of several IMU inputs sampled together: ``(rows, len(indices))`` arrays."""
         if t_s.shape[0] == 0:
             return
-        st = self.states[index]
-        ch = st.channel
-        probe = Channel(ch.name, ch.kind, t_s, values, axis=ch.axis, range_lo=ch.range_lo,
-                        range_hi=ch.range_hi, resolution=ch.resolution)  # fmt: skip
-        bad = probe.out_of_range() | ~np.isfinite(values)
-        st.t.extend(t_s)
-        st.v.extend(values)
-        st.bad.extend(bad)
-        st.sat.extend(probe.saturated() & ~bad)
+        key = tuple(indices)
+        rails = self._rails.get(key)
+        if rails is None:
+            rails = self._rails[key] = Rails.of([self.states[i].channel for i in indices])
+        bad = rails.out_of_range(values) | ~np.isfinite(values)
+        sat = rails.saturated(values) & ~bad
+        for c, i in enumerate(indices):
+            st = self.states[i]
+            st.t.extend(t_s[:, c])
+            st.v.extend(values[:, c])
+            st.bad.extend(bad[:, c])
+            st.sat.extend(sat[:, c])
 
     def finish(self) -> None:
         """No more samples: decide the last ones and extend the last hold to +inf."""
@@ -169,42 +250,35 @@ class CausalImu:
         lo = st.decided
         if hi <= lo:
             return
-        v_all = st.v.view
-        bad_all = st.bad.view
-        w = np.where(bad_all[: min(n, hi + SPIKE_WINDOW)], np.nan, v_all[: min(n, hi + SPIKE_WINDOW)])
-        idx = np.arange(lo, hi)[:, None] + np.arange(-SPIKE_WINDOW, SPIKE_WINDOW + 1)[None, :]
-        win = w[np.clip(idx, 0, w.shape[0] - 1)]
-        v = w[lo:hi]
-        sat = st.sat.view[lo:hi]
-        bad = bad_all[lo:hi]
-        clean = ~sat & ~bad
-        if n >= 5 and st.sigma > 0:
-            # The median of five is the middle one sorted (what np.median returns, faster);
-            # windows with dropped samples take the median of the others.
-            med = np.sort(win, axis=1)[:, SPIKE_WINDOW]
-            holes = np.isnan(win).any(axis=1)
-            if holes.any():
-                with np.errstate(invalid="ignore"), warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: no spike
-                    med[holes] = np.nanmedian(win[holes], axis=1)
-            with np.errstate(invalid="ignore"):
-                spikes = (np.abs(v - med) > self.spike_sigma * st.sigma) & clean
-        else:
-            spikes = np.zeros(hi - lo, dtype=bool)
-        keep = ~spikes & ~bad
-        kt = st.t.view[lo:hi][keep]
-        kv = v_all[lo:hi][keep]
-        kq = np.where(sat[keep], st.sat_sigma**2, st.sigma**2) * st.dt
-        if kt.shape[0]:
-            prev = st.kept_t.view[-1:] if len(st.kept_t) else kt[:0]
-            both = np.concatenate([prev, kt])
-            st.bounds.extend(0.5 * (both[1:] + both[:-1]))
-        st.kept_t.extend(kt)
-        st.kept_v.extend(kv)
-        st.kept_q.extend(kq)
-        st.spikes += int(spikes.sum())
-        st.saturated += int(sat.sum())
-        st.out_of_range += int(bad.sum())
+        m = hi - lo
+        nk = len(st.kept_t)
+        bufs = (
+            st.kept_t.reserve(m),
+            st.kept_v.reserve(m),
+            st.kept_q.reserve(m),
+            st.bounds.reserve(m + 1),
+        )
+        total, spikes, n_sat, n_bad = screen_samples(
+            st.t.view,
+            st.v.view,
+            st.bad.view,
+            st.sat.view,
+            lo,
+            hi,
+            st.sigma,
+            self.spike_sigma,
+            st.dt,
+            st.sigma**2,
+            st.sat_sigma**2,
+            bufs,
+            nk,
+        )
+        for g in (st.kept_t, st.kept_v, st.kept_q):
+            g.resize(total)
+        st.bounds.resize(max(total - 1, 0))
+        st.spikes += spikes
+        st.saturated += n_sat
+        st.out_of_range += n_bad
         st.decided = hi
 
     def update(self) -> None:
@@ -262,25 +336,24 @@ class CausalImu:
         return out
 
     def _wdot(self, probe: FloatArray) -> FloatArray:
+        """Gyro rate of change at the probes: the batch builder's +-h central difference,
+        interpolated — computed on the stretch of samples around the probes only."""
         wdot = np.empty((probe.shape[0], 3))
         for c in range(3):
             st = self.states[c]
             t, v = st.kept_t.view, st.kept_v.view
             h = self.h[c]
             n = t.shape[0]
+            n_d = n if self.final else n - h  # differences known on [0, n_d)
+            i0 = max(int(np.searchsorted(t, probe[0], side="right")) - 2, 0)
+            i1 = min(int(np.searchsorted(t, probe[-1], side="right")) + 2, n_d)
+            i = np.arange(i0, i1)
+            # d[i] for i < h is d[h]; at the end of the record d[i] for i >= n - h is d[n-h-1].
+            j = np.maximum(i, h)
             if self.final:
-                d = np.empty_like(v)
-                d[h:-h] = (v[2 * h :] - v[: -2 * h]) / (t[2 * h :] - t[: -2 * h])
-                d[:h] = d[h]
-                d[-h:] = d[-h - 1]
-                tt = t
-            else:
-                m = n - h  # d known on [0, m)
-                d = np.empty(m)
-                d[h:m] = (v[2 * h : m + h] - v[: m - h]) / (t[2 * h : m + h] - t[: m - h])
-                d[:h] = d[h]
-                tt = t[:m]
-            wdot[:, c] = np.interp(probe, tt, d)
+                j = np.minimum(j, n - h - 1)
+            d = (v[j + h] - v[j - h]) / (t[j + h] - t[j - h])
+            wdot[:, c] = np.interp(probe, t[i0:i1], d)
         return wdot
 
     def _extend_segments(self) -> None:
@@ -290,11 +363,15 @@ class CausalImu:
         nseg = len(self.seg_lo)
         # Segment i spans [lower_i, upper_i): lower_0 = -inf, lower_i = cuts[i - 1],
         # upper_i = cuts[i]; the last one is closed only at the end (upper +inf).
-        upper = np.concatenate([cuts, [np.inf]]) if self.final else cuts
-        if upper.shape[0] <= nseg:
+        n_closed = cuts.shape[0] + 1 if self.final else cuts.shape[0]
+        if n_closed <= nseg:
             return
-        lower = np.concatenate([[-np.inf], cuts])[: upper.shape[0]]
-        upper, lower = upper[nseg:], lower[nseg:]
+        upper = cuts[nseg:]
+        if self.final:
+            upper = np.concatenate([upper, [np.inf]])
+        lower = cuts[max(nseg - 1, 0) : n_closed - 1]
+        if nseg == 0:
+            lower = np.concatenate([[-np.inf], lower])
         with np.errstate(invalid="ignore"):
             probe = np.where(np.isinf(lower), upper - 1.0, 0.5 * (lower + upper))
         if self.lever and not self.final:
@@ -336,7 +413,12 @@ class CausalImu:
     def reports(self) -> dict[str, ChannelReport]:
         """What was found in every channel so far (as the batch builder reports it)."""
         return {
-            name: ChannelReport(st.channel.name, st.sigma, 1.0 / st.dt if st.dt > 0 else 0.0,
-                                st.saturated, st.spikes)  # fmt: skip
+            name: ChannelReport(
+                st.channel.name,
+                st.sigma,
+                1.0 / st.dt if st.dt > 0 else 0.0,
+                st.saturated,
+                st.spikes,
+            )
             for name, st in zip(IMU_INPUTS, self.states, strict=True)
         }

@@ -40,6 +40,7 @@ from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.pipeline.ambient import ambient_at
 from cevkf.pipeline.causal_imu import DEFAULT_WARMUP, CausalImu
 from cevkf.pipeline.frames import tap_channels
+from cevkf.pipeline.rails import Rails
 from cevkf.shot.model import Channel, RadarTrack, Shot
 from cevkf.telemetry.buffers import GrowingArray
 
@@ -84,6 +85,52 @@ def frame_numbering(shot: Shot) -> tuple[float, float, float | None]:
             offset = float(mine[0]) / (rate_f * float(n_words))
     start = tel.get("record_start_s")
     return rate_f, offset, float(start) if is_number(start) else None
+
+
+class AmbientTable:
+    """Static pressure and speed of sound against altitude, tabulated as they are needed.
+
+    The atmosphere model is evaluated on a grid of ``step_m`` over the
+    altitudes asked for (extended in ``chunk_m`` pieces) and interpolated
+    linearly: a relative error of about ``(step / 8 km)^2 / 8`` (1e-9 at the
+    default 0.25 m) for a fraction of the cost of a model call per block.
+    """
+
+    def __init__(
+        self,
+        atmosphere: AtmosphereModel,
+        alt0: float,
+        *,
+        step_m: float = 0.25,
+        chunk_m: float = 256.0,
+    ) -> None:
+        self.atmosphere = atmosphere
+        self.alt0 = alt0
+        self.step = step_m
+        self.chunk = chunk_m
+        self.h = np.zeros(0)
+        self.p = np.zeros(0)
+        self.a = np.zeros(0)
+
+    def _cover(self, lo: float, hi: float) -> None:
+        if self.h.size and self.h[0] <= lo and hi <= self.h[-1]:
+            return
+        a = min(lo, self.h[0]) if self.h.size else lo
+        b = max(hi, self.h[-1]) if self.h.size else hi
+        a = self.chunk * np.floor(a / self.chunk)
+        b = self.chunk * np.ceil(b / self.chunk + 1e-12) + self.step
+        h = np.arange(a, b + 0.5 * self.step, self.step)
+        amb = ambient_at(self.atmosphere, h, self.alt0)
+        self.h = h
+        self.p = np.asarray(amb.p_pa, dtype=float).reshape(-1)
+        self.a = np.asarray(amb.a_m_s, dtype=float).reshape(-1)
+
+    def at(self, h: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Pressure (Pa) and speed of sound (m/s) at altitudes ``h`` (m)."""
+        if h.size == 0:
+            return np.zeros(0), np.zeros(0)
+        self._cover(float(np.min(h)), float(np.max(h)))
+        return np.interp(h, self.h, self.p), np.interp(h, self.h, self.a)
 
 
 def _pick(shot: Shot, kind: str, axis: str) -> Channel | None:
@@ -134,7 +181,9 @@ class CausalStream:
         cols = self.tables[self.tap_table].channels
         self._tap_cols = np.array([cols.index(c.name) for c in taps])
         self._tap_chans = taps
+        self._tap_rails = Rails.of(taps)
         self.alt0 = float(skeleton.meta.launch.get("altitude_m", 0.0))
+        self.ambient = AmbientTable(atmosphere, self.alt0)
         self.rate_hz, self._offset, self._start = frame_numbering(skeleton)
         self.mach_sigma = float(mach_sigma)
         # IMU: the channels the batch builder would pick.
@@ -197,18 +246,18 @@ class CausalStream:
             return
         if self._head is not None:
             self._head[table].append((t_s.copy(), values.copy()))
-        for i, col in self._imu_cols.get(table, []):
+        imu = self._imu_cols.get(table)
+        if imu:
             assert self.imu is not None
-            self.imu.add(i, np.ascontiguousarray(t_s[:, col]), np.ascontiguousarray(values[:, col]))
+            cols = [c for _, c in imu]
+            self.imu.add_many([i for i, _ in imu], t_s[:, cols], values[:, cols])
         if table == self.tap_table:
             self._add_frames(t_s[:, self._tap_cols], values[:, self._tap_cols])
 
     def _add_frames(self, times: FloatArray, values: FloatArray) -> None:
         kk, n = times.shape
-        usable = np.empty((kk, n), dtype=bool)
-        for j, ch in enumerate(self._tap_chans):
-            probe = dataclasses.replace(ch, t_s=times[:, j], values=values[:, j])
-            usable[:, j] = np.isfinite(values[:, j]) & ~probe.unusable()
+        r = self._tap_rails
+        usable = np.isfinite(values) & ~(r.saturated(values) | r.out_of_range(values))
         y = np.where(usable, values, 0.0)
         within = np.argsort(times, axis=1, kind="stable")
         rows = np.arange(kk)[:, None]
@@ -231,9 +280,7 @@ class CausalStream:
         if t_s.shape[0] == 0:
             return
         speed = np.linalg.norm(velocity_m_s, axis=1)
-        a = np.asarray(
-            ambient_at(self.atmosphere, self.alt0 + position_m[:, 1], self.alt0).a_m_s, dtype=float
-        ).reshape(-1)
+        a = self.ambient.at(self.alt0 + position_m[:, 1])[1]
         self.fix_t.extend(t_s)
         self.fix_y.extend(position_m[:, 1])
         self.fix_mach.extend(speed / a)
@@ -286,9 +333,9 @@ class CausalStream:
             mach[two] = 1.0 / (inv[jj] + (inv[jj] - inv[jj - 1]) * (t[two] - t1) / (t1 - t0))
             rate = self.frame_rate()
             msig[two] = self.mach_sigma * np.sqrt(np.maximum((t1 - t0) * rate, 1.0))
-        amb = ambient_at(self.atmosphere, self.alt0 + y, self.alt0)
-        self.p_inf.extend(np.asarray(amb.p_pa, dtype=float).reshape(-1))
-        self.sound.extend(np.asarray(amb.a_m_s, dtype=float).reshape(-1))
+        p_inf, sound = self.ambient.at(self.alt0 + y)
+        self.p_inf.extend(p_inf)
+        self.sound.extend(sound)
         self.mach_radar.extend(mach)
         self.mach_radar_sigma.extend(msig)
 
@@ -345,22 +392,26 @@ class CausalStream:
                 v = np.zeros((0, len(tl.channels)))
             for c, chname in enumerate(tl.channels):
                 ch = self.skeleton.channels[chname]
-                channels[chname] = dataclasses.replace(ch, t_s=t[:, c].copy(), values=v[:, c].copy())
+                channels[chname] = dataclasses.replace(
+                    ch, t_s=t[:, c].copy(), values=v[:, c].copy()
+                )
         radar = None
         if self.skeleton.radar is not None:
             sk = self.skeleton.radar
-            radar = RadarTrack(self.fix_t.view.copy(), self.fix_pos.view.copy(),
-                               self.fix_vel.view.copy(), sk.position_sigma_m,
-                               sk.velocity_sigma_m_s)  # fmt: skip
-        return dataclasses.replace(self.skeleton, channels=channels, radar=radar, truth=None,
-                                   truth_taps=None)  # fmt: skip
+            radar = RadarTrack(
+                self.fix_t.view.copy(),
+                self.fix_pos.view.copy(),
+                self.fix_vel.view.copy(),
+                sk.position_sigma_m,
+                sk.velocity_sigma_m_s,
+            )
+        return dataclasses.replace(
+            self.skeleton, channels=channels, radar=radar, truth=None, truth_taps=None
+        )
 
     def release_head(self) -> None:
         """Stop keeping rows for :meth:`head_shot`."""
         self._head = None
-
-
-
 
 
 @dataclass(frozen=True)

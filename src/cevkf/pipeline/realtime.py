@@ -47,7 +47,6 @@ from typing import Any
 import numpy as np
 
 from cevkf.aerodb import bind, load_database
-from cevkf.core.types import FloatArray
 from cevkf.errors import CevkfError, InputError
 from cevkf.estimators.batch import Prior
 from cevkf.estimators.ekf import STATUS_GATED, STATUS_UNUSABLE, STATUS_USED
@@ -79,8 +78,9 @@ def mach_prior_sigma(shot: Shot, doc: dict[str, Any], path: Path | None = None) 
     if source != "radar":
         return float("inf")
     if shot.radar is None:
-        raise InputError("mach_source 'radar' but the shot has no radar", path=path,
-                         field="mach_source")  # fmt: skip
+        raise InputError(
+            "mach_source 'radar' but the shot has no radar", path=path, field="mach_source"
+        )
     value = doc.get("mach_sigma", DEFAULT_LOCAL_PRIOR["mach_sigma"])
     return float("inf") if value is None else float(value)
 
@@ -100,9 +100,16 @@ class RealtimeOptions:
         Let the step follow the utilisation (paced runs).
     max_frame_step : int
     util_high, util_low : float
-        Utilisation above which the step doubles, below which it halves.
+        Utilisation (busy fraction of the source loop) above which the step
+        doubles, below which it halves.
+    util_tau_s : float
+        Time constant of the utilisation average (s); also the least time
+        between two doublings.
     hold_s : float
-        Shot time after a change before the step may fall again (s).
+        Wall time after a change before the step may halve (s).
+    block_s : float
+        Work handed to the filter at once (s of wall time, from the measured
+        cost per frame).
     output_rate_hz : float
         Estimates written per second of shot time (the first processed epoch of
         every period); 0 writes every processed epoch.
@@ -124,8 +131,10 @@ class RealtimeOptions:
     adaptive: bool = False
     max_frame_step: int = 64
     util_high: float = 0.85
-    util_low: float = 0.3
-    hold_s: float = 0.05
+    util_low: float = 0.35
+    util_tau_s: float = 0.03
+    hold_s: float = 0.1
+    block_s: float = 5e-3
     output_rate_hz: float = 200.0
     max_lag_s: float = 0.05
     speed: float | None = None
@@ -152,8 +161,13 @@ def _percentiles(a: np.ndarray) -> dict[str, float | None]:
     if a.size == 0:
         return {"p50": None, "p90": None, "p99": None, "max": None, "mean": None}
     q = np.percentile(a, [50, 90, 99])
-    return {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]), "max": float(a.max()),
-            "mean": float(a.mean())}  # fmt: skip
+    return {
+        "p50": float(q[0]),
+        "p90": float(q[1]),
+        "p99": float(q[2]),
+        "max": float(a.max()),
+        "mean": float(a.mean()),
+    }
 
 
 class RealtimeEstimator:
@@ -197,26 +211,30 @@ class RealtimeEstimator:
         self.noted = 0
         self._last_bin = -math.inf
         self._util = float("nan")
-        self._last_change_t = -math.inf
+        self._cost_per_frame = float("nan")
+        self._last_change_wall = -math.inf
+        self.caught_up = False
         self.changes: list[StepChange] = []
         self.behind_warned = False
+        self.late_warned = False
         self.warnings: list[str] = []
         self.notes: list[str] = []
         # Statistics.
         n = stream.layout.n_taps
-        self.samples = {k: np.zeros(n, dtype=np.int64)
-                        for k in ("used", "gated", "unusable", "skipped")}  # fmt: skip
+        self.samples = {
+            k: np.zeros(n, dtype=np.int64) for k in ("used", "gated", "unusable", "skipped")
+        }
         self.epochs_processed = 0
         self.frames_skipped = 0
         self.start_skipped = 0
         self.restarts = 0
         self.rows_written = 0
         self.latency = GrowingArray()
+        self.steady = GrowingArray(dtype=bool)
         self.age = GrowingArray()
-        self.max_lag = 0.0
         self.busy_s = 0.0
         self.first_estimate_wall: float | None = None
-        self.step_frames = {}  # frame step -> frames considered at that step
+        self.step_frames: dict[int, int] = {}  # frame step -> frames taken at that step
         self.g_mean = np.zeros(0)
         self.g_sigma = np.zeros(0)
         self.ab_mean = np.zeros(2)
@@ -229,12 +247,24 @@ class RealtimeEstimator:
 
     def columns(self) -> list[str]:
         """The columns of every estimate row."""
-        cols = ["t_s", "frame", "t_frame_s", "mach", "mach_sigma", "alpha_deg",
-                "alpha_sigma_deg", "beta_deg", "beta_sigma_deg", "taps_used", "nis",
-                "frame_step", "latency_ms", "age_ms"]  # fmt: skip
+        cols = [
+            "t_s",
+            "frame",
+            "t_frame_s",
+            "mach",
+            "mach_sigma",
+            "alpha_deg",
+            "alpha_sigma_deg",
+            "beta_deg",
+            "beta_sigma_deg",
+            "taps_used",
+            "nis",
+            "frame_step",
+            "latency_ms",
+            "age_ms",
+        ]
         for tap in self.stream.layout.tap_ids:
-            cols += [f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa",
-                     f"bias_{tap}_sigma_pa"]  # fmt: skip
+            cols += [f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa", f"bias_{tap}_sigma_pa"]
         return cols
 
     def _build_model(self) -> None:
@@ -243,8 +273,9 @@ class RealtimeEstimator:
         head = st.head_shot()
         build = build_stream(head, st.atmosphere, with_imu=st.imu is not None)
         pressure = bind(self.pressure_db, head.meta.layout)
-        model = filter_model(pressure, head, build, imu=st.imu is not None,
-                             gate_nis=self.opt.gate_nis)  # fmt: skip
+        model = filter_model(
+            pressure, head, build, imu=st.imu is not None, gate_nis=self.opt.gate_nis
+        )
         vel = st.radar_velocity_before(float(st.ep_t.view[self.next]))
         sin_fp = None
         if vel is not None and float(np.linalg.norm(vel)) > 0:
@@ -294,10 +325,16 @@ class RealtimeEstimator:
             seg0 = st.imu.segment_of(float(st.ep_t.view[idx[0]]))
             imu = st.imu.inputs(seg0)
         stream = SampleStream(
-            st.ep_t.view[idx], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-            st.p_inf.view[idx], st.sound.view[idx], st.s_t.view[sidx], st.s_tap.view[sidx],
-            st.s_p.view[sidx], st.s_ok.view[sidx], imu,
-        )  # fmt: skip
+            st.ep_t.view[idx],
+            np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+            st.p_inf.view[idx],
+            st.sound.view[idx],
+            st.s_t.view[sidx],
+            st.s_tap.view[sidx],
+            st.s_p.view[sidx],
+            st.s_ok.view[sidx],
+            imu,
+        )
         kk = idx.shape[0]
         x_mean = np.empty((kk, 3))
         x_mean[:, 0] = st.mach_radar.view[idx]
@@ -313,9 +350,11 @@ class RealtimeEstimator:
         if skip.size == 0:
             return
         first = st.first.view
-        for k in skip:  # frames of n samples each
-            taps = st.s_tap.view[first[k] : first[k + 1]]
-            np.add.at(self.samples["skipped"], taps, 1)
+        a = first[skip]
+        counts = first[skip + 1] - a
+        starts = np.repeat(a - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+        taps = st.s_tap.view[starts + np.arange(int(counts.sum()))]
+        self.samples["skipped"] += np.bincount(taps, minlength=self.samples["skipped"].shape[0])
         self.frames_skipped += int(skip.size)
 
     def _start(self, sel: np.ndarray) -> np.ndarray:
@@ -338,7 +377,8 @@ class RealtimeEstimator:
     def process(self, budget_s: float = math.inf) -> int:
         """Run the filter over the ready epochs (for about ``budget_s`` of wall time at most).
 
-        Returns the number of frames taken (processed or skipped).
+        Blocks hold about ``block_s`` of work each (from the measured cost per
+        frame). Returns the number of frames taken (processed or skipped).
         """
         st = self.stream
         self.note_ready()
@@ -348,10 +388,11 @@ class RealtimeEstimator:
             if self.model is None:
                 self._build_model()
             t0 = self.clock()
-            lag = t0 - float(self.ready_wall.view[self.next])
-            self.max_lag = max(self.max_lag, lag)
             k_a = self.next
-            k_b = min(st.n_ready, k_a + self.opt.max_block_frames)
+            per = self.opt.max_block_frames
+            if np.isfinite(self._cost_per_frame) and self._cost_per_frame > 0:
+                per = int(min(per, max(8, self.opt.block_s / self._cost_per_frame)))
+            k_b = min(st.n_ready, k_a + per)
             frames = st.frames(k_a, k_b)
             keep = frames % self.step == 0
             self.step_frames[self.step] = self.step_frames.get(self.step, 0) + (k_b - k_a)
@@ -367,45 +408,54 @@ class RealtimeEstimator:
             t1 = self.clock()
             self.busy_s += t1 - t0
             if not first_block:
-                self._follow(t1 - t0, k_b - k_a, frames)
-            if (
-                self.opt.adaptive
-                and lag > self.opt.max_lag_s
-                and self.step >= self.opt.max_frame_step
-                and not self.behind_warned
-            ):
-                self.behind_warned = True
-                self.warnings.append(
-                    f"cannot keep up even at frame step {self.step}: {1e3 * lag:.0f} ms behind "
-                    f"at t = {float(st.ep_t.view[k_a]):.4f} s"
+                c = (t1 - t0) / (k_b - k_a)
+                w = min(1.0, (k_b - k_a) / 256.0)
+                self._cost_per_frame = (
+                    c
+                    if not np.isfinite(self._cost_per_frame)
+                    else self._cost_per_frame + w * (c - self._cost_per_frame)
                 )
+        if self.next >= st.n_ready and self.epochs_processed:
+            self.caught_up = True
         return taken
 
-    def _follow(self, wall_s: float, n_frames: int, frames: np.ndarray) -> None:
-        """Utilisation (wall time per data time) and the frame-step controller."""
-        if self.opt.speed is None or n_frames == 0:
+    def note_load(self, busy_s: float, wall_s: float) -> None:
+        """The source loop was busy ``busy_s`` of the last ``wall_s``: follow the utilisation.
+
+        The utilisation is an exponential average (time constant ``util_tau_s``)
+        of the busy fraction of the loop; the adaptive frame step doubles when
+        it exceeds ``util_high`` and halves when it falls below ``util_low``.
+        """
+        if wall_s <= 0:
             return
-        data_wall = n_frames / (self.stream.frame_rate() * self.opt.speed)
-        util = wall_s / data_wall
-        w = min(1.0, n_frames / 256.0)
-        self._util = util if not np.isfinite(self._util) else self._util + w * (util - self._util)
-        if not self.opt.adaptive:
+        frac = min(max(busy_s / wall_s, 0.0), 1.0)
+        w = min(1.0, wall_s / self.opt.util_tau_s)
+        self._util = frac if not np.isfinite(self._util) else self._util + w * (frac - self._util)
+        if not self.opt.adaptive or not self.caught_up:
             return
-        t = float(self.stream.ep_t.view[self.next - 1])
+        now = self.clock()
+        since = now - self._last_change_wall
         old = self.step
         if self._util > self.opt.util_high and self.step < self.opt.max_frame_step:
-            self.step *= 2
-        elif (
-            self._util < self.opt.util_low
-            and self.step > 1
-            and t - self._last_change_t > self.opt.hold_s
-        ):
+            if since >= self.opt.util_tau_s:
+                self.step *= 2
+        elif self._util < self.opt.util_low and self.step > 1 and since >= self.opt.hold_s:
             self.step //= 2
         if self.step != old:
-            self._last_change_t = t
-            self.changes.append(StepChange(t, self.clock(), old, self.step, self._util))
-            # The cost per frame changes with the step: measure afresh.
-            self._util = float("nan")
+            self._last_change_wall = now
+            ep = self.stream.ep_t.view
+            t = float(ep[max(self.next - 1, 0)]) if ep.size else float("nan")
+            self.changes.append(StepChange(t, now, old, self.step, self._util))
+        if (
+            self.step >= self.opt.max_frame_step
+            and self._util > self.opt.util_high
+            and not self.behind_warned
+        ):
+            self.behind_warned = True
+            self.warnings.append(
+                f"the filter is busy {100 * self._util:.0f} % of the time even at frame step "
+                f"{self.step}: it may fall behind"
+            )
 
     def _advance(self, sel: np.ndarray, frames: np.ndarray, first_block: bool) -> None:
         assert self.model is not None and self.stepper is not None
@@ -429,19 +479,37 @@ class RealtimeEstimator:
         self.epochs_processed += int(sel.size)
         status = res.sample_status
         taps = win.tap[int(win.first[0 if first_block else 1]) :]
-        for key, code in (("used", STATUS_USED), ("gated", STATUS_GATED),
-                          ("unusable", STATUS_UNUSABLE)):  # fmt: skip
+        for key, code in (
+            ("used", STATUS_USED),
+            ("gated", STATUS_GATED),
+            ("unusable", STATUS_UNUSABLE),
+        ):
             np.add.at(self.samples[key], taps[status == code], 1)
         self._outputs(res, sel, frames, win, first_block)
 
-    def _outputs(self, res: FilterResult, sel: np.ndarray, frames: np.ndarray,
-                 win: SampleStream, first_block: bool) -> None:  # fmt: skip
+    def _outputs(
+        self,
+        res: FilterResult,
+        sel: np.ndarray,
+        frames: np.ndarray,
+        win: SampleStream,
+        first_block: bool,
+    ) -> None:
         assert self.model is not None and self._idx_lead is not None
         assert self._idx_diag is not None
         st = self.stream
         t = st.ep_t.view[sel]
         done = self.clock()
-        self.latency.extend(done - self.ready_wall.view[sel])
+        waited = done - self.ready_wall.view[sel]
+        self.latency.extend(waited)
+        self.steady.extend(np.full(sel.size, self.caught_up))
+        if self.caught_up and not self.late_warned and float(waited.max()) > self.opt.max_lag_s:
+            self.late_warned = True
+            self.warnings.append(
+                f"fell behind: the epoch at t = {float(t[int(np.argmax(waited))]):.4f} s waited "
+                f"{1e3 * float(waited.max()):.1f} ms for the filter (more than "
+                f"{1e3 * self.opt.max_lag_s:.0f} ms)"
+            )
         if self.to_wall is not None:
             self.age.extend(done - np.array([self.to_wall(float(x)) for x in t]))
         if self.first_estimate_wall is None:
@@ -465,10 +533,16 @@ class RealtimeEstimator:
         x = res.x[out]
         p_lead = res.p_packed[out][:, self._idx_lead]
         off = 0 if first_block else 1
-        tiny = SampleStream(t[out], np.zeros(out.size + 1, dtype=np.int64),
-                            win.p_inf_pa[off + out], win.sound_speed_m_s[off + out],
-                            np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0),
-                            np.zeros(0, dtype=bool))  # fmt: skip
+        tiny = SampleStream(
+            t[out],
+            np.zeros(out.size + 1, dtype=np.int64),
+            win.p_inf_pa[off + out],
+            win.sound_speed_m_s[off + out],
+            np.zeros(0),
+            np.zeros(0, dtype=np.int64),
+            np.zeros(0),
+            np.zeros(0, dtype=bool),
+        )
         est = flight_estimate(lay, tiny, x, p_lead)
         sig = est.sigma
         var = res.p_packed[out][:, self._idx_diag[lead:]]
@@ -510,7 +584,7 @@ class RealtimeEstimator:
 
     @property
     def utilisation(self) -> float:
-        """Moving average of wall time per data time (nan before it is measured)."""
+        """Moving average of the source loop's busy fraction (nan before it is measured)."""
         return self._util
 
     def report(self, wall_s: float, data_s: float) -> dict[str, Any]:
@@ -518,12 +592,21 @@ class RealtimeEstimator:
         n_samples = int(sum(int(v.sum()) for v in self.samples.values()))
         lat = 1e3 * self.latency.view
         age = 1e3 * self.age.view
+        steady = self.steady.view
         taps = self.stream.layout.tap_ids
-        kept_up = self.max_lag <= self.opt.max_lag_s
+        lag = float(lat[steady].max()) / 1e3 if steady.any() else 0.0
+        start = lat[~steady]
+        kept_up = bool(lag <= self.opt.max_lag_s)
+        first = (
+            None
+            if self.first_estimate_wall is None or self.ready_wall.view.size == 0
+            else 1e3 * (self.first_estimate_wall - float(self.ready_wall.view[0]))
+        )
         return {
             "method": self.opt.method,
-            "process_model": None if self.model is None else (
-                "imu" if self.stream.imu is not None else "ncr"),
+            "process_model": None
+            if self.model is None
+            else ("imu" if self.stream.imu is not None else "ncr"),
             "speed": self.opt.speed,
             "frames": self.next,
             "epochs_processed": self.epochs_processed,
@@ -536,8 +619,9 @@ class RealtimeEstimator:
             "samples_gated": int(self.samples["gated"].sum()),
             "samples_unusable": int(self.samples["unusable"].sum()),
             "samples_skipped": int(self.samples["skipped"].sum()),
-            "samples_by_tap": {tap: {k: int(v[j]) for k, v in self.samples.items()}
-                               for j, tap in enumerate(taps)},  # fmt: skip
+            "samples_by_tap": {
+                tap: {k: int(v[j]) for k, v in self.samples.items()} for j, tap in enumerate(taps)
+            },
             "wall_s": wall_s,
             "data_s": data_s,
             "filter_busy_s": self.busy_s,
@@ -545,9 +629,15 @@ class RealtimeEstimator:
             "filter_samples_per_s": n_samples / self.busy_s if self.busy_s > 0 else None,
             "real_time_multiple": data_s / wall_s if wall_s > 0 else None,
             "filter_real_time_multiple": data_s / self.busy_s if self.busy_s > 0 else None,
-            "latency_ms": _percentiles(lat),
-            "age_ms": _percentiles(age) if age.size else None,
-            "max_lag_ms": 1e3 * self.max_lag,
+            "latency_ms": _percentiles(lat[steady]),
+            "age_ms": _percentiles(age[steady[: age.size]]) if age.size else None,
+            "startup": {
+                "first_estimate_ms": first,
+                "epochs_until_caught_up": int(start.size),
+                "latency_max_ms": float(start.max()) if start.size else None,
+            },
+            "utilisation": None if not np.isfinite(self._util) else float(self._util),
+            "max_lag_ms": 1e3 * lag,
             "max_lag_allowed_ms": 1e3 * self.opt.max_lag_s,
             "kept_up": kept_up,
             "frame_step_final": self.step,

@@ -28,6 +28,7 @@ from cevkf.pipeline.ambient import shot_atmosphere
 from cevkf.pipeline.causal_imu import DEFAULT_WARMUP
 from cevkf.pipeline.live_stream import RADAR, CausalStream, TableRows, shot_rows, table_layouts
 from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions, mach_prior_sigma
+from cevkf.progress import Task
 from cevkf.shot.model import Shot
 
 WARM_UP_FRAMES = 600
@@ -85,7 +86,9 @@ class ReplaySource:
         return n
 
 
-def make_stream(shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARMUP) -> CausalStream:
+def make_stream(
+    shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARMUP
+) -> CausalStream:
     """The causal stream of a shot under the options' prior and process model."""
     return CausalStream(
         shot,
@@ -111,8 +114,12 @@ def head_of(shot: Shot, frames: int) -> Shot:
     radar = shot.radar
     if radar is not None:
         keep = radar.t_s <= t_end
-        radar = replace(radar, t_s=radar.t_s[keep], position_m=radar.position_m[keep],
-                        velocity_m_s=radar.velocity_m_s[keep])  # fmt: skip
+        radar = replace(
+            radar,
+            t_s=radar.t_s[keep],
+            position_m=radar.position_m[keep],
+            velocity_m_s=radar.velocity_m_s[keep],
+        )
     return replace(shot, channels=channels, radar=radar)
 
 
@@ -137,16 +144,19 @@ def replay(
     emit: Callable[[dict[str, Any]], None] | None = None,
     imu_warmup: int = DEFAULT_WARMUP,
     chunk_s: float = 0.01,
-    tick_s: float = 1e-3,
+    tick_s: float = 2e-3,
     clock: Callable[[], float] = time.perf_counter,
     sleep: Callable[[float], None] = time.sleep,
     on_estimator: Callable[[RealtimeEstimator], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    progress: Task | None = None,
 ) -> dict[str, Any]:
     """Replay ``shot`` through the causal filter; returns the report.
 
     ``options.speed`` None replays as fast as possible. ``on_estimator`` gets
     the estimator before the clock starts (so that an interrupted caller can
-    still report what was done).
+    still report what was done); ``should_stop`` ends the replay early (the
+    report then covers what was done); ``progress`` follows the shot time.
     """
     stream = make_stream(shot, options, imu_warmup)
     src = ReplaySource.of(shot)
@@ -158,15 +168,27 @@ def replay(
     def to_wall(t_s: float) -> float:
         return wall0 + (t_s - t_first) / speed
 
-    est = RealtimeEstimator(stream, options, emit=emit, clock=clock,
-                            to_wall=to_wall if paced else None)  # fmt: skip
+    est = RealtimeEstimator(
+        stream, options, emit=emit, clock=clock, to_wall=to_wall if paced else None
+    )
     if on_estimator is not None:
         on_estimator(est)
     wall0 = clock()
     t_feed = t_first
+    span = max(src.t_last - t_first, 1e-9)
+    if progress is not None:
+        progress.update(total=1000.0 * span)
+    stopped = False
+    next_tick = clock()
     while not src.done:
+        if should_stop is not None and should_stop():
+            stopped = True
+            break
+        if progress is not None:
+            progress.update(completed=1000.0 * min(t_feed - t_first, span))
+        t_busy = clock()
         if paced:
-            t_feed = t_first + (clock() - wall0) * speed
+            t_feed = t_first + (t_busy - wall0) * speed
         else:
             t_feed += chunk_s
         src.feed(stream, t_feed)
@@ -174,16 +196,23 @@ def replay(
             break
         stream.update()
         est.note_ready()
-        est.process(budget_s=0.02 if paced else math.inf)
-        if paced and est.next >= stream.n_ready:
-            wait = to_wall(src.next_arrival()) - clock()
-            if wait > 0:
-                sleep(min(wait + 1e-5, tick_s))
-    stream.finish()
-    est.note_ready()
-    est.process()
+        est.process(budget_s=4.0 * tick_s if paced else math.inf)
+        if paced:
+            # One pass a tick: the work of the pass against the tick is the load.
+            now = clock()
+            next_tick += tick_s
+            if now < next_tick:
+                sleep(next_tick - now)
+            else:
+                next_tick = now
+            est.note_load(now - t_busy, clock() - t_busy)
+    if not stopped:
+        stream.finish()
+        est.note_ready()
+        est.process()
     wall_s = clock() - wall0
-    return est.report(wall_s, src.t_last - t_first)
+    fed = min(t_feed, src.t_last) - t_first if stopped else src.t_last - t_first
+    return est.report(wall_s, fed)
 
 
 __all__ = ["ReplaySource", "head_of", "make_stream", "replay", "warm_up"]

@@ -19,7 +19,9 @@ class GrowingArray:
         Rows allocated at first; doubled whenever full.
     """
 
-    def __init__(self, shape: tuple[int, ...] = (), dtype: Any = float, capacity: int = 1024) -> None:
+    def __init__(
+        self, shape: tuple[int, ...] = (), dtype: Any = float, capacity: int = 1024
+    ) -> None:
         self._data = np.empty((max(int(capacity), 1), *shape), dtype=dtype)
         self._n = 0
 
@@ -41,13 +43,26 @@ class GrowingArray:
         new[: self._n] = self._data[: self._n]
         self._data = new
 
+    def reserve(self, extra: int) -> np.ndarray:
+        """Room for ``extra`` more rows; returns the whole underlying array (fill it past
+        ``len(self)``, then :meth:`resize`)."""
+        self._reserve(self._n + int(extra))
+        return self._data
+
+    def resize(self, n: int) -> None:
+        """Set the number of filled rows (after writing into :meth:`reserve`'s array)."""
+        if not 0 <= n <= self._data.shape[0]:
+            raise ValueError("size beyond the reserved rows")
+        self._n = int(n)
+
     def extend(self, rows: Any) -> None:
         """Append rows (an array of shape ``(k, *shape)``)."""
-        a = np.asarray(rows, dtype=self._data.dtype)
-        k = a.shape[0]
-        self._reserve(self._n + k)
-        self._data[self._n : self._n + k] = a
-        self._n += k
+        k = len(rows)
+        n = self._n
+        if n + k > self._data.shape[0]:
+            self._reserve(n + k)
+        self._data[n : n + k] = rows
+        self._n = n + k
 
     def append(self, row: Any) -> None:
         """Append one row."""

@@ -71,8 +71,13 @@ class FaultInjector:
 
     def __post_init__(self) -> None:
         total = self.loss + self.truncate + self.corrupt + self.duplicate + self.reorder
-        if total > 1.0 or min(self.loss, self.truncate, self.corrupt, self.duplicate,
-                              self.reorder, self.garbage) < 0.0:  # fmt: skip
+        if (
+            total > 1.0
+            or min(
+                self.loss, self.truncate, self.corrupt, self.duplicate, self.reorder, self.garbage
+            )
+            < 0.0
+        ):
             raise ValueError("fault probabilities must be >= 0 and add up to at most 1")
 
     def _garbage(self) -> bytes:

@@ -10,8 +10,9 @@ Every packet is one UDP datagram, little-endian (``docs/telemetry.md``)::
 * ``META`` (1): one fragment of the metadata document (UTF-8 JSON: the shot's
   ``shot.json`` and the column order of every table): fragment index (u16),
   fragment count (u16), document length (u32), document CRC-32 (u32),
-  fragment length (u16), two reserved bytes, then the fragment's bytes. Sent at the start and repeated, so that a receiver that
-  lost some, or started late, still gets the whole document.
+  fragment length (u16), two reserved bytes, then the fragment's bytes. Sent at
+  the start and repeated, so that a receiver that lost some, or started late,
+  still gets the whole document.
 * ``ROWS`` (2): consecutive rows of one table: table index (u16, the order of
   the document's ``tables``), columns (u16), first row (u32), rows (u16), two
   reserved bytes, then rows x columns float64 values, row by row, in the
@@ -131,8 +132,9 @@ def encode_meta(
     return _seal(_header(KIND_META, session, seq, t_s), payload)
 
 
-def encode_rows(session: int, seq: int, t_s: float, table: int, first_row: int,
-                values: FloatArray) -> bytes:  # fmt: skip
+def encode_rows(
+    session: int, seq: int, t_s: float, table: int, first_row: int, values: FloatArray
+) -> bytes:
     """A packet of consecutive rows ``values`` (rows, columns) of table ``table``."""
     v = np.ascontiguousarray(values, dtype="<f8")
     n_rows, n_cols = v.shape
@@ -155,9 +157,18 @@ def meta_fragments(document: bytes, max_datagram: int) -> list[bytes]:
 
 
 def rows_per_packet(n_cols: int, max_datagram: int) -> int:
-    """How many rows of ``n_cols`` float64 columns fit one datagram."""
+    """How many rows of ``n_cols`` float64 columns fit one datagram.
+
+    Raises
+    ------
+    ValueError
+        Not even one row fits.
+    """
     room = max_datagram - OVERHEAD_BYTES - _ROWS.size
-    return max(1, min(room // (8 * n_cols), 0xFFFF))
+    if room < 8 * n_cols:
+        need = OVERHEAD_BYTES + _ROWS.size + 8 * n_cols
+        raise ValueError(f"a row of {n_cols} values needs datagrams of {need} bytes at least")
+    return min(room // (8 * n_cols), 0xFFFF)
 
 
 def _expected_size(kind: int, data: bytes) -> int | None:
@@ -166,17 +177,17 @@ def _expected_size(kind: int, data: bytes) -> int | None:
     if kind == KIND_META:
         if len(data) < start + _META.size:
             return None
-        chunk = _META.unpack_from(data, start)[4]
+        chunk = int(_META.unpack_from(data, start)[4])
         return start + _META.size + chunk + _CRC.size
     if kind == KIND_ROWS:
         if len(data) < start + _ROWS.size:
             return None
         _table, n_cols, _first, n_rows = _ROWS.unpack_from(data, start)
-        return start + _ROWS.size + 8 * n_cols * n_rows + _CRC.size
+        return start + _ROWS.size + 8 * int(n_cols) * int(n_rows) + _CRC.size
     if len(data) < start + _END.size:
         return None
     _packets, n_tables = _END.unpack_from(data, start)
-    return start + _END.size + 4 * n_tables + _CRC.size
+    return start + _END.size + 4 * int(n_tables) + _CRC.size
 
 
 def decode(data: bytes) -> Packet | Bad:

@@ -123,7 +123,9 @@ def parse_document(data: bytes) -> tuple[dict[str, Any], list[TableInfo]]:
         ):
             raise MetadataError(f"metadata tables[{i}] needs 'name' and 'columns' (strings)")
         rows = t.get("rows")
-        out.append(TableInfo(t["name"], tuple(t["columns"]), rows if isinstance(rows, int) else None))
+        out.append(
+            TableInfo(t["name"], tuple(t["columns"]), rows if isinstance(rows, int) else None)
+        )
     return shot, out
 
 
@@ -140,9 +142,14 @@ class TelemetryReceiver:
         Wall clock (s).
     """
 
-    def __init__(self, sock: socket.socket, *, window_s: float = 5e-3,
-                 window_wall_s: float = 0.02,
-                 clock: Callable[[], float] = time.perf_counter) -> None:  # fmt: skip
+    def __init__(
+        self,
+        sock: socket.socket,
+        *,
+        window_s: float = 5e-3,
+        window_wall_s: float = 0.02,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self.sock = sock
         self.window_s = window_s
         self.window_wall_s = window_wall_s
@@ -161,6 +168,7 @@ class TelemetryReceiver:
         self.last_packet_wall: float | None = None
         self.metadata_wall: float | None = None
         self.clock_offset = float("inf")  # min over packets of (arrival wall - packet t_s)
+        self.idle_s = 0.0  # time spent waiting for datagrams
 
     # --- reading --------------------------------------------------------------------------
 
@@ -168,7 +176,9 @@ class TelemetryReceiver:
         """Wait up to ``timeout_s`` for datagrams, then take all that wait; returns how many."""
         import select
 
+        t0 = self.clock()
         ready, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
+        self.idle_s += self.clock() - t0
         if not ready:
             return 0
         n = 0
@@ -253,8 +263,9 @@ class TelemetryReceiver:
         self.buffers = []
         for t in tables:
             tcols = [i for i, name in enumerate(t.columns) if name.endswith("_s")]
-            self.buffers.append(TableBuffer(len(t.columns), tcols, self.window_s,
-                                            self.window_wall_s))  # fmt: skip
+            self.buffers.append(
+                TableBuffer(len(t.columns), tcols, self.window_s, self.window_wall_s)
+            )
         for early in self._early:
             self._rows(early)
         self._early = []

@@ -32,8 +32,9 @@ class TableBuffer:
         How long a gap is waited for, in shot time and in wall time.
     """
 
-    def __init__(self, n_cols: int, time_cols: list[int], window_s: float,
-                 window_wall_s: float) -> None:  # fmt: skip
+    def __init__(
+        self, n_cols: int, time_cols: list[int], window_s: float, window_wall_s: float
+    ) -> None:
         self.n_cols = n_cols
         self.time_cols = np.asarray(time_cols, dtype=np.int64)
         self.window_s = float(window_s)
@@ -48,7 +49,8 @@ class TableBuffer:
         self.rows_received = 0
         self.rows_duplicate = 0
         self.rows_late = 0
-        self.rows_lost = 0
+        self.rows_given_up = 0  # rows released over (a gap), whether they came later or not
+        self.rows_missing = 0  # rows never received (known at the end)
         self.rows_implausible = 0
 
     def _reserve(self, n: int) -> None:
@@ -84,7 +86,11 @@ class TableBuffer:
         sel = rows[new]
         self._values[sel] = values[new]
         self._present[sel] = True
-        t = values[new][:, self.time_cols].max(axis=1) if self.time_cols.size else np.zeros(sel.size)
+        t = (
+            values[new][:, self.time_cols].max(axis=1)
+            if self.time_cols.size
+            else np.zeros(sel.size)
+        )
         self._row_t[sel] = t
         if t.size:
             self.newest_t = max(self.newest_t, float(t.max()))
@@ -116,7 +122,7 @@ class TableBuffer:
                 or self.newest_t - float(self._row_t[j]) >= self.window_s
                 or waited >= self.window_wall_s
             ):
-                self.rows_lost += j - self.next
+                self.rows_given_up += j - self.next
                 self.next = j
                 self._gap_seen_wall = None
                 continue
@@ -128,9 +134,9 @@ class TableBuffer:
         return rows, self._values[rows].copy()
 
     def finish(self, total_rows: int | None = None) -> None:
-        """The end: rows never received up to ``total_rows`` (the sender's count) are lost."""
-        if total_rows is not None and total_rows > self.size:
-            self.rows_lost += total_rows - max(self.size, self.next)
+        """The end: rows never received, of ``total_rows`` (the sender's count) if known."""
+        total = self.size if total_rows is None else max(int(total_rows), self.size)
+        self.rows_missing = total - self.rows_received
 
     def received(self) -> tuple[np.ndarray, FloatArray]:
         """Every row received (released or late), in row order."""

@@ -59,8 +59,10 @@ def telemetry_document(shot_doc: dict[str, Any], tables: list[SenderTable]) -> b
         "format": DOCUMENT_FORMAT,
         "format_version": DOCUMENT_VERSION,
         "shot": shot_doc,
-        "tables": [{"name": t.name, "columns": list(t.columns), "rows": int(t.values.shape[0])}
-                   for t in tables],  # fmt: skip
+        "tables": [
+            {"name": t.name, "columns": list(t.columns), "rows": int(t.values.shape[0])}
+            for t in tables
+        ],
     }
     return json.dumps(doc, separators=(",", ":")).encode()
 

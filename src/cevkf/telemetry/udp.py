@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import ipaddress
 import socket
@@ -93,10 +94,8 @@ class UdpSender:
 def open_listener(host: str, port: int, rcvbuf: int = DEFAULT_RCVBUF) -> socket.socket:
     """A non-blocking UDP socket bound to ``(host, port)`` with a large receive buffer."""
     sock = socket.socket(_family(host), socket.SOCK_DGRAM)
-    try:
+    with contextlib.suppress(OSError):  # the system refuses: keep its default
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-    except OSError:  # pragma: no cover - the system refuses: keep its default
-        pass
     sock.bind((host, port))
     sock.setblocking(False)
     return sock

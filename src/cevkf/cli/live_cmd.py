@@ -1,0 +1,184 @@
+"""``cevkf live``: receive telemetry packets over UDP, estimate live, record what was received."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from cevkf.cli._args import add_output, add_quiet, positive_float
+from cevkf.cli._args import subparser as _subparser
+from cevkf.cli.replay_cmd import add_realtime_options
+
+NAME = "cevkf live"
+DEFAULT_LISTEN = "udp://127.0.0.1:47474"
+RESULT_MARKER = "summary.json"
+
+
+def register(sub: Any) -> None:
+    """Add the ``live`` sub-command."""
+    p = _subparser(
+        sub,
+        "live",
+        help="receive telemetry packets (cevkf replay --send) and estimate live",
+        description="Listen for telemetry packets (docs/telemetry.md), rebuild the shot from "
+        "its metadata packets and row packets (surviving loss, reordering, duplicates, "
+        "truncated and garbage datagrams, each counted), run the causal filter as the epochs "
+        "complete and stream the estimates as 'cevkf replay' does. Stops at the end-of-shot "
+        "packet, on SIGINT/SIGTERM or after --idle-timeout, and then writes OUT: shot/ (what "
+        "was received, a shot 'cevkf show' and 'cevkf smooth' read), estimates.csv (every "
+        "estimate streamed) and summary.json (counts, latency, whether it kept up). "
+        "docs/replay.md.",
+    )
+    p.add_argument(
+        "--listen",
+        default=DEFAULT_LISTEN,
+        metavar="udp://HOST:PORT",
+        help="address to listen on; loopback unless another address is given (port "
+        "0: any free port, printed)",
+    )
+    add_output(
+        p,
+        what="result directory",
+        help_extra="; a directory is replaced only if it holds a previous summary.json",
+    )
+    p.add_argument(
+        "--estimates",
+        default="-",
+        metavar="FILE|-",
+        help="where the estimates stream goes while receiving: a new file "
+        "(.jsonl/.ndjson/.json or .csv) or - for standard output",
+    )
+    add_realtime_options(p, paced_default="1, halved and doubled to keep up")
+    p.add_argument(
+        "--reorder-ms",
+        type=positive_float,
+        default=5.0,
+        metavar="MS",
+        help="how long a gap in a table's rows is waited for (shot time, and wall "
+        "time x 4) before the rows after it are used without it",
+    )
+    p.add_argument(
+        "--idle-timeout",
+        type=positive_float,
+        metavar="S",
+        help="stop when no packet came for S seconds (default: wait for the end "
+        "packet or a signal)",
+    )
+    add_quiet(p)
+    p.set_defaults(func=run, parser=p)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Warm up, listen, receive and estimate until stopped, write OUT."""
+    import contextlib
+    import time
+    from pathlib import Path
+
+    from cevkf.cli._args import estimation_inputs
+    from cevkf.cli.replay_cmd import _stop_flag, print_report, realtime_options
+    from cevkf.errors import EXIT_BAD_INPUT, UsageError
+    from cevkf.outputs import check_output, output_directory
+    from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
+    from cevkf.pipeline.live_job import LiveOptions, LiveSession
+    from cevkf.pipeline.replay_job import warm_up
+    from cevkf.resources import data_path
+    from cevkf.shot.io import read_shot
+    from cevkf.telemetry.receiver import TelemetryReceiver
+    from cevkf.telemetry.udp import is_loopback, open_listener, parse_udp_url
+
+    try:
+        host, port = parse_udp_url(args.listen, listen=True)
+    except ValueError as exc:
+        raise UsageError(f"--listen: {exc}") from None
+    inputs = [p for p in estimation_inputs(args)[1:] if p is not None]
+    rules = {
+        "force": args.force,
+        "inputs": inputs,
+        "marker": RESULT_MARKER,
+        "what": "live result set",
+    }
+    check_output(args.output, **rules)  # before any work
+    if args.estimates != "-":
+        check_output(
+            args.estimates, directory=False, force=args.force, inputs=inputs, what="estimate stream"
+        )
+    try:
+        fmt = format_for(args.estimates, args.format)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    opts = realtime_options(args, speed=1.0)
+    opts.restart_on_divergence = True
+    # Load the compiled code before listening (on the bundled sample shot).
+    t0 = time.perf_counter()
+    warm_up(read_shot(data_path("sample_shot")), opts, args.imu_warmup)
+    t_warm = time.perf_counter() - t0
+    sock = open_listener(host, port)
+    bound = sock.getsockname()
+    shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
+    label = f"udp://{shown}:{bound[1]}"
+    if not args.quiet:
+        where = "" if is_loopback(host) else " (not loopback: reachable from the network)"
+        print(f"{NAME}: listening on {label}{where}", file=sys.stderr, flush=True)
+    window = args.reorder_ms / 1e3
+    rx = TelemetryReceiver(sock, window_s=window, window_wall_s=4 * window)
+    lopts = LiveOptions(
+        realtime=opts,
+        imu_warmup=args.imu_warmup,
+        tick_s=args.tick_ms / 1e3,
+        idle_timeout_s=args.idle_timeout,
+    )
+    flag, restore = _stop_flag()
+    with contextlib.ExitStack() as stack:
+        fh = (
+            sys.stdout
+            if args.estimates == "-"
+            else stack.enter_context(Path(args.estimates).open("w", encoding="utf-8"))
+        )
+        writer: EstimateWriter | None = None
+        session: LiveSession | None = None
+
+        def emit(row: dict[str, Any]) -> None:
+            nonlocal writer
+            if writer is None:
+                assert session is not None and session.est is not None
+                writer = EstimateWriter(fh, fmt, session.est.columns())
+            writer.write(row)
+
+        session = LiveSession(rx, lopts, emit=emit, label=label)
+        try:
+            session.run(lambda: bool(flag))
+            session.finish()
+        finally:
+            restore()
+            sock.close()
+    if rx.shot_doc is None:
+        print(
+            f"{NAME}: error: {label}: no complete metadata received ({rx.counts.datagrams} "
+            "datagrams): nothing to estimate or record",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    with output_directory(args.output, **rules) as out:
+        summary = session.write(out.path, {"listen": label, "warm_up_s": t_warm})
+    rec = summary["reception"]
+    print(
+        f"{NAME}: stopped ({session.stop_reason}): {rec['datagrams']} datagrams: "
+        f"{rec['in_order']} in order, {rec['reordered']} reordered, {rec['duplicate']} "
+        f"duplicate, {rec['garbage']} garbage, {rec['truncated']} truncated, {rec['corrupt']} "
+        f"corrupt, {rec['foreign']} of another session; {rec['packets_lost']} of "
+        f"{rec['packets_sent']} packets lost",
+        file=sys.stderr,
+    )
+    for name, t in rec["tables"].items():
+        print(
+            f"{NAME}: table {name}: {t['rows_received']} rows received, {t['rows_missing']} "
+            f"missing, {t['rows_late']} too late for the filter",
+            file=sys.stderr,
+        )
+    if summary["estimation"] is not None:
+        print_report(summary["estimation"], NAME)
+    for note in summary["notes"]:
+        print(f"{NAME}: warning: {note}", file=sys.stderr)
+    print(f"{NAME}: received shot, estimates and summary in {args.output}", file=sys.stderr)
+    return 0

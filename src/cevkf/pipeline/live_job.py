@@ -1,0 +1,335 @@
+"""Live reception: telemetry packets -> the causal filter, and the shot as it was received.
+
+:class:`LiveSession` polls a :class:`~cevkf.telemetry.receiver.TelemetryReceiver`,
+builds the shot's skeleton from the metadata document through the shot reader
+itself (:func:`cevkf.shot.io.read_shot` with the document and empty tables:
+the same validation as a shot directory), converts released rows to memory
+units exactly as the reader does (``value * factor``), and feeds them to a
+:class:`~cevkf.pipeline.live_stream.CausalStream` and a
+:class:`~cevkf.pipeline.realtime.RealtimeEstimator` — the same code a file
+replay runs, so that on a clean link the estimates are those of
+``cevkf replay --asap`` of the recorded shot.
+
+:func:`sender_tables` is the other end: a shot directory's tables as they are
+in its files, for :mod:`cevkf.telemetry.sender`.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cevkf.errors import InputError
+from cevkf.pipeline.causal_imu import DEFAULT_WARMUP
+from cevkf.pipeline.live_stream import CausalStream
+from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
+from cevkf.pipeline.replay_job import make_stream
+from cevkf.shot.io import METADATA_FILE, RADAR_COLUMNS, read_shot
+from cevkf.shot.model import CHANNEL_KINDS, Shot
+from cevkf.tables import read_json_object
+from cevkf.telemetry.receiver import MetadataError, TelemetryReceiver
+from cevkf.telemetry.sender import SenderTable
+
+
+def sender_tables(shot_dir: str | Path, shot: Shot) -> tuple[dict[str, Any], list[SenderTable]]:
+    """The metadata (without truth) and the tables of a shot directory, as in its files.
+
+    ``shot`` is the same directory already read (and so validated) by
+    :func:`read_shot`. Only the tables the channel list and the radar use are
+    sent; truth is never sent.
+    """
+    root = Path(shot_dir)
+    doc = read_json_object(root / METADATA_FILE, what="metadata")
+    doc = {k: v for k, v in doc.items() if k != "truth"}
+    time_cols: dict[str, list[str]] = {}
+    for ch in doc["channels"]:
+        time_cols.setdefault(ch["table"], []).append(ch["time_column"])
+    radar_table = doc.get("radar", {}).get("table", "radar") if "radar" in doc else None
+    if radar_table is not None:
+        time_cols[radar_table] = ["t_s"]
+    tables = []
+    for name, tcols in time_cols.items():
+        path = root / doc["tables"][name]
+        df = pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path, comment="#")
+        columns = [str(c) for c in df.columns]
+        values = df.to_numpy(dtype=float)
+        tables.append(
+            SenderTable(name, tuple(columns), values, tuple(columns.index(c) for c in tcols))
+        )
+    del shot
+    return doc, tables
+
+
+@dataclass
+class LiveOptions:
+    """How the receiver runs (the filter's options are in ``realtime``)."""
+
+    realtime: RealtimeOptions = field(default_factory=RealtimeOptions)
+    imu_warmup: int = DEFAULT_WARMUP
+    tick_s: float = 2e-3
+    end_grace_s: float = 0.1
+    idle_timeout_s: float | None = None
+
+
+class LiveSession:
+    """Receiver, causal stream and filter together (see the module docstring).
+
+    Parameters
+    ----------
+    receiver : TelemetryReceiver
+    options : LiveOptions
+    emit : callable, optional
+        Gets every estimate row as it is computed.
+    label : str
+        Where the telemetry comes from (``udp://...``), for messages.
+    """
+
+    def __init__(
+        self,
+        receiver: TelemetryReceiver,
+        options: LiveOptions,
+        *,
+        emit: Callable[[dict[str, Any]], None] | None = None,
+        label: str = "telemetry",
+    ) -> None:
+        self.rx = receiver
+        self.opt = options
+        self.emit = emit
+        self.label = label
+        self.skeleton: Shot | None = None
+        self.stream: CausalStream | None = None
+        self.est: RealtimeEstimator | None = None
+        self.rows_out: list[dict[str, Any]] = []
+        self._convert: dict[str, Callable[[np.ndarray], None]] = {}
+        self.started_wall = receiver.clock()
+        self.stop_reason = ""
+
+    # --- the metadata ---------------------------------------------------------------------
+
+    def _start(self) -> None:
+        rx = self.rx
+        assert rx.shot_doc is not None
+        frames = {t.name: pd.DataFrame({c: np.zeros(0) for c in t.columns}) for t in rx.tables}
+        skeleton = read_shot(self.label, document=rx.shot_doc, frames=frames)
+        self.skeleton = skeleton
+        opts = self.opt.realtime
+        self.stream = make_stream(skeleton, opts, self.opt.imu_warmup)
+
+        def to_wall(t_s: float) -> float:
+            return rx.clock_offset + t_s
+
+        def emit(row: dict[str, Any]) -> None:
+            self.rows_out.append(row)
+            if self.emit is not None:
+                self.emit(row)
+
+        self.est = RealtimeEstimator(self.stream, opts, emit=emit, clock=rx.clock, to_wall=to_wall)
+        radar_table = rx.shot_doc.get("radar", {}).get("table", "radar")
+        for t in rx.tables:
+            self._convert[t.name] = self._converter(t.name, t.columns, radar_table)
+
+    def _converter(
+        self, table: str, columns: tuple[str, ...], radar_table: str
+    ) -> Callable[[np.ndarray], None]:
+        stream = self.stream
+        skeleton = self.skeleton
+        assert stream is not None and skeleton is not None
+        if skeleton.radar is not None and table == radar_table:
+            idx = [columns.index(c) for c in RADAR_COLUMNS]
+
+            def radar(values: np.ndarray) -> None:
+                v = values[:, idx]
+                stream.add_radar(v[:, 0], v[:, 1:4], v[:, 4:7])
+
+            return radar
+        if table not in stream.tables:
+
+            def ignore(values: np.ndarray) -> None:
+                del values
+
+            return ignore
+        chans = [skeleton.channels[c] for c in stream.tables[table].channels]
+        doc_chans = {c["name"]: c for c in (self.rx.shot_doc or {}).get("channels", [])}
+        tcols = [columns.index(doc_chans[c.name]["time_column"]) for c in chans]
+        vcols = [columns.index(doc_chans[c.name]["value_column"]) for c in chans]
+        factors = np.array([CHANNEL_KINDS[c.kind][2] for c in chans])
+
+        def rows(values: np.ndarray) -> None:
+            # The reader's conversion, column by column (bit for bit the same values).
+            v = np.empty((values.shape[0], len(chans)))
+            for j in range(len(chans)):
+                v[:, j] = values[:, vcols[j]] * factors[j]
+            stream.add_rows(table, np.ascontiguousarray(values[:, tcols]), v)
+
+        return rows
+
+    # --- running --------------------------------------------------------------------------
+
+    def step(self, final: bool = False) -> None:
+        """Take what has arrived, hand released rows on, run the filter a little."""
+        rx = self.rx
+        if self.stream is None and rx.shot_doc is not None:
+            self._start()
+        if self.stream is None or self.est is None:
+            return
+        for table, _rows, values in rx.release(final=final):
+            self._convert[table](values)
+        if final:
+            self.stream.finish()
+        else:
+            self.stream.update()
+        self.est.note_ready()
+        self.est.process(budget_s=math.inf if final else 0.02)
+
+    def run(self, should_stop: Callable[[], bool]) -> str:
+        """Receive and estimate until the end packet, ``should_stop`` or the idle timeout.
+
+        Datagrams are read as they come; every ``tick_s`` the rows released
+        so far go to the filter (one pass), and the busy fraction of the loop
+        (time not spent waiting for datagrams) is the filter's load.
+        """
+        rx = self.rx
+        end_seen: float | None = None
+        tick = self.opt.tick_s
+        next_tick = rx.clock() + tick
+        pass_start = rx.clock()
+        idle_at_start = rx.idle_s
+        while True:
+            if should_stop():
+                self.stop_reason = "signal"
+                break
+            try:
+                rx.poll(max(next_tick - rx.clock(), 0.0))
+            except MetadataError as exc:
+                raise InputError(str(exc), path=self.label) from None
+            now = rx.clock()
+            if rx.end is not None and end_seen is None:
+                end_seen = now
+            if end_seen is not None and now - end_seen >= self.opt.end_grace_s:
+                self.stop_reason = "end of shot"
+                break
+            idle = self.opt.idle_timeout_s
+            last = rx.last_packet_wall if rx.last_packet_wall is not None else self.started_wall
+            if idle is not None and now - last >= idle:
+                self.stop_reason = f"no packets for {idle:g} s"
+                break
+            if now < next_tick:
+                continue
+            self.step()
+            now = rx.clock()
+            next_tick = max(next_tick + tick, now)
+            if self.est is not None:
+                wall = now - pass_start
+                self.est.note_load(wall - (rx.idle_s - idle_at_start), wall)
+            pass_start = now
+            idle_at_start = rx.idle_s
+        return self.stop_reason
+
+    def finish(self) -> None:
+        """Release every row, settle every epoch, run the filter to the end."""
+        self.rx.finish()
+        self.step(final=True)
+
+    # --- what was received ----------------------------------------------------------------
+
+    def received_tables(self) -> dict[str, pd.DataFrame]:
+        """Every table as received (file columns and units, rows in order)."""
+        out = {}
+        for t, buf in zip(self.rx.tables, self.rx.buffers, strict=True):
+            _rows, values = buf.received()
+            out[t.name] = pd.DataFrame(values, columns=list(t.columns))
+        return out
+
+    def reception(self) -> dict[str, Any]:
+        """Datagram and row counts."""
+        c = self.rx.counts
+        return {
+            "datagrams": c.datagrams,
+            "bytes": c.bytes,
+            "packets_sent": c.sent,
+            "packets_lost": c.lost,
+            "garbage": c.garbage,
+            "truncated": c.truncated,
+            "corrupt": c.corrupt,
+            "foreign": c.foreign,
+            "duplicate": c.duplicate,
+            "reordered": c.reordered,
+            "in_order": c.in_order,
+            "metadata_fragments": c.meta_fragments,
+            "row_packets": c.rows_packets,
+            "end_packets": c.end_packets,
+            "end_received": self.rx.end is not None,
+            "examples": c.examples,
+            "tables": {
+                t.name: {
+                    "rows_sent": t.rows,
+                    "rows_received": buf.rows_received,
+                    "rows_missing": buf.rows_missing,
+                    "rows_late": buf.rows_late,
+                    "rows_given_up": buf.rows_given_up,
+                    "rows_duplicate": buf.rows_duplicate,
+                    "rows_implausible": buf.rows_implausible,
+                }
+                for t, buf in zip(self.rx.tables, self.rx.buffers, strict=True)
+            },
+        }
+
+    def write(self, out_dir: Path, extra: dict[str, Any]) -> dict[str, Any]:
+        """Write ``shot/`` (what was received), ``estimates.csv`` and ``summary.json``."""
+        rx = self.rx
+        out_dir.mkdir(parents=True, exist_ok=True)
+        reception = self.reception()
+        notes: list[str] = []
+        if rx.shot_doc is not None:
+            shot_dir = out_dir / "shot"
+            shot_dir.mkdir()
+            doc = copy.deepcopy(rx.shot_doc)
+            doc["tables"] = {}
+            for name, df in self.received_tables().items():
+                df.to_csv(shot_dir / f"{name}.csv", index=False, float_format="%.17g")
+                doc["tables"][name] = f"{name}.csv"
+                if len(df) == 0:
+                    notes.append(
+                        f"table {name!r}: no rows received; the recorded shot is incomplete"
+                    )
+            doc["source"] = "recorded"
+            doc["reception"] = {k: v for k, v in reception.items() if k != "examples"}
+            (shot_dir / METADATA_FILE).write_text(json.dumps(doc, indent=2) + "\n")
+        if self.est is not None:
+            cols = self.est.columns()
+            pd.DataFrame(self.rows_out, columns=cols).to_csv(
+                out_dir / "estimates.csv", index=False, float_format="%.17g"
+            )
+        wall = rx.clock() - self.started_wall
+        data_s = 0.0
+        if self.stream is not None and self.stream.n_frames > 1:
+            data_s = float(self.stream.ep_t.view[-1] - self.stream.ep_t.view[0])
+        summary = {
+            "source": self.label,
+            "stopped_by": self.stop_reason,
+            "reception": reception,
+            "estimation": None if self.est is None else self.est.report(wall, data_s),
+            "notes": notes,
+            **extra,
+        }
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_plain) + "\n")
+        return summary
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+__all__ = ["LiveOptions", "LiveSession", "sender_tables"]

@@ -1,0 +1,102 @@
+"""Causal IMU inputs equal the batch builder's, whatever blocks the samples come in."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cevkf.estimators.statespace import IMU_INPUTS
+from cevkf.pipeline.causal_imu import CausalImu
+from cevkf.pipeline.imu_inputs import build_imu_inputs, robust_noise_sigma
+from cevkf.shot.model import Channel, Shot
+from tests.unit.pipeline.conftest import with_lever_arm
+
+
+def _channels(shot: Shot) -> list[Channel]:
+    out = []
+    for name in IMU_INPUTS:
+        kind = "gyro" if name[0] == "g" else "accel"
+        out.append(next(c for c in shot.channels_of(kind) if c.axis == name[1]))
+    return out
+
+
+def _feed(shot: Shot, warmup: int, seed: int, check_prefix: bool = False) -> CausalImu:
+    chans = _channels(shot)
+    r = np.asarray(shot.meta.vehicle.get("imu_position_m", (0.0, 0.0, 0.0)), dtype=float)
+    imu = CausalImu(chans, r, warmup=warmup)
+    rng = np.random.default_rng(seed)
+    pos = [0] * 6
+    snapshots = []
+    while any(pos[c] < chans[c].t_s.shape[0] for c in range(6)):
+        for c in range(6):
+            k = int(rng.integers(0, 40))
+            imu.add(c, chans[c].t_s[pos[c] : pos[c] + k], chans[c].values[pos[c] : pos[c] + k])
+            pos[c] += k
+        imu.update()
+        if check_prefix and imu.n_segments:
+            snapshots.append((imu.n_segments, imu.valid_until, imu.inputs()))
+    imu.finish()
+    if check_prefix:
+        final = imu.inputs()
+        for n, valid, inp in snapshots:
+            # What was final then is final now: same boundaries, inputs and noise.
+            assert np.array_equal(inp.seg_t[1:n], final.seg_t[1:n])
+            assert np.array_equal(inp.seg_u, final.seg_u[:n])
+            assert np.array_equal(inp.seg_q, final.seg_q[:n])
+            assert final.seg_t[n] >= valid
+    return imu
+
+
+@pytest.mark.parametrize("lever", [False, True])
+def test_equal_to_the_batch_builder_when_the_noise_is_known(faulty_shot, lever: bool) -> None:  # type: ignore[no-untyped-def]
+    shot = with_lever_arm(faulty_shot) if lever else faulty_shot
+    batch = build_imu_inputs(shot)
+    assert batch is not None
+    assert sum(r.spikes for r in batch.channels.values()) > 0  # the screening is exercised
+    imu = _feed(shot, warmup=10**9, seed=1)  # the noise from the whole record, as batch
+    got = imu.inputs()
+    assert np.array_equal(got.seg_t, batch.inputs.seg_t)
+    assert np.array_equal(got.seg_u, batch.inputs.seg_u)
+    assert np.array_equal(got.seg_q, batch.inputs.seg_q)
+    for name, rep in imu.reports().items():
+        b = batch.channels[name]
+        assert (rep.sigma, rep.spikes, rep.saturated) == (b.sigma, b.spikes, b.saturated)
+
+
+@pytest.mark.parametrize("lever", [False, True])
+def test_what_is_settled_never_changes(faulty_shot, lever: bool) -> None:  # type: ignore[no-untyped-def]
+    shot = with_lever_arm(faulty_shot) if lever else faulty_shot
+    imu = _feed(shot, warmup=64, seed=2, check_prefix=True)
+    assert imu.n_segments > 1000
+
+
+def test_blocks_do_not_matter(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    a = _feed(faulty_shot, warmup=128, seed=3).inputs()
+    b = _feed(faulty_shot, warmup=128, seed=4).inputs()
+    assert np.array_equal(a.seg_t, b.seg_t) and np.array_equal(a.seg_u, b.seg_u)
+    assert np.array_equal(a.seg_q, b.seg_q)
+
+
+def test_the_noise_comes_from_the_first_samples(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    imu = _feed(faulty_shot, warmup=200, seed=5)
+    for st in imu.states:
+        v = st.v.view[:200]
+        clean = ~st.sat.view[:200] & ~st.bad.view[:200]
+        assert st.sigma == robust_noise_sigma(v[clean])
+        assert st.dt == float(np.median(np.diff(st.t.view[:200])))
+
+
+def test_nothing_is_settled_before_the_warm_up(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    chans = _channels(faulty_shot)
+    imu = CausalImu(chans, np.zeros(3), warmup=100)
+    for c in range(6):
+        imu.add(c, chans[c].t_s[:99], chans[c].values[:99])
+    imu.update()
+    assert imu.n_segments == 0 and imu.valid_until == -np.inf
+    for c in range(6):
+        imu.add(c, chans[c].t_s[99:120], chans[c].values[99:120])
+    imu.update()
+    assert imu.n_segments > 0
+    # Settled up to about two samples of the slowest channel before the newest.
+    newest = min(float(chans[c].t_s[119]) for c in range(6))
+    assert newest - 3.5 / 11500 < imu.valid_until <= newest

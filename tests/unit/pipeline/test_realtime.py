@@ -1,0 +1,160 @@
+"""The realtime driver: blocks through the Stepper equal one filter pass; degraded mode."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+
+import numpy as np
+import pytest
+
+from cevkf.estimators.batch import Prior
+from cevkf.estimators.sequential import flight_estimate, run_filter
+from cevkf.estimators.stream import SampleStream
+from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
+from cevkf.pipeline.live_stream import CausalStream
+from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
+from cevkf.pipeline.replay_job import make_stream, replay
+
+
+def _processed_stream(cs: CausalStream, idx: np.ndarray) -> SampleStream:
+    """The stream of the epochs ``idx`` only, built here from the causal stream's arrays."""
+    first = cs.first.view
+    sl = [np.arange(first[k], first[k + 1]) for k in idx]
+    counts = [s.size for s in sl]
+    s = np.concatenate(sl)
+    assert cs.imu is not None
+    return SampleStream(cs.ep_t.view[idx], np.concatenate([[0], np.cumsum(counts)]),
+                        cs.p_inf.view[idx], cs.sound.view[idx], cs.s_t.view[s],
+                        cs.s_tap.view[s], cs.s_p.view[s], cs.s_ok.view[s],
+                        cs.imu.inputs())  # fmt: skip
+
+
+@pytest.mark.parametrize(("method", "step"), [("ekf", 1), ("ekf", 3), ("ukf", 1), ("ukf", 2)])
+def test_replay_in_blocks_equals_one_filter_pass(faulty_shot, method: str, step: int) -> None:  # type: ignore[no-untyped-def]
+    opts = RealtimeOptions(method=method, frame_step=step, output_rate_hz=0.0,
+                           max_block_frames=7)  # fmt: skip
+    rows: list[dict] = []  # type: ignore[type-arg]
+    held: list[RealtimeEstimator] = []
+    rep = replay(faulty_shot, opts, emit=rows.append, imu_warmup=128, chunk_s=1.3e-3,
+                 on_estimator=held.append)  # fmt: skip
+    est = held[0]
+    cs = est.stream
+    assert est.model is not None
+    idx = np.flatnonzero(cs.frames(0, cs.n_frames) % step == 0)
+    stream = _processed_stream(cs, idx)
+    kk = idx.size
+    x_mean = np.column_stack([cs.mach_radar.view[idx], np.zeros(kk), np.zeros(kk)])
+    x_sigma = np.column_stack([cs.mach_radar_sigma.view[idx], np.full(kk, np.inf),
+                               np.full(kk, np.inf)])  # fmt: skip
+    prior = Prior(x_mean, x_sigma, est.g_mean, est.g_sigma)
+    ref = run_filter(est.model, stream, prior, method=method)
+    fe = flight_estimate(est.model.state, stream, ref.x, ref.lead_covariances())
+    assert len(rows) == kk == rep["epochs_processed"]
+    got = np.array([[r["mach"], r["alpha_deg"], r["beta_deg"], r["mach_sigma"]] for r in rows])
+    want = np.column_stack([fe.x[:, 0], np.degrees(fe.x[:, 1]), np.degrees(fe.x[:, 2]),
+                            fe.sigma[:, 0]])  # fmt: skip
+    assert np.array_equal(got, want)  # bit for bit
+    lead, n = est.model.state.lead, est.model.state.n_taps
+    tap = cs.layout.tap_ids[4]
+    assert np.array_equal([r[f"scale_{tap}"] for r in rows], ref.x[:, lead + 4])
+    assert np.array_equal([r[f"bias_{tap}_pa"] for r in rows], ref.x[:, lead + n + 4])
+    # Every pressure sample is accounted for once.
+    n_frame = np.diff(cs.first.view)
+    skipped = int(n_frame[np.setdiff1d(np.arange(cs.n_frames), idx)].sum())
+    assert rep["samples_skipped"] == skipped
+    assert rep["samples_used"] + rep["samples_gated"] + rep["samples_unusable"] == stream.n_samples
+    assert rep["pressure_samples"] == cs.s_t.view.size
+    assert all(r["frame"] % step == 0 and r["frame_step"] == step for r in rows)
+
+
+def test_the_output_rate_decimates(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    rows: list[dict] = []  # type: ignore[type-arg]
+    replay(faulty_shot, RealtimeOptions(output_rate_hz=500.0), emit=rows.append, imu_warmup=128)
+    t = np.array([r["t_s"] for r in rows])
+    bins = np.floor(t * 500.0)
+    assert np.all(np.diff(bins) >= 1)  # one per 2 ms period at most
+    assert 0.9 * 0.06 * 500 < len(rows) <= 0.06 * 500 + 1
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_the_frame_step_follows_the_load(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    clock = _Clock()
+    opts = RealtimeOptions(adaptive=True, speed=1.0, max_frame_step=8, util_tau_s=0.03,
+                           hold_s=0.1)  # fmt: skip
+    est = RealtimeEstimator(make_stream(faulty_shot, opts), opts, clock=clock)
+    est.caught_up = True
+
+    def run(busy: float, seconds: float) -> None:
+        for _ in range(int(round(seconds / 2e-3))):
+            clock.t += 2e-3
+            est.note_load(busy * 2e-3, 2e-3)
+
+    run(0.5, 0.2)
+    assert est.step == 1  # half busy: nothing to do
+    run(1.0, 0.05)
+    assert est.step == 2  # saturated: doubled (the average crosses 0.85 after ~37 ms) ...
+    run(1.0, 0.025)
+    assert est.step == 4  # ... and again a time constant later
+    run(1.0, 0.2)
+    assert est.step == 8  # up to the largest step, and it says so
+    assert any("even at frame step 8" in w for w in est.warnings)
+    run(0.5, 0.3)
+    assert est.step == 8  # hysteresis: between the thresholds nothing changes
+    run(0.1, 0.6)
+    assert est.step == 1  # idle: halved back, one step per hold_s at most
+    steps = [(c.old, c.new) for c in est.changes]
+    assert steps == [(1, 2), (2, 4), (4, 8), (8, 4), (4, 2), (2, 1)]
+    walls = [c.wall_s for c in est.changes]
+    assert all(b - a >= 0.03 - 1e-9 for a, b in zip(walls[:3], walls[1:3], strict=False))
+    assert all(b - a >= 0.1 - 1e-9 for a, b in zip(walls[3:], walls[4:], strict=False))
+
+
+def test_without_adaptation_the_step_stays(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    clock = _Clock()
+    opts = RealtimeOptions(adaptive=False, speed=1.0, frame_step=4)
+    est = RealtimeEstimator(make_stream(faulty_shot, opts), opts, clock=clock)
+    est.caught_up = True
+    for _ in range(200):
+        clock.t += 2e-3
+        est.note_load(2e-3, 2e-3)
+    assert est.step == 4 and est.utilisation == pytest.approx(1.0)
+
+
+def test_estimate_writer_formats() -> None:
+    row = {"t_s": 0.1, "frame": 3, "mach": float("nan"), "age_ms": None}
+    buf = io.StringIO()
+    w = EstimateWriter(buf, "jsonl", list(row))
+    w.write(row)
+    assert json.loads(buf.getvalue()) == {"t_s": 0.1, "frame": 3, "mach": None, "age_ms": None}
+    buf = io.StringIO()
+    w = EstimateWriter(buf, "csv", list(row))
+    w.write(row)
+    assert buf.getvalue() == "t_s,frame,mach,age_ms\n0.1,3,,\n"
+    assert format_for("-", None) == "jsonl" and format_for("a.CSV", None) == "csv"
+    assert format_for("a.ndjson", None) == "jsonl" and format_for("a.txt", "csv") == "csv"
+    with pytest.raises(ValueError, match="--format"):
+        format_for("a.txt", None)
+
+
+def test_an_unstartable_first_frame_is_skipped(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    # The first frame's taps all at a rail: the filter starts at the next frame.
+    ch = dict(faulty_shot.channels)
+    for tap in faulty_shot.meta.layout.tap_ids:
+        c = ch[tap]
+        v = c.values.copy()
+        v[0] = c.range_hi
+        ch[tap] = dataclasses.replace(c, values=v)
+    shot = dataclasses.replace(faulty_shot, channels=ch)
+    rows: list[dict] = []  # type: ignore[type-arg]
+    rep = replay(shot, RealtimeOptions(output_rate_hz=0.0), emit=rows.append, imu_warmup=128)
+    assert rep["start_frames_skipped"] == 1 and rows[0]["frame"] == 1
+    assert "fewer than 3 usable taps" in rep["warnings"][0]

@@ -1,0 +1,159 @@
+"""The receiver counts every kind of fault exactly and rebuilds the tables (no sockets here)."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import numpy as np
+import pytest
+
+from cevkf.pipeline.live_job import sender_tables
+from cevkf.resources import data_path
+from cevkf.shot.io import read_shot
+from cevkf.telemetry.faults import FaultInjector
+from cevkf.telemetry.packets import encode_meta, encode_rows, meta_fragments
+from cevkf.telemetry.receiver import MetadataError, TelemetryReceiver, parse_document
+from cevkf.telemetry.sender import Scheduled, schedule, telemetry_document
+from cevkf.telemetry.udp import open_listener, parse_udp_url
+
+
+@pytest.fixture(scope="module")
+def plan() -> tuple[list[Scheduled], list, bytes]:  # type: ignore[type-arg]
+    shot_dir = data_path("sample_shot")
+    doc, tables = sender_tables(shot_dir, read_shot(shot_dir))
+    document = telemetry_document(doc, tables)
+    return list(schedule(tables, document, session=99)), tables, document
+
+
+def _receiver() -> TelemetryReceiver:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # never read: handle() is fed
+    rx = TelemetryReceiver(sock, window_s=5e-3, window_wall_s=1.0, clock=lambda: 0.0)
+    sock.close()
+    return rx
+
+
+def test_a_clean_stream_rebuilds_every_table_exactly(plan) -> None:  # type: ignore[no-untyped-def]
+    packets, tables, _ = plan
+    rx = _receiver()
+    for pk in packets:
+        rx.handle(pk.data, 0.0)
+    rx.finish()
+    c = rx.counts
+    assert c.lost == 0 and c.duplicate == c.reordered == c.garbage == 0
+    assert c.in_order == len(packets) and rx.end is not None
+    assert [t.name for t in rx.tables] == [t.name for t in tables]
+    for t, buf in zip(tables, rx.buffers, strict=True):
+        rows, values = buf.received()
+        assert np.array_equal(values, t.values) and rows.tolist() == list(range(len(values)))
+        assert buf.rows_missing == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_every_fault_is_counted(plan, seed: int) -> None:  # type: ignore[no-untyped-def]
+    packets, tables, _ = plan
+    inj = FaultInjector(np.random.default_rng(seed), loss=0.05, truncate=0.01, corrupt=0.01,
+                        duplicate=0.02, reorder=0.03, garbage=0.02)  # fmt: skip
+    rx = _receiver()
+    wire: list[bytes] = []
+    for pk in packets:
+        wire += inj.flush() + [pk.data] if pk.end else inj.process(pk.data)
+    for d in wire:
+        rx.handle(d, 0.0)
+    rx.finish()
+    c, f = rx.counts, inj.counts
+    assert (c.garbage, c.truncated, c.corrupt, c.duplicate, c.reordered) == (
+        f.garbage, f.truncated, f.corrupted, f.duplicated, f.reordered)  # fmt: skip
+    assert c.lost == f.lost + f.truncated + f.corrupted
+    assert c.datagrams == len(wire) and c.foreign == 0
+    assert rx.shot_doc is not None  # the metadata got through (it is repeated)
+    sent_rows = sum(t.values.shape[0] for t in tables)
+    got_rows = sum(b.rows_received for b in rx.buffers)
+    missing = sum(b.rows_missing for b in rx.buffers)
+    assert got_rows + missing == sent_rows and 0 < missing < 0.15 * sent_rows
+    for t, buf in zip(tables, rx.buffers, strict=True):  # what came is what was sent
+        rows, values = buf.received()
+        assert np.array_equal(values, t.values[rows])
+
+
+def test_rows_before_the_metadata_are_kept(plan) -> None:  # type: ignore[no-untyped-def]
+    packets, tables, _ = plan
+    meta = [p for p in packets if p.data[5] == 1]
+    rows = [p for p in packets if p.data[5] == 2]
+    rx = _receiver()
+    for pk in rows[:50] + meta + rows[50:]:
+        rx.handle(pk.data, 0.0)
+    rx.finish()
+    assert sum(b.rows_received for b in rx.buffers) == sum(t.values.shape[0] for t in tables)
+
+
+def test_another_session_is_ignored(plan) -> None:  # type: ignore[no-untyped-def]
+    packets, _, document = plan
+    rx = _receiver()
+    for pk in packets[:40]:
+        rx.handle(pk.data, 0.0)
+    chunk = meta_fragments(document, 1400)[0]
+    rx.handle(encode_meta(12345, 0, 0.0, 0, 9, document, chunk), 0.0)
+    rx.handle(encode_rows(12345, 1, 0.0, 0, 0, np.zeros((1, 2))), 0.0)
+    assert rx.counts.foreign == 2
+
+
+def test_a_document_of_another_kind_is_refused() -> None:
+    with pytest.raises(MetadataError, match="not valid JSON"):
+        parse_document(b"\xff{")
+    with pytest.raises(MetadataError, match="not a cevkf-telemetry"):
+        parse_document(json.dumps({"format": "cevkf-shot"}).encode())
+    with pytest.raises(MetadataError, match="version 7"):
+        parse_document(json.dumps({"format": "cevkf-telemetry", "format_version": 7}).encode())
+    bad = {"format": "cevkf-telemetry", "format_version": 1, "shot": {}, "tables": [{"name": 1}]}
+    with pytest.raises(MetadataError, match=r"tables\[0\]"):
+        parse_document(json.dumps(bad).encode())
+
+
+@pytest.mark.parametrize(
+    ("url", "listen", "expected"),
+    [
+        ("udp://127.0.0.1:5000", False, ("127.0.0.1", 5000)),
+        ("udp://localhost:0", True, ("localhost", 0)),
+        ("udp://[::1]:7", False, ("::1", 7)),
+    ],
+)
+def test_udp_addresses(url: str, listen: bool, expected: tuple[str, int]) -> None:
+    assert parse_udp_url(url, listen=listen) == expected
+
+
+@pytest.mark.parametrize(
+    "url", ["tcp://1.2.3.4:5", "udp://1.2.3.4", "udp://:5", "udp://h:x", "udp://h:70000",
+            "udp://h:0", "udp://[::1]5"],
+)  # fmt: skip
+def test_bad_udp_addresses(url: str) -> None:
+    with pytest.raises(ValueError, match="udp://|port"):
+        parse_udp_url(url)
+
+
+def test_loopback_datagrams_arrive(plan) -> None:  # type: ignore[no-untyped-def]
+    packets, _, _ = plan
+    sock = open_listener("127.0.0.1", 0)
+    try:
+        port = sock.getsockname()[1]
+        rx = TelemetryReceiver(sock)
+        out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for pk in packets[:20]:
+            out.sendto(pk.data, ("127.0.0.1", port))
+        out.close()
+        got = 0
+        for _ in range(100):  # at most a second
+            got += rx.poll(0.01)
+            if got >= 20:
+                break
+        assert got == 20 and rx.counts.in_order == 20
+    finally:
+        sock.close()
+
+
+def test_received_tables_keep_their_file_columns(plan) -> None:  # type: ignore[no-untyped-def]
+    packets, tables, _ = plan
+    rx = _receiver()
+    for pk in packets:
+        rx.handle(pk.data, 0.0)
+    assert {t.name: t.columns for t in rx.tables} == {t.name: t.columns for t in tables}
