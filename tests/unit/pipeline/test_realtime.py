@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import itertools
 import json
 
 import numpy as np
@@ -94,7 +95,7 @@ def test_the_frame_step_follows_the_load(faulty_shot) -> None:  # type: ignore[n
     est.caught_up = True
 
     def run(busy: float, seconds: float) -> None:
-        for _ in range(int(round(seconds / 2e-3))):
+        for _ in range(round(seconds / 2e-3)):
             clock.t += 2e-3
             est.note_load(busy * 2e-3, 2e-3)
 
@@ -114,8 +115,8 @@ def test_the_frame_step_follows_the_load(faulty_shot) -> None:  # type: ignore[n
     steps = [(c.old, c.new) for c in est.changes]
     assert steps == [(1, 2), (2, 4), (4, 8), (8, 4), (4, 2), (2, 1)]
     walls = [c.wall_s for c in est.changes]
-    assert all(b - a >= 0.03 - 1e-9 for a, b in zip(walls[:3], walls[1:3], strict=False))
-    assert all(b - a >= 0.1 - 1e-9 for a, b in zip(walls[3:], walls[4:], strict=False))
+    assert all(b - a >= 0.03 - 1e-9 for a, b in itertools.pairwise(walls[:3]))
+    assert all(b - a >= 0.1 - 1e-9 for a, b in itertools.pairwise(walls[3:]))
 
 
 def test_without_adaptation_the_step_stays(faulty_shot) -> None:  # type: ignore[no-untyped-def]

@@ -57,7 +57,7 @@ def test_every_fault_is_counted(plan, seed: int) -> None:  # type: ignore[no-unt
     rx = _receiver()
     wire: list[bytes] = []
     for pk in packets:
-        wire += inj.flush() + [pk.data] if pk.end else inj.process(pk.data)
+        wire += [*inj.flush(), pk.data] if pk.end else inj.process(pk.data)
     for d in wire:
         rx.handle(d, 0.0)
     rx.finish()
@@ -127,7 +127,7 @@ def test_udp_addresses(url: str, listen: bool, expected: tuple[str, int]) -> Non
             "udp://h:0", "udp://[::1]5"],
 )  # fmt: skip
 def test_bad_udp_addresses(url: str) -> None:
-    with pytest.raises(ValueError, match="udp://|port"):
+    with pytest.raises(ValueError, match=r"udp://|port"):
         parse_udp_url(url)
 
 
