@@ -75,7 +75,6 @@ def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from cevkf.cli._args import estimation_inputs
     from cevkf.cli.replay_cmd import _stop_flag, print_report, realtime_options
     from cevkf.errors import EXIT_BAD_INPUT, UsageError
     from cevkf.outputs import check_output, output_directory
@@ -91,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
         host, port = parse_udp_url(args.listen, listen=True)
     except ValueError as exc:
         raise UsageError(f"--listen: {exc}") from None
-    inputs = [p for p in estimation_inputs(args)[1:] if p is not None]
+    database = None if args.database == "default" else args.database
+    inputs = [p for p in (args.prior, database) if p is not None]
     rules = {
         "force": args.force,
         "inputs": inputs,

@@ -91,7 +91,7 @@ def add_realtime_options(p: argparse.ArgumentParser, *, paced_default: str) -> N
     p.add_argument(
         "--tick-ms",
         type=positive_float,
-        default=2.0,
+        default=5.0,
         metavar="MS",
         help="paced runs: how often what has arrived goes to the filter (latency "
         "against overhead per pass)",
@@ -159,7 +159,7 @@ def register(sub: Any) -> None:
         "--send",
         metavar="udp://HOST:PORT",
         help="send the shot as telemetry packets to this address instead of "
-        "estimating (paced by --speed)",
+        "estimating (paced by --speed) (default: estimate)",
     )
     send.add_argument(
         "--packet-bytes", type=positive_int, default=1400, metavar="N", help="largest datagram"

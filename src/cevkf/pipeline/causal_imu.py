@@ -46,21 +46,24 @@ SPIKE_WINDOW = 2  # neighbours on each side
 
 
 @numba.njit(cache=True)
-def _median_of(w: FloatArray) -> float:
+def _median_of(w: FloatArray, scratch: FloatArray) -> float:
     """np.median of the finite values of a short window (NaN when none): the middle one
-    sorted, or the mean of the two middle ones."""
-    vals = np.empty(w.shape[0])
+    sorted, or the mean of the two middle ones (insertion sort into ``scratch``)."""
     m = 0
     for x in w:
-        if not np.isnan(x):
-            vals[m] = x
-            m += 1
+        if np.isnan(x):
+            continue
+        j = m
+        while j > 0 and scratch[j - 1] > x:
+            scratch[j] = scratch[j - 1]
+            j -= 1
+        scratch[j] = x
+        m += 1
     if m == 0:
         return np.nan
-    s = np.sort(vals[:m])
     if m % 2 == 1:
-        return float(s[m // 2])
-    return float((s[m // 2 - 1] + s[m // 2]) / 2.0)
+        return float(scratch[m // 2])
+    return float((scratch[m // 2 - 1] + scratch[m // 2]) / 2.0)
 
 
 @numba.njit(cache=True)
@@ -91,6 +94,7 @@ def screen_samples(
     kt, kv, kq, kb = kept
     n = t.shape[0]
     w = np.empty(2 * SPIKE_WINDOW + 1)
+    scratch = np.empty(2 * SPIKE_WINDOW + 1)
     spikes = 0
     n_sat = 0
     n_bad = 0
@@ -105,7 +109,7 @@ def screen_samples(
             for j in range(-SPIKE_WINDOW, SPIKE_WINDOW + 1):
                 jj = min(max(i + j, 0), n - 1)
                 w[j + SPIKE_WINDOW] = np.nan if bad[jj] else v[jj]
-            if abs(v[i] - _median_of(w)) > k * sigma:
+            if abs(v[i] - _median_of(w, scratch)) > k * sigma:
                 spikes += 1
                 continue
         kt[n_kept] = t[i]
@@ -176,10 +180,15 @@ class CausalImu:
         *,
         warmup: int = DEFAULT_WARMUP,
         spike_sigma: float = 8.0,
+        expected: list[int] | None = None,
     ) -> None:
         if len(channels) != len(IMU_INPUTS):
             raise ValueError("one channel per IMU input (gx gy gz ax ay az)")
         self.states = [_ChannelState(ch) for ch in channels]
+        if expected is not None:  # room for the whole record: no reallocation mid-stream
+            for st, n in zip(self.states, expected, strict=True):
+                for g in (st.t, st.v, st.bad, st.sat, st.kept_t, st.kept_v, st.kept_q, st.bounds):
+                    g.reserve(n + 16)
         self._rails: dict[tuple[int, ...], Rails] = {}
         self.r = np.asarray(imu_position_m, dtype=float)
         self.lever = bool(np.any(self.r != 0.0))
@@ -190,10 +199,11 @@ class CausalImu:
         self.h = [1, 1, 1]  # lever arm: gyro differencing steps
         self._h_known = False
         # Segments: boundaries (seg_lo[0] = -inf), held inputs, noise densities.
-        self.seg_lo = GrowingArray()
-        self.seg_u = GrowingArray((6,))
-        self.seg_q = GrowingArray((6,))
-        self.cuts = GrowingArray()  # every boundary found so far (sorted)
+        room = 1024 if expected is None else sum(expected) + 16
+        self.seg_lo = GrowingArray(capacity=room)
+        self.seg_u = GrowingArray((6,), capacity=room)
+        self.seg_q = GrowingArray((6,), capacity=room)
+        self.cuts = GrowingArray(capacity=room)  # every boundary found so far (sorted)
         self.valid_until = -float("inf")
 
     # --- input ---------------------------------------------------------------------------

@@ -74,7 +74,7 @@ class LiveOptions:
 
     realtime: RealtimeOptions = field(default_factory=RealtimeOptions)
     imu_warmup: int = DEFAULT_WARMUP
-    tick_s: float = 2e-3
+    tick_s: float = 5e-3
     end_grace_s: float = 0.1
     idle_timeout_s: float | None = None
 
@@ -121,7 +121,8 @@ class LiveSession:
         skeleton = read_shot(self.label, document=rx.shot_doc, frames=frames)
         self.skeleton = skeleton
         opts = self.opt.realtime
-        self.stream = make_stream(skeleton, opts, self.opt.imu_warmup)
+        rows = {t.name: t.rows for t in rx.tables if t.rows is not None}
+        self.stream = make_stream(skeleton, opts, self.opt.imu_warmup, rows or None)
 
         def to_wall(t_s: float) -> float:
             return rx.clock_offset + t_s
@@ -187,7 +188,7 @@ class LiveSession:
         else:
             self.stream.update()
         self.est.note_ready()
-        self.est.process(budget_s=math.inf if final else 0.02)
+        self.est.process(budget_s=math.inf if final else 4.0 * self.opt.tick_s)
 
     def run(self, should_stop: Callable[[], bool]) -> str:
         """Receive and estimate until the end packet, ``should_stop`` or the idle timeout.
@@ -308,7 +309,8 @@ class LiveSession:
             pd.DataFrame(self.rows_out, columns=cols).to_csv(
                 out_dir / "estimates.csv", index=False, float_format="%.17g"
             )
-        wall = rx.clock() - self.started_wall
+        began = rx.first_packet_wall if rx.first_packet_wall is not None else self.started_wall
+        wall = rx.clock() - began
         data_s = 0.0
         if self.stream is not None and self.stream.n_frames > 1:
             data_s = float(self.stream.ep_t.view[-1] - self.stream.ep_t.view[0])

@@ -90,10 +90,11 @@ def frame_numbering(shot: Shot) -> tuple[float, float, float | None]:
 class AmbientTable:
     """Static pressure and speed of sound against altitude, tabulated as they are needed.
 
-    The atmosphere model is evaluated on a grid of ``step_m`` over the
-    altitudes asked for (extended in ``chunk_m`` pieces) and interpolated
+    The atmosphere model is evaluated on a grid of ``step_m`` and interpolated
     linearly: a relative error of about ``(step / 8 km)^2 / 8`` (1e-9 at the
-    default 0.25 m) for a fraction of the cost of a model call per block.
+    default 0.25 m) for a fraction of the cost of a model call per block. The
+    grid covers ``span_m`` around the launch altitude from the start (built
+    before any data arrive) and grows by ``chunk_m`` pieces beyond it.
     """
 
     def __init__(
@@ -103,33 +104,45 @@ class AmbientTable:
         *,
         step_m: float = 0.25,
         chunk_m: float = 256.0,
+        span_m: tuple[float, float] = (-256.0, 1024.0),
     ) -> None:
         self.atmosphere = atmosphere
         self.alt0 = alt0
         self.step = step_m
         self.chunk = chunk_m
+        lo = self.chunk * np.floor((alt0 + span_m[0]) / self.chunk)
+        hi = self.chunk * np.ceil((alt0 + span_m[1]) / self.chunk)
         self.h = np.zeros(0)
         self.p = np.zeros(0)
         self.a = np.zeros(0)
+        self._add(lo, hi)
 
-    def _cover(self, lo: float, hi: float) -> None:
-        if self.h.size and self.h[0] <= lo and hi <= self.h[-1]:
-            return
-        a = min(lo, self.h[0]) if self.h.size else lo
-        b = max(hi, self.h[-1]) if self.h.size else hi
-        a = self.chunk * np.floor(a / self.chunk)
-        b = self.chunk * np.ceil(b / self.chunk + 1e-12) + self.step
-        h = np.arange(a, b + 0.5 * self.step, self.step)
+    def _add(self, lo: float, hi: float) -> None:
+        """Tabulate [lo, hi] (whole chunks next to the grid there is)."""
+        n = round((hi - lo) / self.step)
+        h: FloatArray = np.asarray(lo + self.step * np.arange(n + 1), dtype=float)
         amb = ambient_at(self.atmosphere, h, self.alt0)
-        self.h = h
-        self.p = np.asarray(amb.p_pa, dtype=float).reshape(-1)
-        self.a = np.asarray(amb.a_m_s, dtype=float).reshape(-1)
+        p = np.asarray(amb.p_pa, dtype=float).reshape(-1)
+        a = np.asarray(amb.a_m_s, dtype=float).reshape(-1)
+        if self.h.size == 0:
+            self.h, self.p, self.a = h, p, a
+        elif lo >= self.h[-1]:
+            self.h = np.concatenate([self.h, h[1:]])
+            self.p = np.concatenate([self.p, p[1:]])
+            self.a = np.concatenate([self.a, a[1:]])
+        else:
+            self.h = np.concatenate([h[:-1], self.h])
+            self.p = np.concatenate([p[:-1], self.p])
+            self.a = np.concatenate([a[:-1], self.a])
 
     def at(self, h: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Pressure (Pa) and speed of sound (m/s) at altitudes ``h`` (m)."""
         if h.size == 0:
             return np.zeros(0), np.zeros(0)
-        self._cover(float(np.min(h)), float(np.max(h)))
+        while float(np.max(h)) > self.h[-1]:
+            self._add(float(self.h[-1]), float(self.h[-1]) + self.chunk)
+        while float(np.min(h)) < self.h[0]:
+            self._add(float(self.h[0]) - self.chunk, float(self.h[0]))
         return np.interp(h, self.h, self.p), np.interp(h, self.h, self.a)
 
 
@@ -154,6 +167,9 @@ class CausalStream:
         IMU samples per channel that fix the channel noise (:mod:`causal_imu`).
     mach_sigma : float
         One radar fix's Mach sigma (``inf``: no Mach prior).
+    expected_rows : dict, optional
+        Rows each table will have (when known): room is made for them at the
+        start, so that no array is reallocated (a latency spike) mid-stream.
     """
 
     def __init__(
@@ -164,6 +180,7 @@ class CausalStream:
         with_imu: bool | None = None,
         imu_warmup: int = DEFAULT_WARMUP,
         mach_sigma: float = float("inf"),
+        expected_rows: dict[str, int] | None = None,
     ) -> None:
         self.skeleton = skeleton
         self.atmosphere = atmosphere
@@ -205,25 +222,29 @@ class CausalStream:
                     "vehicle.imu_position_m must be three finite numbers (m)",
                     field="vehicle.imu_position_m",
                 )
-            self.imu = CausalImu(chans, r, warmup=imu_warmup)
+            expected = None
+            if expected_rows is not None:
+                expected = [int(expected_rows.get(ch.table, 0)) for ch in chans]
+            self.imu = CausalImu(chans, r, warmup=imu_warmup, expected=expected)
             for i, ch in enumerate(chans):
                 col = self.tables[ch.table].channels.index(ch.name)
                 self._imu_cols.setdefault(ch.table, []).append((i, col))
         # Frames (all tap rows received, in order) and their samples.
         n = self.layout.n_taps
-        self.ep_t = GrowingArray()
-        self.anchor_t = GrowingArray()
-        self.first = GrowingArray(dtype=np.int64)
+        kk = 1024 if expected_rows is None else int(expected_rows.get(self.tap_table, 0)) + 16
+        self.ep_t = GrowingArray(capacity=kk)
+        self.anchor_t = GrowingArray(capacity=kk)
+        self.first = GrowingArray(dtype=np.int64, capacity=kk + 1)
         self.first.append(0)
-        self.s_t = GrowingArray(capacity=4096)
-        self.s_tap = GrowingArray(dtype=np.int64, capacity=4096)
-        self.s_p = GrowingArray(capacity=4096)
-        self.s_ok = GrowingArray(dtype=bool, capacity=4096)
+        self.s_t = GrowingArray(capacity=n * kk)
+        self.s_tap = GrowingArray(dtype=np.int64, capacity=n * kk)
+        self.s_p = GrowingArray(capacity=n * kk)
+        self.s_ok = GrowingArray(dtype=bool, capacity=n * kk)
         # Settled per-epoch quantities (for the ready epochs).
-        self.p_inf = GrowingArray()
-        self.sound = GrowingArray()
-        self.mach_radar = GrowingArray()
-        self.mach_radar_sigma = GrowingArray()
+        self.p_inf = GrowingArray(capacity=kk)
+        self.sound = GrowingArray(capacity=kk)
+        self.mach_radar = GrowingArray(capacity=kk)
+        self.mach_radar_sigma = GrowingArray(capacity=kk)
         self.n_ready = 0
         self.final = False
         # Radar fixes so far.

@@ -99,9 +99,10 @@ class RealtimeOptions:
     adaptive : bool
         Let the step follow the utilisation (paced runs).
     max_frame_step : int
-    util_high, util_low : float
+    util_high, util_target, util_low : float
         Utilisation (busy fraction of the source loop) above which the step
-        doubles, below which it halves.
+        rises (to the smallest power of two predicted below ``util_target``),
+        and below which it halves.
     util_tau_s : float
         Time constant of the utilisation average (s); also the least time
         between two doublings.
@@ -131,6 +132,7 @@ class RealtimeOptions:
     adaptive: bool = False
     max_frame_step: int = 64
     util_high: float = 0.85
+    util_target: float = 0.7
     util_low: float = 0.35
     util_tau_s: float = 0.03
     hold_s: float = 0.1
@@ -155,6 +157,11 @@ class StepChange:
     old: int
     new: int
     utilisation: float
+
+
+def _ewma(old: float, new: float, weight: float) -> float:
+    """Exponential moving average with a weight (clipped to 1); the first value as it is."""
+    return new if not np.isfinite(old) else old + min(1.0, weight) * (new - old)
 
 
 def _percentiles(a: np.ndarray) -> dict[str, float | None]:
@@ -212,6 +219,11 @@ class RealtimeEstimator:
         self._last_bin = -math.inf
         self._util = float("nan")
         self._cost_per_frame = float("nan")
+        self._cost_per_epoch = float("nan")
+        self._epochs_costed = 0
+        self._util_filter = 0.0
+        self._filter_since = 0.0
+        self._excluded_since = 0.0
         self._last_change_wall = -math.inf
         self.caught_up = False
         self.changes: list[StepChange] = []
@@ -230,7 +242,7 @@ class RealtimeEstimator:
         self.restarts = 0
         self.rows_written = 0
         self.latency = GrowingArray()
-        self.steady = GrowingArray(dtype=bool)
+        self.lat_ready = GrowingArray()  # when each processed epoch became ready
         self.age = GrowingArray()
         self.busy_s = 0.0
         self.first_estimate_wall: float | None = None
@@ -389,9 +401,11 @@ class RealtimeEstimator:
                 self._build_model()
             t0 = self.clock()
             k_a = self.next
-            per = self.opt.max_block_frames
+            per = min(self.opt.max_block_frames, 64)  # until the cost is known
             if np.isfinite(self._cost_per_frame) and self._cost_per_frame > 0:
-                per = int(min(per, max(8, self.opt.block_s / self._cost_per_frame)))
+                per = int(
+                    min(self.opt.max_block_frames, max(8, self.opt.block_s / self._cost_per_frame))
+                )
             k_b = min(st.n_ready, k_a + per)
             frames = st.frames(k_a, k_b)
             keep = frames % self.step == 0
@@ -407,39 +421,88 @@ class RealtimeEstimator:
             taken += k_b - k_a
             t1 = self.clock()
             self.busy_s += t1 - t0
-            if not first_block:
-                c = (t1 - t0) / (k_b - k_a)
-                w = min(1.0, (k_b - k_a) / 256.0)
-                self._cost_per_frame = (
-                    c
-                    if not np.isfinite(self._cost_per_frame)
-                    else self._cost_per_frame + w * (c - self._cost_per_frame)
+            if first_block:
+                self._excluded_since += t1 - t0  # building the model, starting the filter
+            else:
+                self._filter_since += t1 - t0
+                self._cost_per_frame = _ewma(
+                    self._cost_per_frame, (t1 - t0) / (k_b - k_a), (k_b - k_a) / 256.0
                 )
+                if sel.size:
+                    self._epochs_costed += int(sel.size)
+                    self._cost_per_epoch = _ewma(
+                        self._cost_per_epoch, (t1 - t0) / sel.size, sel.size / 64.0
+                    )
         if self.next >= st.n_ready and self.epochs_processed:
             self.caught_up = True
         return taken
+
+    def _predicted(self, step: int) -> float:
+        """Utilisation expected at frame step ``step``: the loop's own work plus the filter's
+        measured cost per processed epoch at one epoch per ``step`` frames."""
+        assert self.opt.speed is not None
+        period = 1.0 / (self.stream.frame_rate() * self.opt.speed)
+        other = max(self._util - self._util_filter, 0.0)
+        return other + self._cost_per_epoch / (step * period)
 
     def note_load(self, busy_s: float, wall_s: float) -> None:
         """The source loop was busy ``busy_s`` of the last ``wall_s``: follow the utilisation.
 
         The utilisation is an exponential average (time constant ``util_tau_s``)
-        of the busy fraction of the loop; the adaptive frame step doubles when
-        it exceeds ``util_high`` and halves when it falls below ``util_low``.
+        of the busy fraction of the loop, and the filter's share of it. The
+        load predicted at a frame step is the loop's other work plus the
+        filter's measured cost per processed epoch at one epoch per step frames
+        (the measured utilisation itself stays at 1 while a backlog is caught
+        up, whatever the step). With ``adaptive``, when the load predicted at
+        the current step exceeds ``util_high`` the step goes up to the smallest
+        power of two predicted below ``util_target``; below ``util_low`` it
+        halves, if the halved step is predicted below ``util_target`` too.
+        Changes up wait ``util_tau_s`` after the last change, changes down
+        ``hold_s``.
         """
         if wall_s <= 0:
             return
-        frac = min(max(busy_s / wall_s, 0.0), 1.0)
-        w = min(1.0, wall_s / self.opt.util_tau_s)
-        self._util = frac if not np.isfinite(self._util) else self._util + w * (frac - self._util)
-        if not self.opt.adaptive or not self.caught_up:
+        # The start (model, first fit) is not load: it happens once.
+        busy_s -= self._excluded_since
+        wall_s -= self._excluded_since
+        self._excluded_since = 0.0
+        if wall_s <= 0:
+            self._filter_since = 0.0
             return
+        frac = min(max(busy_s / wall_s, 0.0), 1.0)
+        filt = min(self._filter_since / wall_s, frac)
+        self._filter_since = 0.0
+        w = min(1.0, wall_s / self.opt.util_tau_s)
+        if not np.isfinite(self._util):
+            self._util, self._util_filter = frac, filt
+        else:
+            self._util += w * (frac - self._util)
+            self._util_filter += w * (filt - self._util_filter)
         now = self.clock()
+        if (
+            not self.opt.adaptive
+            or self.opt.speed is None
+            or not np.isfinite(self._cost_per_epoch)
+            or self._epochs_costed < 16
+        ):
+            return
         since = now - self._last_change_wall
         old = self.step
-        if self._util > self.opt.util_high and self.step < self.opt.max_frame_step:
-            if since >= self.opt.util_tau_s:
-                self.step *= 2
-        elif self._util < self.opt.util_low and self.step > 1 and since >= self.opt.hold_s:
+        top = self.opt.max_frame_step
+        # On the predicted load, not the measured one: catching up a backlog keeps the
+        # loop busy whatever the step.
+        load = self._predicted(self.step)
+        if load > self.opt.util_high and self.step < top and since >= self.opt.util_tau_s:
+            m = 2 * self.step
+            while m < top and self._predicted(m) > self.opt.util_target:
+                m *= 2
+            self.step = min(m, top)
+        elif (
+            load < self.opt.util_low
+            and self.step > 1
+            and since >= self.opt.hold_s
+            and self._predicted(self.step // 2) < self.opt.util_target
+        ):
             self.step //= 2
         if self.step != old:
             self._last_change_wall = now
@@ -447,14 +510,14 @@ class RealtimeEstimator:
             t = float(ep[max(self.next - 1, 0)]) if ep.size else float("nan")
             self.changes.append(StepChange(t, now, old, self.step, self._util))
         if (
-            self.step >= self.opt.max_frame_step
-            and self._util > self.opt.util_high
+            self.step >= top
+            and self._predicted(top) > self.opt.util_high
             and not self.behind_warned
         ):
             self.behind_warned = True
             self.warnings.append(
-                f"the filter is busy {100 * self._util:.0f} % of the time even at frame step "
-                f"{self.step}: it may fall behind"
+                f"even at frame step {top} the filter is predicted busy "
+                f"{100 * self._predicted(top):.0f} % of the time: it falls behind"
             )
 
     def _advance(self, sel: np.ndarray, frames: np.ndarray, first_block: bool) -> None:
@@ -502,16 +565,20 @@ class RealtimeEstimator:
         done = self.clock()
         waited = done - self.ready_wall.view[sel]
         self.latency.extend(waited)
-        self.steady.extend(np.full(sel.size, self.caught_up))
-        if self.caught_up and not self.late_warned and float(waited.max()) > self.opt.max_lag_s:
-            self.late_warned = True
-            self.warnings.append(
-                f"fell behind: the epoch at t = {float(t[int(np.argmax(waited))]):.4f} s waited "
-                f"{1e3 * float(waited.max()):.1f} ms for the filter (more than "
-                f"{1e3 * self.opt.max_lag_s:.0f} ms)"
-            )
+        self.lat_ready.extend(self.ready_wall.view[sel])
         if self.to_wall is not None:
-            self.age.extend(done - np.array([self.to_wall(float(x)) for x in t]))
+            to_wall = self.to_wall
+            self.age.extend(done - np.array([to_wall(float(x)) for x in t]))
+        if self.first_estimate_wall is not None and not self.late_warned:
+            counted = self.ready_wall.view[sel] >= self.first_estimate_wall
+            if counted.any() and float(waited[counted].max()) > self.opt.max_lag_s:
+                i = int(np.argmax(np.where(counted, waited, -np.inf)))
+                self.late_warned = True
+                self.warnings.append(
+                    f"fell behind: the epoch at t = {float(t[i]):.4f} s waited "
+                    f"{1e3 * float(waited[i]):.1f} ms for the filter (more than "
+                    f"{1e3 * self.opt.max_lag_s:.0f} ms)"
+                )
         if self.first_estimate_wall is None:
             self.first_estimate_wall = done
         if self.opt.output_rate_hz > 0:
@@ -592,7 +659,10 @@ class RealtimeEstimator:
         n_samples = int(sum(int(v.sum()) for v in self.samples.values()))
         lat = 1e3 * self.latency.view
         age = 1e3 * self.age.view
-        steady = self.steady.view
+        # Epochs that became ready before the first estimate waited for the model and the
+        # filter's start (reported apart); all later ones count for keeping up.
+        t_first = self.first_estimate_wall if self.first_estimate_wall is not None else np.inf
+        steady = self.lat_ready.view >= t_first
         taps = self.stream.layout.tap_ids
         lag = float(lat[steady].max()) / 1e3 if steady.any() else 0.0
         start = lat[~steady]
@@ -633,7 +703,7 @@ class RealtimeEstimator:
             "age_ms": _percentiles(age[steady[: age.size]]) if age.size else None,
             "startup": {
                 "first_estimate_ms": first,
-                "epochs_until_caught_up": int(start.size),
+                "epochs_before_the_first_estimate": int(start.size),
                 "latency_max_ms": float(start.max()) if start.size else None,
             },
             "utilisation": None if not np.isfinite(self._util) else float(self._util),

@@ -87,15 +87,23 @@ class ReplaySource:
 
 
 def make_stream(
-    shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARMUP
+    shot: Shot,
+    options: RealtimeOptions,
+    imu_warmup: int = DEFAULT_WARMUP,
+    expected_rows: dict[str, int] | None = None,
 ) -> CausalStream:
-    """The causal stream of a shot under the options' prior and process model."""
+    """The causal stream of a shot under the options' prior and process model.
+
+    ``expected_rows`` (rows of every table, when known) makes room for the
+    whole record at the start.
+    """
     return CausalStream(
         shot,
         shot_atmosphere(shot),
         with_imu=options.imu,
         imu_warmup=imu_warmup,
         mach_sigma=mach_prior_sigma(shot, options.prior_doc, options.prior_path),
+        expected_rows=expected_rows,
     )
 
 
@@ -144,7 +152,7 @@ def replay(
     emit: Callable[[dict[str, Any]], None] | None = None,
     imu_warmup: int = DEFAULT_WARMUP,
     chunk_s: float = 0.01,
-    tick_s: float = 2e-3,
+    tick_s: float = 5e-3,
     clock: Callable[[], float] = time.perf_counter,
     sleep: Callable[[float], None] = time.sleep,
     on_estimator: Callable[[RealtimeEstimator], None] | None = None,
@@ -158,8 +166,9 @@ def replay(
     still report what was done); ``should_stop`` ends the replay early (the
     report then covers what was done); ``progress`` follows the shot time.
     """
-    stream = make_stream(shot, options, imu_warmup)
     src = ReplaySource.of(shot)
+    rows = {k: int(r.arrival_s.shape[0]) for k, r in src.rows.items()}
+    stream = make_stream(shot, options, imu_warmup, rows)
     paced = options.speed is not None
     speed = float(options.speed) if options.speed is not None else 1.0
     t_first = src.t_first

@@ -30,18 +30,26 @@ class TableBuffer:
         Columns holding sample times (s); a row's time is the latest of them.
     window_s, window_wall_s : float
         How long a gap is waited for, in shot time and in wall time.
+    capacity : int
+        Rows to make room for at the start (the sender's count, when known).
     """
 
     def __init__(
-        self, n_cols: int, time_cols: list[int], window_s: float, window_wall_s: float
+        self,
+        n_cols: int,
+        time_cols: list[int],
+        window_s: float,
+        window_wall_s: float,
+        capacity: int = 1024,
     ) -> None:
         self.n_cols = n_cols
         self.time_cols = np.asarray(time_cols, dtype=np.int64)
         self.window_s = float(window_s)
         self.window_wall_s = float(window_wall_s)
-        self._values = np.empty((1024, n_cols))
-        self._present = np.zeros(1024, dtype=bool)
-        self._row_t = np.full(1024, np.nan)
+        cap = max(int(capacity), 16)
+        self._values = np.empty((cap, n_cols))
+        self._present = np.zeros(cap, dtype=bool)
+        self._row_t = np.full(cap, np.nan)
         self.size = 0  # one past the highest row number received
         self.next = 0  # next row to release
         self.newest_t = -np.inf
@@ -75,26 +83,27 @@ class TableBuffer:
         if values.shape[1] != self.n_cols or first_row + n > self.size + MAX_ROW_JUMP:
             self.rows_implausible += n
             return
-        self._reserve(first_row + n)
-        rows = np.arange(first_row, first_row + n)
-        dup = self._present[rows]
-        late = (rows < self.next) & ~dup
-        new = ~dup
-        self.rows_duplicate += int(dup.sum())
-        self.rows_late += int(late.sum())
-        self.rows_received += int(new.sum())
-        sel = rows[new]
-        self._values[sel] = values[new]
-        self._present[sel] = True
-        t = (
-            values[new][:, self.time_cols].max(axis=1)
-            if self.time_cols.size
-            else np.zeros(sel.size)
-        )
-        self._row_t[sel] = t
-        if t.size:
-            self.newest_t = max(self.newest_t, float(t.max()))
-        self.size = max(self.size, first_row + n)
+        end = first_row + n
+        self._reserve(end)
+        t = values[:, self.time_cols].max(axis=1) if self.time_cols.size else np.zeros(n)
+        if first_row >= self.size:  # new rows beyond all others (the usual case)
+            self._values[first_row:end] = values
+            self._present[first_row:end] = True
+            self._row_t[first_row:end] = t
+            self.rows_received += n
+        else:
+            rows = np.arange(first_row, end)
+            dup = self._present[rows]
+            new = ~dup
+            self.rows_duplicate += int(dup.sum())
+            self.rows_late += int(((rows < self.next) & new).sum())
+            self.rows_received += int(new.sum())
+            sel = rows[new]
+            self._values[sel] = values[new]
+            self._present[sel] = True
+            self._row_t[sel] = t[new]
+        self.newest_t = max(self.newest_t, float(t.max()))
+        self.size = max(self.size, end)
 
     def release(self, now_wall: float, final: bool = False) -> tuple[np.ndarray, FloatArray]:
         """Rows that can be handed on now, in order: their numbers and values."""

@@ -16,10 +16,16 @@ from cevkf.sim.simulate import simulate_shot
 def faulty_shot() -> Shot:
     """60 ms of full-rate 9-tap telemetry with lost frames and bit errors (IMU spikes)."""
     cfg = SimConfig()
-    tel = dataclasses.replace(cfg.telemetry, duration_s=0.06, record_start_s=0.1,
-                              dropout_rate_per_s=60.0, bit_error_probability=2e-3)  # fmt: skip
-    shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), 3,
-                         pressure_truth="table").shot  # fmt: skip
+    tel = dataclasses.replace(
+        cfg.telemetry,
+        duration_s=0.06,
+        record_start_s=0.1,
+        dropout_rate_per_s=60.0,
+        bit_error_probability=2e-3,
+    )
+    shot = simulate_shot(
+        load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), 3, pressure_truth="table"
+    ).shot
     assert shot.meta.telemetry["frames_lost"] > 10
     return shot
 

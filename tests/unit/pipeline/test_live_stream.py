@@ -37,8 +37,13 @@ def test_the_epochs_and_samples_of_build_stream(faulty_shot) -> None:  # type: i
     s = sb.stream
     assert cs.n_ready == cs.n_frames == s.n_epochs
     np.testing.assert_allclose(cs.ep_t.view, s.epoch_t_s, rtol=0, atol=1e-15)
-    for got, want in ((cs.first, s.first), (cs.s_t, s.t_s), (cs.s_tap, s.tap), (cs.s_p, s.p_pa),
-                      (cs.s_ok, s.ok)):  # fmt: skip
+    for got, want in (
+        (cs.first, s.first),
+        (cs.s_t, s.t_s),
+        (cs.s_tap, s.tap),
+        (cs.s_p, s.p_pa),
+        (cs.s_ok, s.ok),
+    ):
         assert np.array_equal(got.view, want)
     assert cs.imu is not None and s.imu is not None
     inp = cs.imu.inputs()
@@ -59,8 +64,17 @@ def test_the_same_rows_give_the_same_epochs_however_they_arrive(faulty_shot) -> 
     a, ready_a = _feed(faulty_shot, seed=1, warmup=128)
     b, ready_b = _feed(faulty_shot, seed=2, warmup=128)
     assert ready_a != ready_b  # the blocks differed
-    for name in ("ep_t", "first", "s_t", "s_p", "s_ok", "p_inf", "sound", "mach_radar",
-                 "mach_radar_sigma"):  # fmt: skip
+    for name in (
+        "ep_t",
+        "first",
+        "s_t",
+        "s_p",
+        "s_ok",
+        "p_inf",
+        "sound",
+        "mach_radar",
+        "mach_radar_sigma",
+    ):
         assert np.array_equal(getattr(a, name).view, getattr(b, name).view), name
 
 
@@ -69,8 +83,9 @@ def test_no_mach_prior_before_two_radar_fixes(faulty_shot) -> None:  # type: ign
 
     r = faulty_shot.radar
     keep = r.t_s >= 0.1  # the record starts at 0.1 s: a fix then, the next at 0.15 s
-    radar = dataclasses.replace(r, t_s=r.t_s[keep], position_m=r.position_m[keep],
-                                velocity_m_s=r.velocity_m_s[keep])  # fmt: skip
+    radar = dataclasses.replace(
+        r, t_s=r.t_s[keep], position_m=r.position_m[keep], velocity_m_s=r.velocity_m_s[keep]
+    )
     cs, _ = _feed(dataclasses.replace(faulty_shot, radar=radar), seed=3)
     fixes = cs.fix_t.view
     before = cs.ep_t.view < fixes[1]

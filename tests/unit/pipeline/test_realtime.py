@@ -26,20 +26,32 @@ def _processed_stream(cs: CausalStream, idx: np.ndarray) -> SampleStream:
     counts = [s.size for s in sl]
     s = np.concatenate(sl)
     assert cs.imu is not None
-    return SampleStream(cs.ep_t.view[idx], np.concatenate([[0], np.cumsum(counts)]),
-                        cs.p_inf.view[idx], cs.sound.view[idx], cs.s_t.view[s],
-                        cs.s_tap.view[s], cs.s_p.view[s], cs.s_ok.view[s],
-                        cs.imu.inputs())  # fmt: skip
+    return SampleStream(
+        cs.ep_t.view[idx],
+        np.concatenate([[0], np.cumsum(counts)]),
+        cs.p_inf.view[idx],
+        cs.sound.view[idx],
+        cs.s_t.view[s],
+        cs.s_tap.view[s],
+        cs.s_p.view[s],
+        cs.s_ok.view[s],
+        cs.imu.inputs(),
+    )
 
 
 @pytest.mark.parametrize(("method", "step"), [("ekf", 1), ("ekf", 3), ("ukf", 1), ("ukf", 2)])
 def test_replay_in_blocks_equals_one_filter_pass(faulty_shot, method: str, step: int) -> None:  # type: ignore[no-untyped-def]
-    opts = RealtimeOptions(method=method, frame_step=step, output_rate_hz=0.0,
-                           max_block_frames=7)  # fmt: skip
+    opts = RealtimeOptions(method=method, frame_step=step, output_rate_hz=0.0, max_block_frames=7)
     rows: list[dict] = []  # type: ignore[type-arg]
     held: list[RealtimeEstimator] = []
-    rep = replay(faulty_shot, opts, emit=rows.append, imu_warmup=128, chunk_s=1.3e-3,
-                 on_estimator=held.append)  # fmt: skip
+    rep = replay(
+        faulty_shot,
+        opts,
+        emit=rows.append,
+        imu_warmup=128,
+        chunk_s=1.3e-3,
+        on_estimator=held.append,
+    )
     est = held[0]
     cs = est.stream
     assert est.model is not None
@@ -47,15 +59,17 @@ def test_replay_in_blocks_equals_one_filter_pass(faulty_shot, method: str, step:
     stream = _processed_stream(cs, idx)
     kk = idx.size
     x_mean = np.column_stack([cs.mach_radar.view[idx], np.zeros(kk), np.zeros(kk)])
-    x_sigma = np.column_stack([cs.mach_radar_sigma.view[idx], np.full(kk, np.inf),
-                               np.full(kk, np.inf)])  # fmt: skip
+    x_sigma = np.column_stack(
+        [cs.mach_radar_sigma.view[idx], np.full(kk, np.inf), np.full(kk, np.inf)]
+    )
     prior = Prior(x_mean, x_sigma, est.g_mean, est.g_sigma)
     ref = run_filter(est.model, stream, prior, method=method)
     fe = flight_estimate(est.model.state, stream, ref.x, ref.lead_covariances())
     assert len(rows) == kk == rep["epochs_processed"]
     got = np.array([[r["mach"], r["alpha_deg"], r["beta_deg"], r["mach_sigma"]] for r in rows])
-    want = np.column_stack([fe.x[:, 0], np.degrees(fe.x[:, 1]), np.degrees(fe.x[:, 2]),
-                            fe.sigma[:, 0]])  # fmt: skip
+    want = np.column_stack(
+        [fe.x[:, 0], np.degrees(fe.x[:, 1]), np.degrees(fe.x[:, 2]), fe.sigma[:, 0]]
+    )
     assert np.array_equal(got, want)  # bit for bit
     lead, n = est.model.state.lead, est.model.state.n_taps
     tap = cs.layout.tap_ids[4]
@@ -88,35 +102,34 @@ class _Clock:
 
 
 def test_the_frame_step_follows_the_load(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    """A loop with 0.2 of other work and a filter costing ``c`` frame periods per epoch."""
     clock = _Clock()
-    opts = RealtimeOptions(adaptive=True, speed=1.0, max_frame_step=8, util_tau_s=0.03,
-                           hold_s=0.1)  # fmt: skip
+    opts = RealtimeOptions(adaptive=True, speed=1.0, max_frame_step=64, util_tau_s=0.03, hold_s=0.1)
     est = RealtimeEstimator(make_stream(faulty_shot, opts), opts, clock=clock)
-    est.caught_up = True
+    est._epochs_costed = 100
+    period = 1.0 / 11500.0
+    tick = 5e-3
 
-    def run(busy: float, seconds: float) -> None:
-        for _ in range(round(seconds / 2e-3)):
-            clock.t += 2e-3
-            est.note_load(busy * 2e-3, 2e-3)
+    def run(c: float, seconds: float) -> None:
+        est._cost_per_epoch = c * period
+        for _ in range(round(seconds / tick)):
+            clock.t += tick
+            filt = min(c / est.step, 1.0)
+            est._filter_since = filt * tick
+            est.note_load(min(0.2 + filt, 1.0) * tick, tick)
 
-    run(0.5, 0.2)
-    assert est.step == 1  # half busy: nothing to do
-    run(1.0, 0.05)
-    assert est.step == 2  # saturated: doubled (the average crosses 0.85 after ~37 ms) ...
-    run(1.0, 0.025)
-    assert est.step == 4  # ... and again a time constant later
-    run(1.0, 0.2)
-    assert est.step == 8  # up to the largest step, and it says so
-    assert any("even at frame step 8" in w for w in est.warnings)
-    run(0.5, 0.3)
-    assert est.step == 8  # hysteresis: between the thresholds nothing changes
-    run(0.1, 0.6)
-    assert est.step == 1  # idle: halved back, one step per hold_s at most
-    steps = [(c.old, c.new) for c in est.changes]
-    assert steps == [(1, 2), (2, 4), (4, 8), (8, 4), (4, 2), (2, 1)]
+    run(2.0, 0.2)  # the UKF at full rate: twice too slow
+    assert est.step == 4  # straight to the step predicted at 0.2 + 2/4 = 0.7
+    run(2.0, 0.5)
+    assert est.step == 4  # between the thresholds nothing changes
+    run(0.2, 0.5)  # the load falls: halved, one step per hold_s at most
+    assert est.step == 1
+    assert [(c.old, c.new) for c in est.changes] == [(1, 4), (4, 2), (2, 1)]
     walls = [c.wall_s for c in est.changes]
-    assert all(b - a >= 0.03 - 1e-9 for a, b in itertools.pairwise(walls[:3]))
-    assert all(b - a >= 0.1 - 1e-9 for a, b in itertools.pairwise(walls[3:]))
+    assert all(b - a >= 0.1 - 1e-9 for a, b in itertools.pairwise(walls[1:]))
+    run(500.0, 0.3)  # hopeless: the largest step, and it says so
+    assert est.step == 64
+    assert any("even at frame step 64" in w for w in est.warnings)
 
 
 def test_without_adaptation_the_step_stays(faulty_shot) -> None:  # type: ignore[no-untyped-def]

@@ -21,8 +21,14 @@ def test_no_faults_sends_everything_in_order() -> None:
 
 
 def test_faults_are_counted_and_reproducible() -> None:
-    kw = {"loss": 0.05, "truncate": 0.02, "corrupt": 0.02, "duplicate": 0.03, "reorder": 0.04,
-          "garbage": 0.03}  # fmt: skip
+    kw = {
+        "loss": 0.05,
+        "truncate": 0.02,
+        "corrupt": 0.02,
+        "duplicate": 0.03,
+        "reorder": 0.04,
+        "garbage": 0.03,
+    }
     a = FaultInjector(np.random.default_rng(5), **kw)
     b = FaultInjector(np.random.default_rng(5), **kw)
     out_a, out_b = _run(a), _run(b)

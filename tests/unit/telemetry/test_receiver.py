@@ -52,8 +52,15 @@ def test_a_clean_stream_rebuilds_every_table_exactly(plan) -> None:  # type: ign
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_every_fault_is_counted(plan, seed: int) -> None:  # type: ignore[no-untyped-def]
     packets, tables, _ = plan
-    inj = FaultInjector(np.random.default_rng(seed), loss=0.05, truncate=0.01, corrupt=0.01,
-                        duplicate=0.02, reorder=0.03, garbage=0.02)  # fmt: skip
+    inj = FaultInjector(
+        np.random.default_rng(seed),
+        loss=0.05,
+        truncate=0.01,
+        corrupt=0.01,
+        duplicate=0.02,
+        reorder=0.03,
+        garbage=0.02,
+    )
     rx = _receiver()
     wire: list[bytes] = []
     for pk in packets:
@@ -63,7 +70,12 @@ def test_every_fault_is_counted(plan, seed: int) -> None:  # type: ignore[no-unt
     rx.finish()
     c, f = rx.counts, inj.counts
     assert (c.garbage, c.truncated, c.corrupt, c.duplicate, c.reordered) == (
-        f.garbage, f.truncated, f.corrupted, f.duplicated, f.reordered)  # fmt: skip
+        f.garbage,
+        f.truncated,
+        f.corrupted,
+        f.duplicated,
+        f.reordered,
+    )
     assert c.lost == f.lost + f.truncated + f.corrupted
     assert c.datagrams == len(wire) and c.foreign == 0
     assert rx.shot_doc is not None  # the metadata got through (it is repeated)
@@ -123,9 +135,17 @@ def test_udp_addresses(url: str, listen: bool, expected: tuple[str, int]) -> Non
 
 
 @pytest.mark.parametrize(
-    "url", ["tcp://1.2.3.4:5", "udp://1.2.3.4", "udp://:5", "udp://h:x", "udp://h:70000",
-            "udp://h:0", "udp://[::1]5"],
-)  # fmt: skip
+    "url",
+    [
+        "tcp://1.2.3.4:5",
+        "udp://1.2.3.4",
+        "udp://:5",
+        "udp://h:x",
+        "udp://h:70000",
+        "udp://h:0",
+        "udp://[::1]5",
+    ],
+)
 def test_bad_udp_addresses(url: str) -> None:
     with pytest.raises(ValueError, match=r"udp://|port"):
         parse_udp_url(url)

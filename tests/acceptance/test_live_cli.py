@@ -1,0 +1,252 @@
+"""Live reception over loopback UDP with a faulty link (issue 10, acceptance).
+
+``cevkf live`` listens on an ephemeral loopback port; ``cevkf replay --send``
+sends the sample shot with 5 % loss plus reordering, duplicates, truncated,
+corrupted and garbage datagrams. Every fault is counted, the live estimates
+agree with a file replay within the filter's sigma, and the recorded shot
+reads back with ``cevkf show`` and ``cevkf smooth``. Every process has a
+timeout, so a failure cannot hang the suite.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cevkf.resources import data_path
+
+pytestmark = pytest.mark.slow
+SHOT = str(data_path("sample_shot"))
+ENV = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
+FAULTS = [
+    "--loss",
+    "0.05",
+    "--reorder",
+    "0.03",
+    "--duplicate",
+    "0.02",
+    "--truncate",
+    "0.01",
+    "--corrupt",
+    "0.01",
+    "--garbage",
+    "0.02",
+    "--seed",
+    "4",
+]
+
+
+def _cevkf(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cevkf", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=ENV,
+        timeout=timeout,
+    )
+
+
+def _start_live(*args: str) -> tuple[subprocess.Popen[str], int]:
+    """Start ``cevkf live`` on an ephemeral port; its port once it listens."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cevkf", "live", "--listen", "udp://127.0.0.1:0", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    assert proc.stderr is not None
+    deadline = time.monotonic() + 90
+    seen = ""
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stderr], [], [], 1.0)
+        if ready:
+            line = proc.stderr.readline()
+            seen += line
+            m = re.search(r"listening on udp://127\.0\.0\.1:(\d+)", line)
+            if m:
+                return proc, int(m.group(1))
+        if proc.poll() is not None:
+            break
+    proc.kill()
+    raise AssertionError(f"cevkf live did not start listening: {seen}")
+
+
+def _finish(proc: subprocess.Popen[str], timeout: float = 90.0) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"cevkf live did not stop: {err}") from None
+    return proc.returncode, out, err
+
+
+@pytest.fixture(scope="module")
+def received(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, int], str]:
+    d = tmp_path_factory.mktemp("live")
+    proc, port = _start_live(
+        "-o",
+        str(d / "out"),
+        "--estimates",
+        str(d / "live.jsonl"),
+        "--rate",
+        "0",
+        "--frame-step",
+        "1",
+        "--idle-timeout",
+        "30",
+    )
+    try:
+        sent = _cevkf("replay", SHOT, "--send", f"udp://127.0.0.1:{port}", "--speed", "1", *FAULTS)
+        assert sent.returncode == 0, sent.stderr
+        code, _, err = _finish(proc)
+    finally:
+        proc.kill()
+    assert code == 0, err
+    m = re.search(
+        r"faults injected: (\d+) lost, (\d+) truncated, (\d+) corrupted, (\d+) "
+        r"duplicated, (\d+) reordered, (\d+) garbage",
+        sent.stderr,
+    )
+    assert m, sent.stderr
+    names = ("lost", "truncated", "corrupted", "duplicated", "reordered", "garbage")
+    return d, dict(zip(names, map(int, m.groups()), strict=True)), err
+
+
+def test_every_fault_is_counted(received) -> None:  # type: ignore[no-untyped-def]
+    d, inj, err = received
+    rec = json.loads((d / "out" / "summary.json").read_text())["reception"]
+    assert inj["lost"] > 0 and inj["reordered"] > 0 and inj["garbage"] > 0
+    assert rec["garbage"] == inj["garbage"]
+    assert rec["truncated"] == inj["truncated"]
+    assert rec["corrupt"] == inj["corrupted"]
+    assert rec["duplicate"] == inj["duplicated"]
+    assert rec["reordered"] == inj["reordered"]
+    assert rec["packets_lost"] == inj["lost"] + inj["truncated"] + inj["corrupted"]
+    assert rec["foreign"] == 0 and rec["end_received"]
+    assert "stopped (end of shot)" in err
+
+
+def test_the_live_estimates_agree_with_the_file_replay(received, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    d, _, _ = received
+    live = pd.read_json(d / "live.jsonl", lines=True)
+    saved = pd.read_csv(d / "out" / "estimates.csv")
+    assert len(live) == len(saved) and np.array_equal(live["frame"], saved["frame"])
+    res = _cevkf("replay", SHOT, "--asap", "--rate", "0", "-o", str(tmp_path / "file.csv"))
+    assert res.returncode == 0, res.stderr
+    ref = pd.read_csv(tmp_path / "file.csv")
+    m = ref.merge(live, on="frame", suffixes=("_f", "_l"))
+    assert len(m) > 0.85 * len(ref)  # 5 % of the packets lost
+    for q, s in (
+        ("mach", "mach_sigma"),
+        ("alpha_deg", "alpha_sigma_deg"),
+        ("beta_deg", "beta_sigma_deg"),
+    ):
+        z = np.abs(m[f"{q}_l"] - m[f"{q}_f"]) / m[f"{s}_f"]
+        assert z.max() < 1.0, (q, z.max())
+    # The recorded shot replayed as fast as possible gives the live estimates again (the
+    # same rows, settled the same way) wherever no row came too late for the filter.
+    res = _cevkf(
+        "replay",
+        str(d / "out" / "shot"),
+        "--asap",
+        "--rate",
+        "0",
+        "-o",
+        str(tmp_path / "again.csv"),
+    )
+    assert res.returncode == 0, res.stderr
+    again = pd.read_csv(tmp_path / "again.csv").merge(live, on="frame", suffixes=("_a", "_l"))
+    z = np.abs(again["mach_a"] - again["mach_l"]) / again["mach_sigma_l"]
+    assert len(again) >= len(live) and z.max() < 1.0
+
+
+def test_the_recorded_shot_reads_back(received, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    d, _, _ = received
+    shot = d / "out" / "shot"
+    res = _cevkf("show", str(shot), "--no-figure")
+    assert res.returncode == 0, res.stderr
+    assert "P0" in res.stdout
+    res = _cevkf("smooth", str(shot), "-o", str(tmp_path / "sm"), "-q")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((d / "out" / "summary.json").read_text())
+    tables = summary["reception"]["tables"]
+    tel = pd.read_csv(shot / "telemetry.csv")
+    assert len(tel) == tables["telemetry"]["rows_received"]
+    assert tables["telemetry"]["rows_missing"] > 0
+    assert len(tel) + tables["telemetry"]["rows_missing"] == 1150
+    # What came is what was sent, to the last bit.
+    orig = pd.read_csv(Path(SHOT) / "telemetry.csv")
+    idx = np.searchsorted(orig["t_P0_s"].to_numpy(), tel["t_P0_s"].to_numpy())
+    assert np.array_equal(orig.to_numpy()[idx], tel.to_numpy())
+    meta = json.loads((shot / "shot.json").read_text())
+    assert meta["source"] == "recorded" and "truth" not in meta
+    est = summary["estimation"]
+    assert est["epochs_processed"] > 0 and est["filter_restarts"] == 0
+
+
+def test_sigterm_stops_the_receiver_cleanly(tmp_path: Path) -> None:
+    proc, port = _start_live("-o", str(tmp_path / "out"), "--estimates", str(tmp_path / "e.csv"))
+    sender = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "cevkf",
+            "replay",
+            SHOT,
+            "--send",
+            f"udp://127.0.0.1:{port}",
+            "--speed",
+            "0.25",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        est = tmp_path / "e.csv"
+        while time.monotonic() < deadline and (not est.exists() or est.stat().st_size < 5000):
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        code, _, err = _finish(proc)
+    finally:
+        sender.kill()
+        sender.communicate()
+        proc.kill()
+    assert code == 0, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["stopped_by"] == "signal" and not summary["reception"]["end_received"]
+    assert (tmp_path / "out" / "shot" / "shot.json").is_file()
+    assert len(pd.read_csv(tmp_path / "out" / "estimates.csv")) > 0
+    assert _cevkf("show", str(tmp_path / "out" / "shot"), "--no-figure").returncode == 0
+
+
+def test_live_output_rules(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    res = _cevkf("live", "--listen", "udp://127.0.0.1:0", "-o", str(out), "--idle-timeout", "1")
+    assert res.returncode == 3 and "keep.txt" not in res.stderr
+    assert (out / "keep.txt").read_text() == "x"
+    res = _cevkf("live", "--listen", "udp://127.0.0.1", "-o", str(tmp_path / "o2"))
+    assert res.returncode == 2 and "udp://HOST:PORT" in res.stderr
+    # Nothing arrives: no metadata, nothing to record (and the exit code says so).
+    res = _cevkf(
+        "live", "--listen", "udp://127.0.0.1:0", "-o", str(tmp_path / "o3"), "--idle-timeout", "0.5"
+    )
+    assert res.returncode == 3 and "no complete metadata" in res.stderr
+    assert not (tmp_path / "o3").exists()

@@ -1,0 +1,192 @@
+"""``cevkf replay`` as a user drives it: streamed estimates, the report, the output rules.
+
+No assertion here is about time: the report's figures are printed, and
+checked only for being there; throughput is measured by tools/bench_replay.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cevkf.resources import data_path
+
+SHOT = str(data_path("sample_shot"))
+ENV = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
+
+
+def _run(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cevkf", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=ENV,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    d = tmp_path_factory.mktemp("replay")
+    res = _run(
+        "replay",
+        SHOT,
+        "--asap",
+        "--rate",
+        "0",
+        "-o",
+        str(d / "est.csv"),
+        "--report",
+        str(d / "report.json"),
+    )
+    assert res.returncode == 0, res.stderr
+    return d, res.stderr
+
+
+def test_the_stream_has_every_frame_and_its_calibration(replayed) -> None:  # type: ignore[no-untyped-def]
+    d, stderr = replayed
+    est = pd.read_csv(d / "est.csv")
+    assert len(est) == 1150  # every frame of the sample shot (--rate 0)
+    for col in (
+        "t_s",
+        "frame",
+        "mach",
+        "mach_sigma",
+        "alpha_deg",
+        "alpha_sigma_deg",
+        "beta_deg",
+        "beta_sigma_deg",
+        "taps_used",
+        "frame_step",
+        "latency_ms",
+        "scale_P0",
+        "scale_P0_sigma",
+        "bias_P8_pa",
+        "bias_P8_sigma_pa",
+    ):
+        assert col in est.columns, col
+    assert np.all(np.diff(est["t_s"]) > 0) and est["frame"].is_unique
+    assert (est["mach_sigma"] > 0).all() and (est["alpha_sigma_deg"] > 0).all()
+    assert est["age_ms"].isna().all()  # as fast as possible: no clock to age against
+    rep = json.loads((d / "report.json").read_text())
+    assert rep["pressure_samples"] == 10350 and rep["samples_skipped"] == 0
+    assert rep["epochs_processed"] == 1150 and rep["rows_written"] == 1150
+    assert "samples/s" in stderr and "x real time" in stderr and "latency" in stderr
+
+
+@pytest.mark.slow
+def test_the_causal_estimates_agree_with_the_offline_filter(replayed, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """Only the causal choices differ (IMU noise from the first samples, radar extrapolated)."""
+    d, _ = replayed
+    assert _run("smooth", SHOT, "-o", str(tmp_path / "sm"), "-q").returncode == 0
+    filt = pd.read_csv(tmp_path / "sm" / "filtered.csv")
+    est = pd.read_csv(d / "est.csv")
+    m = filt.merge(est, on="frame", suffixes=("_f", "_r"))
+    assert len(m) == 1150
+    for q, s in (
+        ("mach", "mach_sigma"),
+        ("alpha_deg", "alpha_sigma_deg"),
+        ("beta_deg", "beta_sigma_deg"),
+    ):
+        z = np.abs(m[f"{q}_r"] - m[f"{q}_f"]) / m[f"{s}_f"]
+        assert z.max() < 1.0, (q, z.max())
+
+
+@pytest.mark.slow
+def test_json_lines_by_default_and_decimated(tmp_path: Path) -> None:
+    res = _run("replay", SHOT, "--asap", "--rate", "100", "--filter", "ukf", "-o", "-")
+    assert res.returncode == 0, res.stderr
+    rows = [json.loads(line) for line in res.stdout.splitlines()]
+    assert 45 <= len(rows) <= 51  # 0.5 s at 100 per second
+    assert all(r["frame_step"] == 1 for r in rows)
+    bins = np.floor(np.array([r["t_s"] for r in rows]) * 100)
+    assert np.all(np.diff(bins) >= 1)
+    out = tmp_path / "e.ndjson"
+    assert _run("replay", SHOT, "--asap", "-o", str(out), "--frame-step", "4").returncode == 0
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert all(r["frame"] % 4 == 0 and r["frame_step"] == 4 for r in rows)
+
+
+@pytest.mark.slow
+def test_a_paced_replay_reports_whether_it_kept_up(tmp_path: Path) -> None:
+    res = _run("replay", SHOT, "--speed", "4", "-o", str(tmp_path / "e.csv"))
+    assert res.returncode == 0, res.stderr
+    assert "kept up" in res.stderr or "did NOT keep up" in res.stderr
+    assert "age (sample time -> estimate)" in res.stderr
+    est = pd.read_csv(tmp_path / "e.csv")
+    assert est["age_ms"].notna().all() and (est["age_ms"] > 0).all()
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "message"),
+    [
+        (["-o", "{shot}/e.csv"], 3, "inside"),
+        (["-o", "{tmp}/e.txt"], 2, "--format"),
+        (["--send", "udp://127.0.0.1:9", "--asap"], 2, "needs a pace"),
+        (["--send", "tcp://127.0.0.1:9"], 2, "udp://HOST:PORT"),
+        (["--send", "udp://127.0.0.1:9", "-o", "{tmp}/x.csv"], 2, "does not estimate"),
+        (["--send", "udp://127.0.0.1:9", "--loss", "0.7", "--duplicate", "0.6"], 2, "add up"),
+        (["--send", "udp://127.0.0.1:9", "--packet-bytes", "100"], 2, "needs datagrams"),
+        (["--loss", "1.5"], 2, "must lie in"),
+        (["--speed", "0"], 2, "positive"),
+        (["--speed", "2", "--asap"], 2, "not allowed"),
+        (["--rate", "-1"], 2, ">= 0"),
+        (["--frame-step", "0"], 2, ">= 1"),
+    ],
+)
+def test_bad_arguments(args: list[str], code: int, message: str, tmp_path: Path) -> None:
+    argv = [a.format(shot=SHOT, tmp=tmp_path) for a in args]
+    res = _run("replay", SHOT, *argv)
+    assert res.returncode == code, res.stderr
+    assert message in res.stderr
+
+
+@pytest.mark.slow
+def test_outputs_are_never_clobbered(tmp_path: Path) -> None:
+    out = tmp_path / "e.jsonl"
+    out.write_text("precious\n")
+    res = _run("replay", SHOT, "--asap", "-o", str(out))
+    assert res.returncode == 3 and "exists" in res.stderr
+    assert out.read_text() == "precious\n"
+    res = _run("replay", SHOT, "--asap", "-o", str(out), "--force")
+    assert res.returncode == 0 and out.read_text() != "precious\n"
+
+
+def test_a_bad_shot_is_bad_input(tmp_path: Path) -> None:
+    res = _run("replay", str(tmp_path / "nothing"), "--asap")
+    assert res.returncode == 3 and "shot directory not found" in res.stderr
+
+
+@pytest.mark.slow
+def test_an_interrupted_replay_keeps_complete_lines_and_reports(tmp_path: Path) -> None:
+    out = tmp_path / "e.jsonl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cevkf", "replay", SHOT, "--speed", "0.25", "-o", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 2000):
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "samples/s" in err
+    lines = out.read_text().splitlines()
+    assert 0 < len(lines) < 100
+    for line in lines:
+        json.loads(line)  # every line written is whole
