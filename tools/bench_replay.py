@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(
             f"{'filter':<8}{'step':>5}{'engine':>10}{'samples/s':>12}{'x real time':>13}"
-            f"{'filter alone x':>16}{'us/epoch':>10}"
+            f"{'x (CPU time)':>14}{'filter alone x':>16}{'us/epoch':>10}"
         )
         jobs = [(m, s) for m in ("ekf", "ukf") for s in steps]
         for method, step in track(jobs, "replay --asap", quiet=args.quiet):
@@ -208,10 +208,11 @@ def main(argv: list[str] | None = None) -> int:
             sps = statistics.median(r["samples_per_s"] for r in reps)
             rt = statistics.median(r["real_time_multiple"] for r in reps)
             ft = statistics.median(r["filter_real_time_multiple"] for r in reps)
+            ct = statistics.median(r["cpu_real_time_multiple"] for r in reps)
             per_epoch = statistics.median(r["filter_busy_s"] / r["epochs_processed"] for r in reps)
             print(
-                f"{method:<8}{step:>5}{'compiled':>10}{sps:>12.0f}{rt:>13.2f}{ft:>16.2f}"
-                f"{1e6 * per_epoch:>10.1f}"
+                f"{method:<8}{step:>5}{'compiled':>10}{sps:>12.0f}{rt:>13.2f}{ct:>14.2f}"
+                f"{ft:>16.2f}{1e6 * per_epoch:>10.1f}"
             )
             per_sample, _ = _filterpy(est, args.filterpy_epochs)
             rep = reps[0]
@@ -219,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
             wall = per_sample * used
             print(
                 f"{'':<8}{'':>5}{'filterpy':>10}{rep['pressure_samples'] / wall:>12.0f}"
-                f"{rep['data_s'] / wall:>13.3f}{'':>16}"
+                f"{rep['data_s'] / wall:>13.3f}{'':>14}{'':>16}"
                 f"{1e6 * wall / rep['epochs_processed']:>10.1f}"
             )
 

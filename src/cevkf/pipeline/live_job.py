@@ -38,6 +38,8 @@ from cevkf.tables import read_json_object
 from cevkf.telemetry.receiver import MetadataError, TelemetryReceiver
 from cevkf.telemetry.sender import SenderTable
 
+MAX_PREALLOCATED_ROWS = 1_000_000
+
 
 def sender_tables(shot_dir: str | Path, shot: Shot) -> tuple[dict[str, Any], list[SenderTable]]:
     """The metadata (without truth) and the tables of a shot directory, as in its files.
@@ -121,7 +123,12 @@ class LiveSession:
         skeleton = read_shot(self.label, document=rx.shot_doc, frames=frames)
         self.skeleton = skeleton
         opts = self.opt.realtime
-        rows = {t.name: t.rows for t in rx.tables if t.rows is not None}
+        # Room for the rows the sender announces (a hint: at most a million a table).
+        rows = {
+            t.name: min(t.rows, MAX_PREALLOCATED_ROWS)
+            for t in rx.tables
+            if t.rows is not None and t.rows > 0
+        }
         self.stream = make_stream(skeleton, opts, self.opt.imu_warmup, rows or None)
 
         def to_wall(t_s: float) -> float:

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from cevkf.aerodb import bind, load_database
+from cevkf.core.types import FloatArray
 from cevkf.errors import CevkfError, InputError
 from cevkf.estimators.batch import Prior
 from cevkf.estimators.ekf import STATUS_GATED, STATUS_UNUSABLE, STATUS_USED
@@ -54,9 +55,10 @@ from cevkf.estimators.sequential import (
     FilterDivergenceError,
     FilterModel,
     FilterResult,
+    FlightEstimate,
     Stepper,
-    flight_estimate,
 )
+from cevkf.estimators.statespace import StateLayout, flight_batch
 from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.batch_job import DEFAULT_LOCAL_PRIOR, build_prior
 from cevkf.pipeline.live_stream import CausalStream
@@ -109,8 +111,8 @@ class RealtimeOptions:
     hold_s : float
         Wall time after a change before the step may halve (s).
     block_s : float
-        Work handed to the filter at once (s of wall time, from the measured
-        cost per frame).
+        Work handed to the filter at once when paced (s of wall time, from the
+        measured cost per frame; ten times that as fast as possible).
     output_rate_hz : float
         Estimates written per second of shot time (the first processed epoch of
         every period); 0 writes every processed epoch.
@@ -157,6 +159,27 @@ class StepChange:
     old: int
     new: int
     utilisation: float
+
+
+def _flight(
+    state: StateLayout, x: FloatArray, sound_m_s: FloatArray, p_lead: FloatArray
+) -> FlightEstimate:
+    """:func:`flight_estimate` for a few rows: the same (M, alpha, beta), the covariance
+    ``J P J^T`` by matrix products (flight_estimate's optimised einsum plans its path on
+    every call, a third of a millisecond: more than the rest of a block's output)."""
+    kk = x.shape[0]
+    out = np.empty((kk, 3))
+    jac = np.empty((kk, 3, state.lead))
+    flight_batch(
+        state.kind,
+        np.ascontiguousarray(x[:, : state.lead]),
+        np.ascontiguousarray(sound_m_s, dtype=float),
+        state.imu_scales,
+        out,
+        jac,
+    )
+    cov = np.matmul(np.matmul(jac, p_lead), jac.transpose(0, 2, 1))
+    return FlightEstimate(out, cov)
 
 
 def _ewma(old: float, new: float, weight: float) -> float:
@@ -404,7 +427,7 @@ class RealtimeEstimator:
             per = min(self.opt.max_block_frames, 64)  # until the cost is known
             if np.isfinite(self._cost_per_frame) and self._cost_per_frame > 0:
                 per = int(
-                    min(self.opt.max_block_frames, max(8, self.opt.block_s / self._cost_per_frame))
+                    min(self.opt.max_block_frames, max(8, self._block_s() / self._cost_per_frame))
                 )
             k_b = min(st.n_ready, k_a + per)
             frames = st.frames(k_a, k_b)
@@ -444,6 +467,11 @@ class RealtimeEstimator:
         period = 1.0 / (self.stream.frame_rate() * self.opt.speed)
         other = max(self._util - self._util_filter, 0.0)
         return other + self._cost_per_epoch / (step * period)
+
+    def _block_s(self) -> float:
+        """Work per block: ``block_s`` when paced, ten times that as fast as possible (the
+        per-block overhead then matters, the latency not)."""
+        return self.opt.block_s if self.opt.speed is not None else 10.0 * self.opt.block_s
 
     def note_load(self, busy_s: float, wall_s: float) -> None:
         """The source loop was busy ``busy_s`` of the last ``wall_s``: follow the utilisation.
@@ -600,17 +628,7 @@ class RealtimeEstimator:
         x = res.x[out]
         p_lead = res.p_packed[out][:, self._idx_lead]
         off = 0 if first_block else 1
-        tiny = SampleStream(
-            t[out],
-            np.zeros(out.size + 1, dtype=np.int64),
-            win.p_inf_pa[off + out],
-            win.sound_speed_m_s[off + out],
-            np.zeros(0),
-            np.zeros(0, dtype=np.int64),
-            np.zeros(0),
-            np.zeros(0, dtype=bool),
-        )
-        est = flight_estimate(lay, tiny, x, p_lead)
+        est = _flight(lay, x, win.sound_speed_m_s[off + out], p_lead)
         sig = est.sigma
         var = res.p_packed[out][:, self._idx_diag[lead:]]
         gsig = np.sqrt(np.maximum(var, 0.0))

@@ -5,7 +5,7 @@ The shot's table rows are handed to a
 arrived — a telemetry row (a minor frame) once its last word is sampled, a
 radar fix at its time — mapped to the wall clock at ``speed`` times real
 time, or as fast as possible (``speed=None``: the rows are handed over
-``chunk_s`` of shot time at a time). The
+``chunk_s`` of shot time at a time, 50 ms by default). The
 :class:`~cevkf.pipeline.realtime.RealtimeEstimator` takes the epochs as they
 become ready.
 
@@ -151,7 +151,7 @@ def replay(
     *,
     emit: Callable[[dict[str, Any]], None] | None = None,
     imu_warmup: int = DEFAULT_WARMUP,
-    chunk_s: float = 0.01,
+    chunk_s: float = 0.05,
     tick_s: float = 5e-3,
     clock: Callable[[], float] = time.perf_counter,
     sleep: Callable[[float], None] = time.sleep,
@@ -183,6 +183,7 @@ def replay(
     if on_estimator is not None:
         on_estimator(est)
     wall0 = clock()
+    cpu0 = time.process_time()
     t_feed = t_first
     span = max(src.t_last - t_first, 1e-9)
     if progress is not None:
@@ -221,7 +222,11 @@ def replay(
         est.process()
     wall_s = clock() - wall0
     fed = min(t_feed, src.t_last) - t_first if stopped else src.t_last - t_first
-    return est.report(wall_s, fed)
+    rep = est.report(wall_s, fed)
+    cpu = time.process_time() - cpu0
+    rep["cpu_s"] = cpu
+    rep["cpu_real_time_multiple"] = fed / cpu if cpu > 0 else None
+    return rep
 
 
 __all__ = ["ReplaySource", "head_of", "make_stream", "replay", "warm_up"]

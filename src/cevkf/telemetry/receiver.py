@@ -263,7 +263,7 @@ class TelemetryReceiver:
         self.buffers = []
         for t in tables:
             tcols = [i for i, name in enumerate(t.columns) if name.endswith("_s")]
-            cap = min(t.rows, 10_000_000) + 16 if t.rows is not None and t.rows >= 0 else 1024
+            cap = min(t.rows, 1_000_000) + 16 if t.rows is not None and t.rows >= 0 else 1024
             self.buffers.append(
                 TableBuffer(len(t.columns), tcols, self.window_s, self.window_wall_s, cap)
             )
