@@ -12,9 +12,10 @@
 
 1. every kind of fault, as injected and as counted by the receiver;
 2. rows of every table received, missing, too late for the filter;
-3. the live estimates against ``cevkf replay --asap`` of the original shot:
-   differences of Mach, alpha and beta in units of the filter's sigma
-   (``--frame-step 1`` by default on both sides, so that the frames compare);
+3. the live estimates against ``cevkf replay --asap`` of the original shot
+   (every frame): differences of Mach, alpha and beta in units of the live
+   filter's sigma (``--frame-step 1`` by default for the receiver; ``auto``
+   lets it degrade, and its sigma grows with the frames it skips);
 4. the recorded shot read back: ``cevkf show`` and ``cevkf smooth`` exit codes,
    and the received rows against the sent ones, bit for bit;
 5. the receiver's own figures: whether it kept up, latency.
@@ -202,14 +203,17 @@ def main(argv: list[str] | None = None) -> int:
         ref = pd.read_csv(ref_path)
         live = pd.read_json(est_path, lines=True)
         both = ref.merge(live, on="frame", suffixes=("_f", "_l"))
-        print(f"frames: file replay {len(ref)}, live {len(live)}, common {len(both)}")
+        print(
+            f"frames: file replay {len(ref)}, live {len(live)}, common {len(both)}; sigma: the "
+            "live filter's (the larger one when it skipped frames)"
+        )
         print(f"{'quantity':<10}{'median':>9}{'p99':>9}{'max':>9}{'within 1 sigma':>16}")
         for q, s in (
             ("mach", "mach_sigma"),
             ("alpha_deg", "alpha_sigma_deg"),
             ("beta_deg", "beta_sigma_deg"),
         ):
-            z = np.abs(both[f"{q}_l"] - both[f"{q}_f"]) / both[f"{s}_f"]
+            z = np.abs(both[f"{q}_l"] - both[f"{q}_f"]) / both[f"{s}_l"]
             print(
                 f"{q:<10}{np.median(z):>9.3f}{np.percentile(z, 99):>9.3f}{z.max():>9.3f}"
                 f"{100 * np.mean(z <= 1):>15.1f}%"
