@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
     from cevkf.pipeline.live_job import LiveOptions, LiveSession
     from cevkf.pipeline.replay_job import warm_up
+    from cevkf.progress import progress
     from cevkf.resources import data_path
     from cevkf.shot.io import read_shot
     from cevkf.telemetry.receiver import TelemetryReceiver
@@ -147,7 +148,21 @@ def run(args: argparse.Namespace) -> int:
 
         session = LiveSession(rx, lopts, emit=emit, label=label)
         try:
-            session.run(lambda: bool(flag))
+            with progress("receiving", total=None, quiet=args.quiet) as task:
+                shown = [0.0]
+
+                def should_stop() -> bool:
+                    now = time.perf_counter()
+                    if now - shown[0] > 0.5:
+                        shown[0] = now
+                        step = session.est.step if session.est is not None else 1
+                        task.update(
+                            description=f"receiving: {rx.counts.datagrams} datagrams, "
+                            f"frame step {step}"
+                        )
+                    return bool(flag)
+
+                session.run(should_stop)
             session.finish()
         finally:
             restore()
@@ -170,6 +185,8 @@ def run(args: argparse.Namespace) -> int:
         f"{rec['packets_sent']} packets lost",
         file=sys.stderr,
     )
+    for example in rec["examples"][:3]:
+        print(f"{NAME}:   e.g. {example}", file=sys.stderr)
     for name, t in rec["tables"].items():
         print(
             f"{NAME}: table {name}: {t['rows_received']} rows received, {t['rows_missing']} "
