@@ -7,6 +7,7 @@ from typing import Any
 
 from cevkf.cli._args import (
     add_estimation_inputs,
+    add_model_error,
     add_output,
     add_process_model,
     add_quiet,
@@ -29,8 +30,9 @@ def register(sub: Any) -> None:
         "rates, or the IMU-aided kinematics with gyro and accelerometer errors) and every "
         "tap's scale and bias in one state, then a Rauch-Tung-Striebel smoother over the "
         "whole shot. Writes estimates.csv (smoothed, the columns of cevkf batch), "
-        "filtered.csv (causal), taps.csv, imu.csv (IMU errors, IMU-aided only) and "
-        "summary.json to OUT, as a whole (docs/streaming.md, docs/cli.md).",
+        "filtered.csv (causal), taps.csv, imu.csv (IMU errors, IMU-aided only), "
+        "model.csv (pressure-model parameters) and summary.json to OUT, as a whole "
+        "(docs/streaming.md, docs/cli.md).",
     )
     p.add_argument("shot", help="shot directory (read only: nothing is written into it)")
     add_output(
@@ -67,6 +69,7 @@ def register(sub: Any) -> None:
         help="reject a sample whose post-fit innovation squared exceeds NIS sigmas^2; 0 keeps "
         "every sample",
     )
+    add_model_error(p, stagnation_shift=True)
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
@@ -80,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from cevkf.outputs import check_output, output_directory
+    from cevkf.pipeline.model_error import ModelErrorOptions
     from cevkf.pipeline.smooth_job import run_smooth, write_smooth_outputs
     from cevkf.progress import progress
     from cevkf.shot.io import read_shot
@@ -105,6 +109,11 @@ def run(args: argparse.Namespace) -> int:
             database=args.database,
             iterations=args.iterations,
             gate_nis=args.gate,
+            model_error=ModelErrorOptions(
+                calibrate=args.model_cal,
+                consider=args.consider,
+                stagnation_shift=args.stagnation_shift,
+            ),
         )
     for note in result.notes:
         print(f"cevkf smooth: warning: {note}", file=sys.stderr)
@@ -129,6 +138,10 @@ def run(args: argparse.Namespace) -> int:
         f"used, {summary['samples_rejected_by_nis_gate']} rejected, NIS/dof "
         f"{nis['nis_per_dof']:.3f}, smoother iterations {summary['smoother_iterations']}"
     )
+    mc = result.model_calibration
+    if mc is not None and mc.names:
+        test = "" if not mc.dof else f", correction chi2 {mc.chi2:.1f} for {mc.dof} dof"
+        print(f"pressure model: {mc.outcome}{test} (model.csv)")
     print(
         f"median smoothed sigma: Mach {med[0]:.4f}, alpha {np.degrees(med[1]):.3f} deg, beta "
         f"{np.degrees(med[2]):.3f} deg; outputs in {args.output}"

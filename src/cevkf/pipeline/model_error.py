@@ -1,0 +1,336 @@
+"""Pressure-model error in a smoothing job: in-flight calibration, consider covariance, reporting.
+
+The filter carries the model parameters (the FADS epsilon at Mach knots, and
+optionally the stagnation-point shift) as states whose a priori comes from the
+database's uncertainty model. One run then serves every mode
+(:mod:`cevkf.estimators.consider`):
+
+- **calibrated**: the estimates with the parameters estimated; parameters the
+  shot does not inform (the smoother removed less than ``min_information`` of
+  their a priori variance) are held at their a priori value, their a priori
+  uncertainty carried as consider covariance;
+- **no significant correction**: the estimated correction is within what
+  noise gives when the table is right (chi-square test of the estimate against
+  its distribution under that hypothesis, at ``significance``): the estimates
+  are those of the table as it is, with the uncertainty the shot leaves on the
+  parameters as consider covariance (so nothing gets worse by calibrating);
+- **held at the table, considered** (``calibrate=False``): the table as it is,
+  the database's a priori uncertainty as consider covariance;
+- **off** (neither): no model states at all; the table is taken as exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cevkf.core.types import FloatArray
+from cevkf.estimators.batch import PressureData, initial_mach
+from cevkf.estimators.consider import Hold, condition
+from cevkf.estimators.sequential import (
+    FilterModel,
+    FilterResult,
+    SmootherResult,
+    hold_parameters,
+)
+
+# Spacing of the in-flight FADS epsilon's Mach knots, and their margin beyond the shot's Mach.
+EPS_KNOT_SPACING = 0.3
+EPS_KNOT_MARGIN = 0.05
+
+OUTCOME_CALIBRATED = "calibrated"
+OUTCOME_NOT_SIGNIFICANT = "no significant correction"
+OUTCOME_CONSIDERED = "held at the table, considered"
+OUTCOME_EXACT = "held at the table, taken as exact"
+OUTCOME_OFF = "off"
+
+
+@dataclass(frozen=True)
+class ModelErrorOptions:
+    """How the job treats pressure-model error.
+
+    Attributes
+    ----------
+    calibrate : bool
+        Estimate the model parameters in flight (``--no-model-cal`` turns off).
+    consider : bool
+        Carry the uncertainty of parameters not estimated in the reported
+        covariances (``--no-consider`` turns off).
+    stagnation_shift : bool
+        Include the stagnation-point shift (off by default: it trades with the
+        flow angles and is weakly determined on one shot).
+    significance : float
+        Test level for "the calibration found a correction".
+    min_information : float
+        Fraction of a parameter's a priori variance the shot must remove for it
+        to count as observable.
+    """
+
+    calibrate: bool = True
+    consider: bool = True
+    stagnation_shift: bool = False
+    significance: float = 0.01
+    min_information: float = 0.5
+
+    @property
+    def model_states(self) -> bool:
+        """Whether the filter needs the model parameters as states."""
+        return self.calibrate or self.consider
+
+
+@dataclass(frozen=True)
+class ModelCalibration:
+    """What the job did about model error, and the parameters it saw.
+
+    Arrays have one entry per model parameter (state order).
+    """
+
+    outcome: str
+    names: tuple[str, ...]
+    mach: FloatArray  # knot Mach of each epsilon, NaN for the stagnation shift
+    estimate: FloatArray
+    sigma: FloatArray
+    prior_sigma: FloatArray
+    information: FloatArray
+    observable: np.ndarray
+    reported: FloatArray  # the values the results hold (estimate, or the a priori)
+    chi2: float = float("nan")
+    dof: int = 0
+    p_value: float = float("nan")
+
+    def to_frame(self) -> pd.DataFrame:
+        """``model.csv``: one row per parameter."""
+        return pd.DataFrame(
+            {
+                "parameter": list(self.names),
+                "mach": self.mach,
+                "estimate": self.estimate,
+                "sigma": self.sigma,
+                "prior_sigma": self.prior_sigma,
+                "information": self.information,
+                "observable": self.observable,
+                "reported": self.reported,
+            }
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The ``model_error`` entry of ``summary.json``."""
+        return {
+            "outcome": self.outcome,
+            "parameters": len(self.names),
+            "observable": int(np.sum(self.observable)),
+            "not_observable": [
+                n for n, o in zip(self.names, self.observable, strict=True) if not o
+            ],
+            "correction_chi2": self.chi2,
+            "correction_dof": self.dof,
+            "correction_p_value": self.p_value,
+        }
+
+
+def epsilon_knots(data: PressureData, prior_mach: FloatArray | None = None) -> tuple[float, ...]:
+    """Mach knots for the in-flight FADS epsilon covering the shot's Mach range.
+
+    The range comes from the radar Mach prior when there is one, else from the
+    nose tap read as a stagnation pressure (:func:`~cevkf.estimators.batch.initial_mach`
+    with the nominal calibration); knots are spread evenly, about
+    ``EPS_KNOT_SPACING`` apart (at least two).
+    """
+    if prior_mach is not None and np.all(np.isfinite(prior_mach)):
+        lo, hi = float(np.min(prior_mach)), float(np.max(prior_mach))
+    else:
+        n = data.n_taps
+        m = initial_mach(data, np.zeros(n), np.concatenate([np.ones(n), np.zeros(n)]))
+        lo, hi = float(np.min(m)), float(np.max(m))
+    lo, hi = max(lo - EPS_KNOT_MARGIN, 0.1), hi + EPS_KNOT_MARGIN
+    k = max(2, int(np.ceil((hi - lo) / EPS_KNOT_SPACING)) + 1)
+    return tuple(float(v) for v in np.linspace(lo, hi, k))
+
+
+def _correction_test(
+    est: FloatArray, post: FloatArray, prior: FloatArray
+) -> tuple[float, int, float]:
+    """Chi-square of an estimated correction against its spread when the table is right.
+
+    With a zero-mean Gaussian a priori ``P0`` and posterior covariance ``P``
+    the estimate is ``P I e_ls``, ``I = P^-1 - P0^-1`` the information of the
+    data and ``e_ls ~ N(0, I^-1)`` if the true parameters are zero; so it is
+    distributed ``N(0, P I P) = N(0, P - P P0^-1 P)``. Directions the data do
+    not inform (eigenvalues below 1e-9 of the largest) are left out of the test.
+    """
+    if est.shape[0] == 0:
+        return float("nan"), 0, float("nan")
+    from scipy.special import chdtrc
+
+    cov = post - post @ np.linalg.solve(prior, post)
+    d = 0.5 * (cov + cov.T)
+    w, v = np.linalg.eigh(d)
+    keep = w > 1e-9 * max(float(w.max()), 0.0)
+    if not np.any(keep):
+        return float("nan"), 0, float("nan")
+    z = v[:, keep].T @ est
+    chi2 = float(np.sum(z * z / w[keep]))
+    dof = int(np.sum(keep))
+    return chi2, dof, float(chdtrc(dof, chi2))
+
+
+@dataclass(frozen=True)
+class _Decision:
+    """What to hold, in the parameters' own indices (0..m-1), and the calibration report."""
+
+    held: np.ndarray
+    value: FloatArray
+    cov: FloatArray
+    calibration: ModelCalibration
+
+
+def decide(
+    names: tuple[str, ...],
+    mach: FloatArray,
+    estimate: FloatArray,
+    post: FloatArray,
+    prior_sigma: FloatArray,
+    options: ModelErrorOptions,
+) -> _Decision:
+    """The decision of the module docstring from the estimated parameters' posterior.
+
+    Parameters
+    ----------
+    names, mach : parameter names and knot Mach (NaN where not a knot)
+    estimate : ndarray (m,)
+        Posterior means (the a priori means are zero).
+    post : ndarray (m, m)
+        Posterior covariance.
+    prior_sigma : ndarray (m,)
+        A priori one-sigma.
+    options : ModelErrorOptions
+    """
+    m = estimate.shape[0]
+    prior = np.diag(prior_sigma**2)
+    sigma = np.sqrt(np.maximum(np.diag(post), 0.0))
+    information = 1.0 - np.diag(post) / prior_sigma**2
+    observable = np.asarray(information >= options.min_information, dtype=bool)
+    zero = np.zeros(m)
+    every = np.arange(m)
+    chi2, dof, p_value = float("nan"), 0, float("nan")
+    if not options.calibrate:
+        outcome = OUTCOME_CONSIDERED if options.consider else OUTCOME_EXACT
+        held, value, cov, reported = every, zero, prior if options.consider else 0.0 * prior, zero
+    else:
+        obs = np.flatnonzero(observable)
+        chi2, dof, p_value = _correction_test(
+            estimate[obs], post[np.ix_(obs, obs)], prior[np.ix_(obs, obs)]
+        )
+        if dof > 0 and p_value < options.significance:
+            outcome = OUTCOME_CALIBRATED
+            # What the shot does not inform is held at the a priori (its uncertainty
+            # considered); without consider, the estimated ones too, at their estimates.
+            reported = np.where(observable, estimate, 0.0)
+            held = every if not options.consider else every[~observable]
+            cov = prior[np.ix_(held, held)] if options.consider else np.zeros((held.size,) * 2)
+            value = reported[held]
+        else:
+            outcome = OUTCOME_NOT_SIGNIFICANT
+            held, value, reported = every, zero, zero
+            cov = post if options.consider else 0.0 * post
+    rep = np.asarray(reported, dtype=float)
+    cal = ModelCalibration(outcome, names, mach, estimate.copy(), sigma, prior_sigma, information,
+                           observable, rep, chi2, dof, p_value)  # fmt: skip
+    return _Decision(held, np.asarray(value, dtype=float), np.asarray(cov, dtype=float), cal)
+
+
+def resolve_model_error(
+    model: FilterModel,
+    filt: FilterResult,
+    sm: SmootherResult | None,
+    options: ModelErrorOptions,
+) -> tuple[FilterResult, SmootherResult | None, ModelCalibration]:
+    """Decide what to report about the model parameters and hold them accordingly.
+
+    Parameters
+    ----------
+    model : FilterModel
+        The model the filter ran with (its model states and their a priori).
+    filt, sm : FilterResult, SmootherResult or None
+        The run. Without a smoother the filter's last epoch informs the
+        decision.
+    options : ModelErrorOptions
+
+    Returns
+    -------
+    filt, sm
+        The results with the parameters held as decided.
+    ModelCalibration
+    """
+    st = model.state
+    idx = np.arange(st.lead, st.lead + st.n_model)
+    if idx.shape[0] == 0:
+        return filt, sm, off_calibration()
+    names = tuple(st.names()[st.lead : st.lead + st.n_model])
+    mach = np.array([*model.eps_knots, *([np.nan] if st.kappa else [])], dtype=float)
+    prior_sigma = np.array(
+        [model.eps_sigma] * st.n_eps + ([model.kappa_sigma] if st.kappa else []), dtype=float
+    )
+    if sm is not None:
+        x_theta, p_full = sm.x[0, idx], sm.p_first
+    else:
+        x_theta, p_full = filt.x[-1, idx], filt.covariance(filt.x.shape[0] - 1)
+    d = decide(names, mach, x_theta, p_full[np.ix_(idx, idx)], prior_sigma, options)
+    filt2, sm2 = hold_parameters(filt, sm, Hold(idx[d.held], d.value, d.cov))
+    return filt2, sm2, d.calibration
+
+
+def off_calibration() -> ModelCalibration:
+    """The report of a run without model parameters."""
+    empty = np.zeros(0)
+    return ModelCalibration(OUTCOME_OFF, (), empty, empty, empty, empty, empty,
+                            np.zeros(0, dtype=bool), empty)  # fmt: skip
+
+
+def hold_batch(
+    x: FloatArray,
+    x_cov: FloatArray,
+    x_theta_cov: FloatArray,
+    g: FloatArray,
+    g_cov: FloatArray,
+    g_theta_cov: FloatArray,
+    theta: FloatArray,
+    theta_cov: FloatArray,
+    decision: _Decision,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The batch solution's instants and calibration with the parameters held.
+
+    Each instant's ``(x_t, theta)`` and the calibration's ``(g, theta)`` are
+    joint Gaussians of the solve; holding conditions each the same way as the
+    streaming results (:func:`cevkf.estimators.consider.condition`). Instants
+    that were not estimated (NaN) stay NaN.
+    """
+    m = theta.shape[0]
+    if decision.held.size == 0:
+        return x, x_cov, g, g_cov
+    hold_x = Hold(3 + decision.held, decision.value, decision.cov)
+    ok = np.asarray(np.isfinite(x).all(axis=1), dtype=bool)
+    kk = x.shape[0]
+    jx = np.zeros((kk, 3 + m))
+    jp = np.zeros((kk, 3 + m, 3 + m))
+    jx[:, :3] = np.where(ok[:, None], x, 0.0)
+    jx[:, 3:] = theta
+    jp[:, :3, :3] = np.where(ok[:, None, None], x_cov, np.eye(3))
+    jp[:, :3, 3:] = np.where(ok[:, None, None], x_theta_cov, 0.0)
+    jp[:, 3:, :3] = np.swapaxes(jp[:, :3, 3:], 1, 2)
+    jp[:, 3:, 3:] = theta_cov
+    xc, pc = condition(jx, jp, hold_x)
+    x_out = np.where(ok[:, None], xc[:, :3], np.nan)
+    cov_out = np.where(ok[:, None, None], pc[:, :3, :3], np.nan)
+    n2 = g.shape[0]
+    gj = np.concatenate([g, theta])[None]
+    gp = np.zeros((1, n2 + m, n2 + m))
+    gp[0, :n2, :n2] = g_cov
+    gp[0, :n2, n2:] = g_theta_cov
+    gp[0, n2:, :n2] = g_theta_cov.T
+    gp[0, n2:, n2:] = theta_cov
+    gc, gpc = condition(gj, gp, Hold(n2 + decision.held, decision.value, decision.cov))
+    return x_out, cov_out, gc[0, :n2], gpc[0, :n2, :n2]
