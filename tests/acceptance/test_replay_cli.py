@@ -103,6 +103,33 @@ def test_the_causal_estimates_agree_with_the_offline_filter(replayed, tmp_path: 
 
 
 @pytest.mark.slow
+def test_the_in_flight_model_calibration_makes_the_sigmas_honest(replayed, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The sample shot's pressures are FADS epsilon-Newtonian, the table plain Newtonian:
+    estimating epsilon in flight (the default) brings the errors against truth to their sigma;
+    taking the table as exact (``--no-model-cal``) leaves them several sigma off."""
+    d, stderr = replayed
+    assert "pressure model estimated in flight" in stderr
+    rep = json.loads((d / "report.json").read_text())
+    assert rep["model_error"]["parameters"][0] == "fads_epsilon_0"
+    off = tmp_path / "off.csv"
+    assert _run("replay", SHOT, "--asap", "--rate", "0", "-o", str(off), "--no-model-cal",
+                "--report", str(tmp_path / "off.json")).returncode == 0  # fmt: skip
+    assert json.loads((tmp_path / "off.json").read_text())["model_error"] is None
+    truth = pd.read_csv(data_path("sample_shot") / "truth.csv")
+    z_rms = {}
+    for name, path in (("cal", d / "est.csv"), ("off", off)):
+        est = pd.read_csv(path)
+        est = est[est["t_s"] > est["t_s"].iloc[0] + 0.05]  # past the start's transient
+        for q, s in (("mach", "mach_sigma"), ("alpha_deg", "alpha_sigma_deg"),
+                     ("beta_deg", "beta_sigma_deg")):  # fmt: skip
+            err = est[q] - np.interp(est["t_s"], truth["t_s"], truth[q])
+            z_rms[name, q] = float(np.sqrt(np.mean((err / est[s]) ** 2)))
+    for q in ("mach", "alpha_deg", "beta_deg"):
+        assert z_rms["cal", q] < 1.5, z_rms
+        assert z_rms["cal", q] < z_rms["off", q], z_rms
+
+
+@pytest.mark.slow
 def test_json_lines_by_default_and_decimated(tmp_path: Path) -> None:
     res = _run("replay", SHOT, "--asap", "--rate", "100", "--filter", "ukf", "-o", "-")
     assert res.returncode == 0, res.stderr

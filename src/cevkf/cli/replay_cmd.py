@@ -54,6 +54,20 @@ def add_realtime_options(p: argparse.ArgumentParser, *, paced_default: str) -> N
         "every sample",
     )
     p.add_argument(
+        "--no-model-cal",
+        dest="model_cal",
+        action="store_false",
+        help="do not estimate the pressure model's FADS epsilon in flight: the table is taken "
+        "as exact (what cevkf smooth --no-model-cal --no-consider assumes; faster, but the "
+        "sigmas leave out the table's error); by default epsilon is estimated at Mach knots "
+        "0.3 apart from the Mach at the start down to half of it",
+    )
+    p.add_argument(
+        "--stagnation-shift",
+        action="store_true",
+        help="also estimate a stagnation-point shift of the pressure model in flight",
+    )
+    p.add_argument(
         "--format",
         choices=["jsonl", "csv"],
         help="estimate stream format (default: from the file name; JSON lines for standard output)",
@@ -217,6 +231,8 @@ def realtime_options(args: argparse.Namespace, *, speed: float | None) -> Any:
         max_lag_s=args.max_lag_ms / 1e3,
         speed=speed,
         gate_nis=args.gate,
+        model_cal=args.model_cal,
+        stagnation_shift=args.stagnation_shift and args.model_cal,
         database=None if args.database == "default" else args.database,
         prior_doc=read_prior_file(args.prior),
         prior_path=None if args.prior is None else Path(args.prior),
@@ -329,6 +345,13 @@ def print_report(rep: dict[str, Any], name: str, *, file: Any = None) -> None:
                 f"(utilisation {c['utilisation']:.2f})",
                 file=out,
             )
+    me = rep.get("model_error")
+    if me and me.get("estimate") is not None:
+        vals = ", ".join(
+            f"{n} {v:+.4f} ± {sg:.4f}"
+            for n, v, sg in zip(me["parameters"], me["estimate"], me["sigma"], strict=True)
+        )
+        print(f"{name}: pressure model estimated in flight, at the end: {vals}", file=out)
     if rep.get("filter_restarts"):
         print(f"{name}: the filter restarted {rep['filter_restarts']} times", file=out)
     for w in rep.get("warnings", []):

@@ -49,7 +49,7 @@ import numpy as np
 from cevkf.aerodb import bind, load_database
 from cevkf.core.types import FloatArray
 from cevkf.errors import CevkfError, InputError
-from cevkf.estimators.batch import Prior
+from cevkf.estimators.batch import PressureData, Prior, initial_mach
 from cevkf.estimators.ekf import STATUS_GATED, STATUS_UNUSABLE, STATUS_USED
 from cevkf.estimators.sequential import (
     FilterDivergenceError,
@@ -122,6 +122,13 @@ class RealtimeOptions:
         Shot seconds per wall second of the source (None: as fast as possible).
     gate_nis, database, prior_doc, prior_path
         As for ``cevkf smooth``.
+    model_cal : bool
+        Estimate the pressure model's FADS epsilon in flight (states at Mach
+        knots over :func:`causal_mach_range`, a priori from the database's
+        uncertainty model), as ``cevkf smooth`` does by default; False takes
+        the table as exact.
+    stagnation_shift : bool
+        With ``model_cal``, estimate the stagnation-point shift too.
     restart_on_divergence : bool
         Live reception: restart the filter at the next epoch instead of stopping.
     max_block_frames : int
@@ -148,6 +155,8 @@ class RealtimeOptions:
     prior_path: Path | None = None
     restart_on_divergence: bool = False
     max_block_frames: int = 2048
+    model_cal: bool = True
+    stagnation_shift: bool = False
 
 
 @dataclass
@@ -159,6 +168,31 @@ class StepChange:
     old: int
     new: int
     utilisation: float
+
+
+# The in-flight FADS epsilon's knots reach down to this fraction of the Mach at the start.
+CAUSAL_MACH_FLOOR = 0.5
+START_INSTANTS = 32
+
+
+def causal_mach_range(data: PressureData) -> FloatArray:
+    """The Mach range the in-flight FADS epsilon's knots cover, from the start of the record.
+
+    The offline job spreads its knots over the shot's whole Mach range
+    (:func:`cevkf.pipeline.model_error.epsilon_knots`, from the radar Mach
+    prior); a causal filter must fix them before it knows where the flight
+    goes. A gun-launched capsule only slows down, so the range runs from the
+    Mach at the start — the median over the first ``START_INSTANTS`` instants of
+    ``data`` (the record so far) of the nose tap read as a stagnation pressure
+    with the nominal calibration — down to ``CAUSAL_MACH_FLOOR`` of it (the
+    sample shot goes from Mach 1.36 to 0.70 in its 0.5 s); ``epsilon_knots``
+    spreads the knots over it with its spacing and margins, and below the
+    lowest knot epsilon is constant.
+    """
+    n = data.n_taps
+    m = initial_mach(data, np.zeros(n), np.concatenate([np.ones(n), np.zeros(n)]))
+    hi = float(np.median(m[:START_INSTANTS]))
+    return np.array([CAUSAL_MACH_FLOOR * hi, hi])
 
 
 def _flight(
@@ -275,6 +309,9 @@ class RealtimeEstimator:
         self.ab_mean = np.zeros(2)
         self.ab_sigma = np.full(2, np.inf)
         self.last_row: dict[str, Any] | None = None
+        # The pressure-model states (FADS epsilon, stagnation shift) at the last processed epoch.
+        self.theta = np.zeros(0)
+        self.theta_sigma = np.zeros(0)
         self._idx_lead: np.ndarray | None = None
         self._idx_diag: np.ndarray | None = None
 
@@ -309,7 +346,15 @@ class RealtimeEstimator:
         build = build_stream(head, st.atmosphere, with_imu=st.imu is not None)
         pressure = bind(self.pressure_db, head.meta.layout)
         model = filter_model(
-            pressure, head, build, imu=st.imu is not None, gate_nis=self.opt.gate_nis
+            pressure,
+            head,
+            build,
+            imu=st.imu is not None,
+            gate_nis=self.opt.gate_nis,
+            model_cal=self.opt.model_cal,
+            stagnation_shift=self.opt.stagnation_shift,
+            prior_mach=causal_mach_range(build.instants) if self.opt.model_cal else None,
+            uncertainty=self.pressure_db.uncertainty,
         )
         vel = st.radar_velocity_before(float(st.ep_t.view[self.next]))
         sin_fp = None
@@ -567,6 +612,12 @@ class RealtimeEstimator:
             return
         self.hint = int(stp.state[0]) + seg0
         self.prev = int(sel[-1])
+        lay = self.model.state
+        if lay.n_model:
+            assert self._idx_diag is not None
+            self.theta = res.x[-1, lay.lead : lay.cal].copy()
+            var = res.p_packed[-1, self._idx_diag[lay.lead : lay.cal]]
+            self.theta_sigma = np.sqrt(np.maximum(var, 0.0))
         self.epochs_processed += int(sel.size)
         status = res.sample_status
         taps = win.tap[int(win.first[0 if first_block else 1]) :]
@@ -624,13 +675,13 @@ class RealtimeEstimator:
         if out.size == 0:
             return
         lay = self.model.state
-        lead = lay.lead
+        cal = lay.cal  # the tap calibration follows the lead and any model states
         x = res.x[out]
         p_lead = res.p_packed[out][:, self._idx_lead]
         off = 0 if first_block else 1
         est = _flight(lay, x, win.sound_speed_m_s[off + out], p_lead)
         sig = est.sigma
-        var = res.p_packed[out][:, self._idx_diag[lead:]]
+        var = res.p_packed[out][:, self._idx_diag[cal:]]
         gsig = np.sqrt(np.maximum(var, 0.0))
         n = lay.n_taps
         tap_ids = st.layout.tap_ids
@@ -656,9 +707,9 @@ class RealtimeEstimator:
                 "age_ms": None if self.to_wall is None else 1e3 * (now - self.to_wall(float(t[r]))),
             }
             for j, tap in enumerate(tap_ids):
-                row[f"scale_{tap}"] = float(x[i, lead + j])
+                row[f"scale_{tap}"] = float(x[i, cal + j])
                 row[f"scale_{tap}_sigma"] = float(gsig[i, j])
-                row[f"bias_{tap}_pa"] = float(x[i, lead + n + j])
+                row[f"bias_{tap}_pa"] = float(x[i, cal + n + j])
                 row[f"bias_{tap}_sigma_pa"] = float(gsig[i, n + j])
             self.last_row = row
             self.rows_written += 1
@@ -666,6 +717,22 @@ class RealtimeEstimator:
                 self.emit(row)
 
     # --- the end --------------------------------------------------------------------------
+
+    def _model_report(self) -> dict[str, Any] | None:
+        """The pressure-model parameters estimated in flight, at the last processed epoch."""
+        if self.model is None or not self.model.state.n_model:
+            return None
+        lay = self.model.state
+        knots = list(self.model.eps_knots) + ([None] if lay.kappa else [])
+        prior = [self.model.eps_sigma] * lay.n_eps + ([self.model.kappa_sigma] if lay.kappa else [])
+        have = self.theta.shape[0] == lay.n_model
+        return {
+            "parameters": lay.names()[lay.lead : lay.cal],
+            "mach": knots,
+            "estimate": [float(v) for v in self.theta] if have else None,
+            "sigma": [float(v) for v in self.theta_sigma] if have else None,
+            "prior_sigma": prior,
+        }
 
     @property
     def utilisation(self) -> float:
@@ -728,6 +795,7 @@ class RealtimeEstimator:
             "max_lag_ms": 1e3 * lag,
             "max_lag_allowed_ms": 1e3 * self.opt.max_lag_s,
             "kept_up": kept_up,
+            "model_error": self._model_report(),
             "frame_step_final": self.step,
             "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},
             "step_changes": [dataclasses.asdict(c) for c in self.changes],

@@ -71,10 +71,18 @@ def test_replay_in_blocks_equals_one_filter_pass(faulty_shot, method: str, step:
         [fe.x[:, 0], np.degrees(fe.x[:, 1]), np.degrees(fe.x[:, 2]), fe.sigma[:, 0]]
     )
     assert np.array_equal(got, want)  # bit for bit
-    lead, n = est.model.state.lead, est.model.state.n_taps
+    lay = est.model.state
+    cal, n = lay.cal, lay.n_taps
     tap = cs.layout.tap_ids[4]
-    assert np.array_equal([r[f"scale_{tap}"] for r in rows], ref.x[:, lead + 4])
-    assert np.array_equal([r[f"bias_{tap}_pa"] for r in rows], ref.x[:, lead + n + 4])
+    assert np.array_equal([r[f"scale_{tap}"] for r in rows], ref.x[:, cal + 4])
+    assert np.array_equal([r[f"bias_{tap}_pa"] for r in rows], ref.x[:, cal + n + 4])
+    # The pressure model's epsilon is estimated in flight by default, and reported at the end.
+    assert lay.n_eps >= 2 and cal == lay.lead + lay.n_eps
+    me = rep["model_error"]
+    assert me["parameters"] == [f"fads_epsilon_{b}" for b in range(lay.n_eps)]
+    assert np.array_equal(me["estimate"], ref.x[-1, lay.lead : cal])
+    sig = np.sqrt(np.diag(ref.covariance(kk - 1))[lay.lead : cal])
+    assert np.array_equal(me["sigma"], sig)
     # Every pressure sample is accounted for once.
     n_frame = np.diff(cs.first.view)
     skipped = int(n_frame[np.setdiff1d(np.arange(cs.n_frames), idx)].sum())
@@ -82,6 +90,20 @@ def test_replay_in_blocks_equals_one_filter_pass(faulty_shot, method: str, step:
     assert rep["samples_used"] + rep["samples_gated"] + rep["samples_unusable"] == stream.n_samples
     assert rep["pressure_samples"] == cs.s_t.view.size
     assert all(r["frame"] % step == 0 and r["frame_step"] == step for r in rows)
+
+
+def test_the_model_knots_span_the_flight_from_its_start(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    """The causal knots run from the true Mach at the start (read off truth) down to half."""
+    rep = replay(faulty_shot, RealtimeOptions(output_rate_hz=0.0), imu_warmup=128)
+    knots = np.array(rep["model_error"]["mach"])
+    truth = faulty_shot.truth
+    assert truth is not None
+    m0 = float(truth.mach[0])
+    assert abs(knots[-1] - (m0 + 0.05)) < 0.03  # nose tap read with the nominal calibration
+    assert abs(knots[0] - (0.5 * m0 - 0.05)) < 0.03
+    assert np.all(np.diff(knots) <= 0.3 + 1e-12) and knots.size >= 2
+    off = replay(faulty_shot, RealtimeOptions(model_cal=False), imu_warmup=128)
+    assert off["model_error"] is None
 
 
 def test_the_output_rate_decimates(faulty_shot) -> None:  # type: ignore[no-untyped-def]
