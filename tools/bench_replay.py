@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Speed of ``cevkf replay``: as fast as possible, in real time, and the start of the command.
 
-    python tools/bench_replay.py [--shot DIR] [--duration 1.0] [--repeat 3]
+    python tools/bench_replay.py [--shot DIR] [--duration S] [--repeat 3]
                                  [--steps 1,2,4,8,16,32] [--filterpy-epochs 200]
                                  [--no-paced] [--no-startup] [-q]
 
 On a full-rate 9-tap shot with IMU (simulated into a temporary directory
-unless ``--shot`` names one: ``cevkf simulate --duration 1 --start 0.05
---pressure-truth table``):
+unless ``--shot`` names one: the default shot of ``cevkf simulate``, 0.5 s
+of record from 0.2 s after muzzle exit at 11.5 kHz, FADS pressures):
 
 1. **As fast as possible** (what ``cevkf replay --asap`` does, in this process,
    estimates formatted as JSON lines into ``os.devnull``): pressure samples
@@ -30,7 +30,6 @@ unless ``--shot`` names one: ``cevkf simulate --duration 1 --start 0.05
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import statistics
@@ -51,20 +50,21 @@ from cevkf.pipeline.estimate_writer import EstimateWriter
 from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
 from cevkf.pipeline.replay_job import replay, warm_up
 from cevkf.progress import track
-from cevkf.shot.io import read_shot, write_shot
+from cevkf.shot.io import read_shot
 
 
-def _simulate(directory: Path, duration: float) -> Path:
-    from cevkf.layouts import load_layout
-    from cevkf.sim.config import SimConfig
-    from cevkf.sim.simulate import simulate_shot
-
-    cfg = SimConfig()
-    tel = dataclasses.replace(cfg.telemetry, duration_s=duration, record_start_s=0.05)
-    shot = simulate_shot(
-        load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), 0, pressure_truth="table"
-    ).shot
-    return write_shot(shot, directory / "shot")
+def _simulate(directory: Path, duration: float | None) -> Path:
+    """The default shot of ``cevkf simulate`` (full-rate 9 taps with IMU, FADS truth)."""
+    out = directory / "shot"
+    extra = [] if duration is None else ["--duration", str(duration)]
+    res = subprocess.run(
+        [sys.executable, "-m", "cevkf", "simulate", "-o", str(out), "-q", *extra],
+        capture_output=True,
+        text=True,
+    )
+    if res.returncode != 0:
+        raise SystemExit(f"cevkf simulate failed: {res.stderr}")
+    return out
 
 
 def _asap(shot: Any, method: str, step: int) -> tuple[dict[str, Any], RealtimeEstimator]:
@@ -165,7 +165,11 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--shot", help="shot directory (default: simulate one)")
-    ap.add_argument("--duration", type=float, default=1.0, help="simulated record length (s)")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        help="simulated record length (s) (default: cevkf simulate's, 0.5)",
+    )
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--steps", default="1,2,4,8,16,32", help="frame steps to time")
     ap.add_argument("--filterpy-epochs", type=int, default=200)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """A shot over a faulty loopback link: what ``cevkf live`` counted, estimated and recorded.
 
-    python tools/loopback_faults.py [--shot DIR] [--duration 1.0] [--speed 1]
+    python tools/loopback_faults.py [--shot DIR] [--duration S] [--speed 1]
                                     [--loss 0.05] [--reorder 0.03] [--duplicate 0.02]
                                     [--truncate 0.01] [--corrupt 0.01] [--garbage 0.02]
                                     [--seed 4] [--frame-step 1] [-q]
@@ -24,7 +24,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import re
@@ -42,18 +41,18 @@ import pandas as pd
 from cevkf.progress import progress
 
 
-def _simulate(directory: Path, duration: float) -> Path:
-    from cevkf.layouts import load_layout
-    from cevkf.shot.io import write_shot
-    from cevkf.sim.config import SimConfig
-    from cevkf.sim.simulate import simulate_shot
-
-    cfg = SimConfig()
-    tel = dataclasses.replace(cfg.telemetry, duration_s=duration, record_start_s=0.05)
-    shot = simulate_shot(
-        load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), 0, pressure_truth="table"
-    ).shot
-    return write_shot(shot, directory / "shot")
+def _simulate(directory: Path, duration: float | None) -> Path:
+    """The default shot of ``cevkf simulate`` (full-rate 9 taps with IMU, FADS truth)."""
+    out = directory / "shot"
+    extra = [] if duration is None else ["--duration", str(duration)]
+    res = subprocess.run(
+        [sys.executable, "-m", "cevkf", "simulate", "-o", str(out), "-q", *extra],
+        capture_output=True,
+        text=True,
+    )
+    if res.returncode != 0:
+        raise SystemExit(f"cevkf simulate failed: {res.stderr}")
+    return out
 
 
 ENV = {**os.environ, "CEVKF_NO_PROGRESS": "1"}
@@ -114,7 +113,11 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--shot", help="shot directory (default: simulate one)")
-    ap.add_argument("--duration", type=float, default=1.0, help="simulated record length (s)")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        help="simulated record length (s) (default: cevkf simulate's, 0.5)",
+    )
     ap.add_argument("--speed", default="1")
     faults = {
         "loss": "0.05",
