@@ -13,7 +13,9 @@ of record from 0.2 s after muzzle exit at 11.5 kHz, FADS pressures):
    estimates formatted as JSON lines into ``os.devnull``): pressure samples
    per second and multiple of real time, for the EKF and the UKF at every
    frame step of ``--steps`` (the degraded mode: one epoch per M frames),
-   medians of ``--repeat`` runs; the filter's share alone; and in the same
+   medians of ``--repeat`` runs; the filter's share alone (its wall time per
+   processed epoch, the start included); the start (first ready frame to first
+   estimate: the model, the first fit); and in the same
    run the same filter through the filterpy engine. The filterpy engine is
    not a Stepper: it is run by ``run_filter(..., engine="filterpy")`` over the
    first ``--filterpy-epochs`` epochs of the shot's stream (at the step's
@@ -105,6 +107,21 @@ def _filterpy(est: RealtimeEstimator, epochs: int) -> tuple[float, int]:
     x_mean = np.column_stack([cs.mach_radar.view[idx], np.zeros((kk, 2))])
     x_sigma = np.column_stack([cs.mach_radar_sigma.view[idx], np.full((kk, 2), np.inf)])
     prior = Prior(x_mean, x_sigma, est.g_mean, est.g_sigma)
+    # Untimed first: the kernels the filterpy engine calls load on their first call.
+    head = min(kk, 8)
+    h_stream = SampleStream(
+        stream.epoch_t_s[:head],
+        stream.first[: head + 1],
+        stream.p_inf_pa[:head],
+        stream.sound_speed_m_s[:head],
+        stream.t_s[: stream.first[head]],
+        stream.tap[: stream.first[head]],
+        stream.p_pa[: stream.first[head]],
+        stream.ok[: stream.first[head]],
+        stream.imu,
+    )
+    h_prior = Prior(x_mean[:head], x_sigma[:head], est.g_mean, est.g_sigma)
+    run_filter(est.model, h_stream, h_prior, method=est.opt.method, engine="filterpy")
     t0 = time.perf_counter()
     run_filter(est.model, stream, prior, method=est.opt.method, engine="filterpy")
     return (time.perf_counter() - t0) / stream.n_samples, stream.n_samples
@@ -198,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(
             f"{'filter':<8}{'step':>5}{'engine':>10}{'samples/s':>12}{'x real time':>13}"
-            f"{'x (CPU time)':>14}{'filter alone x':>16}{'us/epoch':>10}"
+            f"{'x (CPU time)':>14}{'filter alone x':>16}{'us/epoch':>10}{'start ms':>10}"
         )
         jobs = [(m, s) for m in ("ekf", "ukf") for s in steps]
         for method, step in track(jobs, "replay --asap", quiet=args.quiet):
@@ -214,9 +231,10 @@ def main(argv: list[str] | None = None) -> int:
             ft = statistics.median(r["filter_real_time_multiple"] for r in reps)
             ct = statistics.median(r["cpu_real_time_multiple"] for r in reps)
             per_epoch = statistics.median(r["filter_busy_s"] / r["epochs_processed"] for r in reps)
+            start = statistics.median(r["startup"]["first_estimate_ms"] for r in reps)
             print(
                 f"{method:<8}{step:>5}{'compiled':>10}{sps:>12.0f}{rt:>13.2f}{ct:>14.2f}"
-                f"{ft:>16.2f}{1e6 * per_epoch:>10.1f}"
+                f"{ft:>16.2f}{1e6 * per_epoch:>10.1f}{start:>10.1f}"
             )
             per_sample, _ = _filterpy(est, args.filterpy_epochs)
             rep = reps[0]

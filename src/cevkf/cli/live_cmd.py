@@ -110,10 +110,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     opts = realtime_options(args, speed=1.0)
     opts.restart_on_divergence = True
-    # Load the compiled code before listening (on the bundled sample shot).
-    t0 = time.perf_counter()
-    warm_up(read_shot(data_path("sample_shot")), opts, args.imu_warmup)
-    t_warm = time.perf_counter() - t0
+    # Load the compiled code before listening (on the bundled sample shot); its cost per epoch
+    # chooses the first frame step of the automatic degraded mode.
+    t_warm, opts.cost_per_epoch_s = warm_up(
+        read_shot(data_path("sample_shot")), opts, args.imu_warmup
+    )
     sock = open_listener(host, port)
     bound = sock.getsockname()
     shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]

@@ -360,6 +360,7 @@ def print_report(rep: dict[str, Any], name: str, *, file: Any = None) -> None:
 
 def _replay(args: argparse.Namespace) -> int:
     import contextlib
+    import dataclasses
     import json
     import time
     from pathlib import Path
@@ -381,8 +382,8 @@ def _replay(args: argparse.Namespace) -> int:
     speed = None if args.asap else args.speed
     opts = realtime_options(args, speed=speed)
     t0 = time.perf_counter()
-    warm_up(shot, opts, args.imu_warmup)
-    t_warm = time.perf_counter() - t0
+    t_warm, cost = warm_up(shot, opts, args.imu_warmup)
+    opts = dataclasses.replace(opts, cost_per_epoch_s=cost)
     fmt = format_for(args.output, args.format)
     holder: list[RealtimeEstimator] = []
     flag, restore = _stop_flag()

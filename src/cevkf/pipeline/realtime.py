@@ -122,6 +122,12 @@ class RealtimeOptions:
         Shot seconds per wall second of the source (None: as fast as possible).
     gate_nis, database, prior_doc, prior_path
         As for ``cevkf smooth``.
+    cost_per_epoch_s : float or None
+        The filter's cost per epoch measured before the clock starts (the
+        warm-up run, :func:`cevkf.pipeline.replay_job.warm_up`): an adaptive
+        paced run starts at the smallest power-of-two step predicted to keep
+        up with it (``START_OTHER_LOAD`` assumed for the loop's other work),
+        instead of at ``frame_step`` with a backlog until the step is raised.
     model_cal : bool
         Estimate the pressure model's FADS epsilon in flight (states at Mach
         knots over :func:`causal_mach_range`, a priori from the database's
@@ -155,6 +161,7 @@ class RealtimeOptions:
     prior_path: Path | None = None
     restart_on_divergence: bool = False
     max_block_frames: int = 2048
+    cost_per_epoch_s: float | None = None
     model_cal: bool = True
     stagnation_shift: bool = False
 
@@ -169,6 +176,14 @@ class StepChange:
     new: int
     utilisation: float
 
+
+# Share of the wall time assumed for the loop's other work (feeding rows, IMU screening,
+# ambient, windows, output) when the first frame step is chosen before it is measured: what
+# a paced replay of the default shot measures (0.2-0.3 at a 5 ms tick).
+START_OTHER_LOAD = 0.25
+
+# A block's cost per epoch enters the moving average at most this multiple of it.
+SPIKE_CLIP = 2.0
 
 # The in-flight FADS epsilon's knots reach down to this fraction of the Mach at the start.
 CAUSAL_MACH_FLOOR = 0.5
@@ -265,6 +280,7 @@ class RealtimeEstimator:
         self.clock = clock
         self.to_wall = to_wall
         self.step = max(1, int(options.frame_step))
+        self.step_initial = self.step
         self.model: FilterModel | None = None
         self.pressure_db = load_database(options.database)
         self.stepper: Stepper | None = None
@@ -381,6 +397,26 @@ class RealtimeEstimator:
 
         self._idx_lead = np.array([[packed(i, j) for j in range(lead)] for i in range(lead)])
         self._idx_diag = np.array([packed(i, i) for i in range(n)])
+        self._choose_first_step()
+
+    def _choose_first_step(self) -> None:
+        """An adaptive paced run with a known cost per epoch starts at the step predicted to
+        keep up (see ``cost_per_epoch_s``)."""
+        cost = self.opt.cost_per_epoch_s
+        if not self.opt.adaptive or self.opt.speed is None or cost is None or not cost > 0:
+            return
+        period = 1.0 / (self.stream.frame_rate() * self.opt.speed)
+        top = self.opt.max_frame_step
+        m = self.step
+        while m < top and START_OTHER_LOAD + cost / (m * period) > self.opt.util_target:
+            m *= 2
+        self.step = self.step_initial = min(m, top)
+        self._cost_per_epoch = cost  # the first measured blocks refine it
+        if self.step > 1:
+            self.notes.append(
+                f"frame step {self.step} at the start: the warm-up measured "
+                f"{1e6 * cost:.0f} us per epoch against {1e6 * period:.0f} us per frame"
+            )
 
     # --- blocks ---------------------------------------------------------------------------
 
@@ -498,9 +534,13 @@ class RealtimeEstimator:
                 )
                 if sel.size:
                     self._epochs_costed += int(sel.size)
-                    self._cost_per_epoch = _ewma(
-                        self._cost_per_epoch, (t1 - t0) / sel.size, sel.size / 64.0
-                    )
+                    per = (t1 - t0) / sel.size
+                    if np.isfinite(self._cost_per_epoch):
+                        # A block the machine interrupted (another process, the garbage
+                        # collector) counts at most twice the current estimate: one such
+                        # block must not double the step, a lasting rise still shows.
+                        per = min(per, SPIKE_CLIP * self._cost_per_epoch)
+                    self._cost_per_epoch = _ewma(self._cost_per_epoch, per, sel.size / 64.0)
         if self.next >= st.n_ready and self.epochs_processed:
             self.caught_up = True
         return taken
@@ -735,6 +775,16 @@ class RealtimeEstimator:
         }
 
     @property
+    def cost_per_epoch(self) -> float:
+        """Moving average of the filter's wall time per processed epoch (s; nan before)."""
+        return self._cost_per_epoch
+
+    @property
+    def epochs_costed(self) -> int:
+        """Epochs the cost per epoch was measured on (the start's block excluded)."""
+        return self._epochs_costed
+
+    @property
     def utilisation(self) -> float:
         """Moving average of the source loop's busy fraction (nan before it is measured)."""
         return self._util
@@ -796,6 +846,7 @@ class RealtimeEstimator:
             "max_lag_allowed_ms": 1e3 * self.opt.max_lag_s,
             "kept_up": kept_up,
             "model_error": self._model_report(),
+            "frame_step_initial": self.step_initial,
             "frame_step_final": self.step,
             "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},
             "step_changes": [dataclasses.asdict(c) for c in self.changes],

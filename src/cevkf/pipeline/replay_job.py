@@ -131,8 +131,15 @@ def head_of(shot: Shot, frames: int) -> Shot:
     return replace(shot, channels=channels, radar=radar)
 
 
-def warm_up(shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARMUP) -> float:
-    """Load and exercise the compiled code on the first frames of ``shot``; seconds taken."""
+def warm_up(
+    shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARMUP
+) -> tuple[float, float | None]:
+    """Load and exercise the compiled code on the first frames of ``shot``.
+
+    Returns the seconds taken and the filter's cost per epoch (s) measured on
+    them after its start (None if too few epochs), for
+    :attr:`RealtimeOptions.cost_per_epoch_s`.
+    """
     t0 = time.perf_counter()
     head = head_of(shot, WARM_UP_FRAMES)
     opts = replace(options, adaptive=False, output_rate_hz=0.0, speed=None, frame_step=1)
@@ -142,7 +149,8 @@ def warm_up(shot: Shot, options: RealtimeOptions, imu_warmup: int = DEFAULT_WARM
     src.feed(stream, math.inf)
     stream.finish()
     est.process()
-    return time.perf_counter() - t0
+    cost = est.cost_per_epoch if est.epochs_costed >= 16 else None
+    return time.perf_counter() - t0, cost
 
 
 def replay(

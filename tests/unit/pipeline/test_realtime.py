@@ -6,6 +6,7 @@ import dataclasses
 import io
 import itertools
 import json
+import math
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
 from cevkf.pipeline.live_stream import CausalStream
 from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
-from cevkf.pipeline.replay_job import make_stream, replay
+from cevkf.pipeline.replay_job import ReplaySource, make_stream, replay
 
 
 def _processed_stream(cs: CausalStream, idx: np.ndarray) -> SampleStream:
@@ -152,6 +153,56 @@ def test_the_frame_step_follows_the_load(faulty_shot) -> None:  # type: ignore[n
     run(500.0, 0.3)  # hopeless: the largest step, and it says so
     assert est.step == 64
     assert any("even at frame step 64" in w for w in est.warnings)
+
+
+@pytest.mark.parametrize(
+    ("cost_periods", "adaptive", "want"), [(3.1, True, 8), (0.3, True, 1), (3.1, False, 1)]
+)
+def test_the_first_step_comes_from_the_warm_up_cost(  # type: ignore[no-untyped-def]
+    faulty_shot, cost_periods: float, adaptive: bool, want: int
+) -> None:
+    """0.25 of other work plus ``c`` frame periods per epoch at one epoch per M frames:
+    the smallest power of two M with 0.25 + c / M <= 0.7 (3.1: the UKF at full rate, 8)."""
+    period = 1.0 / 11500.0
+    opts = RealtimeOptions(
+        adaptive=adaptive, speed=1.0, cost_per_epoch_s=cost_periods * period, output_rate_hz=0.0
+    )
+    est = RealtimeEstimator(make_stream(faulty_shot, opts), opts)
+    src = ReplaySource.of(faulty_shot)
+    src.feed(est.stream, math.inf)
+    est.stream.finish()
+    est.process()
+    assert est.step_initial == want
+    rows = est.report(1.0, 1.0)
+    assert rows["frame_step_initial"] == want
+    assert est.epochs_processed == int(
+        np.sum(est.stream.frames(0, est.stream.n_frames) % want == 0)
+    )
+
+
+def test_one_slow_block_counts_twice_its_cost_at_most(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    """A block interrupted for 20 times its cost moves the cost per epoch to twice, not 20x."""
+    clock = _Clock()
+    c0 = 0.4 / 11500.0
+    opts = RealtimeOptions(adaptive=True, speed=1.0, cost_per_epoch_s=c0, max_block_frames=64)
+    est = RealtimeEstimator(make_stream(faulty_shot, opts), opts, clock=clock)
+    src = ReplaySource.of(faulty_shot)
+    src.feed(est.stream, math.inf)
+    est.stream.finish()
+    seen: list[float] = []
+
+    def advance(sel, frames, first_block):  # type: ignore[no-untyped-def]
+        # No filter: the clock says what each block cost; the third block is interrupted.
+        seen.append(est.cost_per_epoch)
+        clock.t += (20.0 if len(seen) == 3 else 1.0) * c0 * sel.size
+
+    est.stepper = object()  # type: ignore[assignment]  # started: every block is costed
+    est._advance = advance  # type: ignore[method-assign]
+    est.process()
+    seen.append(est.cost_per_epoch)
+    assert len(seen) > 6 and seen[0] == c0
+    assert max(seen) == pytest.approx(2.0 * c0)  # the interrupted block, clipped
+    assert seen[-1] == pytest.approx(c0, rel=0.05)  # and the blocks after it bring it back
 
 
 def test_without_adaptation_the_step_stays(faulty_shot) -> None:  # type: ignore[no-untyped-def]
