@@ -46,7 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from cevkf.aerodb import bind, load_database
+from cevkf.aerodb import AeroDatabase, bind, load_database
+from cevkf.core.cpseries import MachSplines
 from cevkf.core.types import FloatArray
 from cevkf.errors import CevkfError, InputError
 from cevkf.estimators.batch import PressureData, Prior, initial_mach
@@ -58,12 +59,14 @@ from cevkf.estimators.sequential import (
     FlightEstimate,
     Stepper,
 )
-from cevkf.estimators.statespace import StateLayout, flight_batch
+from cevkf.estimators.statespace import KIND_IMU, StateLayout, flight_batch
 from cevkf.estimators.stream import SampleStream
+from cevkf.layouts import TapLayout
 from cevkf.pipeline.batch_job import DEFAULT_LOCAL_PRIOR, build_prior
 from cevkf.pipeline.live_stream import CausalStream
 from cevkf.pipeline.smooth_job import filter_model
 from cevkf.pipeline.stream_build import build_stream
+from cevkf.pressure import SeriesPressureModel
 from cevkf.shot.model import Shot
 from cevkf.telemetry.buffers import GrowingArray
 
@@ -208,6 +211,21 @@ def causal_mach_range(data: PressureData) -> FloatArray:
     m = initial_mach(data, np.zeros(n), np.concatenate([np.ones(n), np.zeros(n)]))
     hi = float(np.median(m[:START_INSTANTS]))
     return np.array([CAUSAL_MACH_FLOOR * hi, hi])
+
+
+_SPLINES: list[tuple[AeroDatabase, bytes, MachSplines]] = []
+
+
+def _bind(db: AeroDatabase, layout: TapLayout) -> SeriesPressureModel:
+    """:func:`cevkf.aerodb.bind`, its splines kept for the database and cone angles (the
+    warm-up run and the run after it, or a receiver's restarts, bind the same)."""
+    key = np.ascontiguousarray(layout.cone_rad, dtype=float).tobytes()
+    for d, k, sp in _SPLINES:
+        if d is db and k == key:
+            return SeriesPressureModel(layout, sp, db.gamma, source=db.metadata.get("source", "db"))
+    model = bind(db, layout)
+    _SPLINES[:] = [*_SPLINES[-3:], (db, key, model.splines)]
+    return model
 
 
 def _flight(
@@ -359,19 +377,23 @@ class RealtimeEstimator:
         """The filter model from the rows received so far (the start of the record)."""
         st = self.stream
         head = st.head_shot()
-        build = build_stream(head, st.atmosphere, with_imu=st.imu is not None)
-        pressure = bind(self.pressure_db, head.meta.layout)
+        # Without the offline IMU inputs of the head (the causal stream has its own): the
+        # model needs only the instants; the process model is set after.
+        build = build_stream(head, st.atmosphere, with_imu=False)
+        pressure = _bind(self.pressure_db, head.meta.layout)
         model = filter_model(
             pressure,
             head,
             build,
-            imu=st.imu is not None,
+            imu=False,
             gate_nis=self.opt.gate_nis,
             model_cal=self.opt.model_cal,
             stagnation_shift=self.opt.stagnation_shift,
             prior_mach=causal_mach_range(build.instants) if self.opt.model_cal else None,
             uncertainty=self.pressure_db.uncertainty,
         )
+        if st.imu is not None:
+            model = model.with_kind(KIND_IMU)
         vel = st.radar_velocity_before(float(st.ep_t.view[self.next]))
         sin_fp = None
         if vel is not None and float(np.linalg.norm(vel)) > 0:
