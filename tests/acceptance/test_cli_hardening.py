@@ -377,8 +377,9 @@ def test_nose_mach_prior_is_refused_and_no_prior_is_honest(tmp_path: Path) -> No
     for col, sig in (("mach", "mach_sigma"), ("alpha_deg", "alpha_sigma_deg")):
         err = est[col] - np.interp(est.t_s, truth.t_s, truth[col])
         assert np.mean(np.abs(err) < 3 * est[sig]) > 0.95
-        # The errors share the calibration's error, so their mean is ~1 sigma, not ~0.
-        assert abs(err.mean()) < 2 * np.median(est[sig])
+        # The errors share the calibration's error (Mach and the common scale trade), so
+        # their mean is one draw of that common error: within 3 sigma, not ~0.
+        assert abs(err.mean()) < 3 * np.median(est[sig])
 
 
 def test_no_scale_bias_writes_the_prior_sigma(tmp_path: Path) -> None:

@@ -24,10 +24,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cevkf.resources import data_path
+from tests.white_shot import white_sample_shot
 
 pytestmark = pytest.mark.slow
-SHOT = str(data_path("sample_shot"))
 ENV = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
 FAULTS = [
     "--loss",
@@ -110,7 +109,15 @@ def received(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, 
         "30",
     )
     try:
-        sent = _cevkf("replay", SHOT, "--send", f"udp://127.0.0.1:{port}", "--speed", "1", *FAULTS)
+        sent = _cevkf(
+            "replay",
+            white_sample_shot(),
+            "--send",
+            f"udp://127.0.0.1:{port}",
+            "--speed",
+            "1",
+            *FAULTS,
+        )
         assert sent.returncode == 0, sent.stderr
         code, _, err = _finish(proc)
     finally:
@@ -145,7 +152,9 @@ def test_the_live_estimates_agree_with_the_file_replay(received, tmp_path: Path)
     live = pd.read_json(d / "live.jsonl", lines=True)
     saved = pd.read_csv(d / "out" / "estimates.csv")
     assert len(live) == len(saved) and np.array_equal(live["frame"], saved["frame"])
-    res = _cevkf("replay", SHOT, "--asap", "--rate", "0", "-o", str(tmp_path / "file.csv"))
+    res = _cevkf(
+        "replay", white_sample_shot(), "--asap", "--rate", "0", "-o", str(tmp_path / "file.csv")
+    )
     assert res.returncode == 0, res.stderr
     ref = pd.read_csv(tmp_path / "file.csv")
     m = ref.merge(live, on="frame", suffixes=("_f", "_l"))
@@ -189,7 +198,7 @@ def test_the_recorded_shot_reads_back(received, tmp_path: Path) -> None:  # type
     assert tables["telemetry"]["rows_missing"] > 0
     assert len(tel) + tables["telemetry"]["rows_missing"] == 1150
     # What came is what was sent, to the last bit.
-    orig = pd.read_csv(Path(SHOT) / "telemetry.csv")
+    orig = pd.read_csv(Path(white_sample_shot()) / "telemetry.csv")
     idx = np.searchsorted(orig["t_P0_s"].to_numpy(), tel["t_P0_s"].to_numpy())
     assert np.array_equal(orig.to_numpy()[idx], tel.to_numpy())
     meta = json.loads((shot / "shot.json").read_text())
@@ -206,7 +215,7 @@ def test_sigterm_stops_the_receiver_cleanly(tmp_path: Path) -> None:
             "-m",
             "cevkf",
             "replay",
-            SHOT,
+            white_sample_shot(),
             "--send",
             f"udp://127.0.0.1:{port}",
             "--speed",

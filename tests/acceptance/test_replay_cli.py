@@ -18,9 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cevkf.resources import data_path
+from tests.white_shot import white_sample_shot
 
-SHOT = str(data_path("sample_shot"))
 ENV = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
 
 
@@ -40,7 +39,7 @@ def replayed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     d = tmp_path_factory.mktemp("replay")
     res = _run(
         "replay",
-        SHOT,
+        white_sample_shot(),
         "--asap",
         "--rate",
         "0",
@@ -88,7 +87,7 @@ def test_the_stream_has_every_frame_and_its_calibration(replayed) -> None:  # ty
 def test_the_causal_estimates_agree_with_the_offline_filter(replayed, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     """Only the causal choices differ (IMU noise from the first samples, radar extrapolated)."""
     d, _ = replayed
-    assert _run("smooth", SHOT, "-o", str(tmp_path / "sm"), "-q").returncode == 0
+    assert _run("smooth", white_sample_shot(), "-o", str(tmp_path / "sm"), "-q").returncode == 0
     filt = pd.read_csv(tmp_path / "sm" / "filtered.csv")
     est = pd.read_csv(d / "est.csv")
     m = filt.merge(est, on="frame", suffixes=("_f", "_r"))
@@ -112,10 +111,11 @@ def test_the_in_flight_model_calibration_makes_the_sigmas_honest(replayed, tmp_p
     rep = json.loads((d / "report.json").read_text())
     assert rep["model_error"]["parameters"][0] == "fads_epsilon_0"
     off = tmp_path / "off.csv"
-    assert _run("replay", SHOT, "--asap", "--rate", "0", "-o", str(off), "--no-model-cal",
-                "--report", str(tmp_path / "off.json")).returncode == 0  # fmt: skip
+    rep_off = str(tmp_path / "off.json")
+    args = ["--asap", "--rate", "0", "-o", str(off), "--no-model-cal", "--report", rep_off]
+    assert _run("replay", white_sample_shot(), *args).returncode == 0
     assert json.loads((tmp_path / "off.json").read_text())["model_error"] is None
-    truth = pd.read_csv(data_path("sample_shot") / "truth.csv")
+    truth = pd.read_csv(Path(white_sample_shot()) / "truth.csv")
     z_rms = {}
     for name, path in (("cal", d / "est.csv"), ("off", off)):
         est = pd.read_csv(path)
@@ -131,7 +131,9 @@ def test_the_in_flight_model_calibration_makes_the_sigmas_honest(replayed, tmp_p
 
 @pytest.mark.slow
 def test_json_lines_by_default_and_decimated(tmp_path: Path) -> None:
-    res = _run("replay", SHOT, "--asap", "--rate", "100", "--filter", "ukf", "-o", "-")
+    res = _run(
+        "replay", white_sample_shot(), "--asap", "--rate", "100", "--filter", "ukf", "-o", "-"
+    )
     assert res.returncode == 0, res.stderr
     rows = [json.loads(line) for line in res.stdout.splitlines()]
     assert 45 <= len(rows) <= 51  # 0.5 s at 100 per second
@@ -139,14 +141,19 @@ def test_json_lines_by_default_and_decimated(tmp_path: Path) -> None:
     bins = np.floor(np.array([r["t_s"] for r in rows]) * 100)
     assert np.all(np.diff(bins) >= 1)
     out = tmp_path / "e.ndjson"
-    assert _run("replay", SHOT, "--asap", "-o", str(out), "--frame-step", "4").returncode == 0
+    assert (
+        _run(
+            "replay", white_sample_shot(), "--asap", "-o", str(out), "--frame-step", "4"
+        ).returncode
+        == 0
+    )
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert all(r["frame"] % 4 == 0 and r["frame_step"] == 4 for r in rows)
 
 
 @pytest.mark.slow
 def test_a_paced_replay_reports_whether_it_kept_up(tmp_path: Path) -> None:
-    res = _run("replay", SHOT, "--speed", "4", "-o", str(tmp_path / "e.csv"))
+    res = _run("replay", white_sample_shot(), "--speed", "4", "-o", str(tmp_path / "e.csv"))
     assert res.returncode == 0, res.stderr
     assert "kept up" in res.stderr or "did NOT keep up" in res.stderr
     assert "age (sample time -> estimate)" in res.stderr
@@ -172,8 +179,8 @@ def test_a_paced_replay_reports_whether_it_kept_up(tmp_path: Path) -> None:
     ],
 )
 def test_bad_arguments(args: list[str], code: int, message: str, tmp_path: Path) -> None:
-    argv = [a.format(shot=SHOT, tmp=tmp_path) for a in args]
-    res = _run("replay", SHOT, *argv)
+    argv = [a.format(shot=white_sample_shot(), tmp=tmp_path) for a in args]
+    res = _run("replay", white_sample_shot(), *argv)
     assert res.returncode == code, res.stderr
     assert message in res.stderr
 
@@ -182,10 +189,10 @@ def test_bad_arguments(args: list[str], code: int, message: str, tmp_path: Path)
 def test_outputs_are_never_clobbered(tmp_path: Path) -> None:
     out = tmp_path / "e.jsonl"
     out.write_text("precious\n")
-    res = _run("replay", SHOT, "--asap", "-o", str(out))
+    res = _run("replay", white_sample_shot(), "--asap", "-o", str(out))
     assert res.returncode == 3 and "exists" in res.stderr
     assert out.read_text() == "precious\n"
-    res = _run("replay", SHOT, "--asap", "-o", str(out), "--force")
+    res = _run("replay", white_sample_shot(), "--asap", "-o", str(out), "--force")
     assert res.returncode == 0 and out.read_text() != "precious\n"
 
 
@@ -198,7 +205,17 @@ def test_a_bad_shot_is_bad_input(tmp_path: Path) -> None:
 def test_an_interrupted_replay_keeps_complete_lines_and_reports(tmp_path: Path) -> None:
     out = tmp_path / "e.jsonl"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cevkf", "replay", SHOT, "--speed", "0.25", "-o", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "cevkf",
+            "replay",
+            white_sample_shot(),
+            "--speed",
+            "0.25",
+            "-o",
+            str(out),
+        ],
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,

@@ -367,6 +367,7 @@ def run_batch(
     s_cov = static_error_covariance(
         shot.meta.layout, shot.meta.calibration, instant_readings(data.y_pa, data.weight)
     )
+    nominal_sigma = prior.g_sigma
     prior = local_prior(prior, s_cov)
     db = load_database(database)
     model = bind(db, shot.meta.layout)
@@ -425,7 +426,7 @@ def run_batch(
     # The fit is of the local lines; report the transducers' own (their static error).
     est = sol.g_estimated if sol.g_estimated.size else np.full(s_cov.shape[0], opt.estimate_global)
     local = (sol.g, sol.g_cov)
-    g, g_cov = nominal_calibration(sol.g, sol.g_cov, prior, s_cov, est)
+    g, g_cov = nominal_calibration(sol.g, sol.g_cov, prior, s_cov, est, nominal_sigma)
     sol = dataclasses.replace(sol, g=g, g_cov=g_cov)
     return BatchRun(sol, data, prior, source, model, notes, frame, t_frame, calibration, local)
 

@@ -99,6 +99,7 @@ def nominal_calibration(
     prior: Prior,
     static_cov: FloatArray,
     estimated: np.ndarray,
+    nominal_sigma: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """The transducers' own scale and bias from the estimated local lines.
 
@@ -121,20 +122,28 @@ def nominal_calibration(
     estimated : ndarray of bool (2n,)
         Parameters the estimator fitted; the others (held at the prior mean) get
         the transducers' own prior variance.
+    nominal_sigma : ndarray (2n,), optional
+        The transducers' own a priori sigma, ``sqrt(G)`` (default: recovered from
+        ``prior`` as ``sqrt(prior.g_sigma^2 - diag S)``).
     """
     est = np.asarray(estimated, dtype=bool)
     keep = np.flatnonzero(est)
     g, cov = np.array(g_local, dtype=float), np.array(cov_local, dtype=float)
     # Held at the prior: the transducers' calibration itself, with its own variance.
     held = np.flatnonzero(~est)
-    cov[held, held] = prior.g_sigma[held] ** 2 - np.diag(static_cov)[held]
+    g_var = (
+        prior.g_sigma**2 - np.diag(static_cov)
+        if nominal_sigma is None
+        else np.asarray(nominal_sigma, dtype=float) ** 2
+    )
+    cov[held, held] = g_var[held]
     if keep.size == 0 or not np.any(static_cov[np.ix_(keep, keep)]):
         return g, cov
     if not np.all(np.isfinite(prior.g_sigma[keep])):
         # No prior on some: K = I, the shift's covariance simply adds.
         return g, against_nominal(cov, static_cov, np.asarray(estimated, dtype=bool))
     s = static_cov[np.ix_(keep, keep)]
-    gam = np.diag(prior.g_sigma[keep] ** 2 - np.diag(s))
+    gam = np.diag(g_var[keep])
     # K^T = (G + S)^-1 G by a Cholesky solve (G + S is a covariance).
     kt = cho_solve(cho_factor(gam + s), gam)
     k = kt.T
