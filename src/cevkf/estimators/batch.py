@@ -1086,6 +1086,7 @@ def solve_batch(
     options: BatchOptions | None = None,
     progress: Task | None = None,
     model_params: ModelParameters | None = None,
+    start: BatchSolution | None = None,
 ) -> BatchSolution:
     """Estimate (M, alpha, beta) at every instant and, optionally, every tap's scale and bias.
 
@@ -1110,6 +1111,10 @@ def solve_batch(
         Estimate the pressure model's FADS epsilon at these Mach knots as
         further globals, with their a priori (with either method: it is the
         database's own uncertainty). Ignored with ``estimate_global=False``.
+    start : BatchSolution, optional
+        A solution of a nearby problem (same instants and parameters) to start
+        from instead of the prior: its instants' estimates, calibration and model
+        parameters. Only the starting point changes, not the answer.
 
     Notes
     -----
@@ -1165,6 +1170,12 @@ def solve_batch(
         # Start from the prior where it is informative.
         informative = np.broadcast_to(np.asarray(prior.x_sigma), (n_inst, 3)) < 1.0
         x = np.where(informative, prior.x_mean, x)
+    if start is not None:
+        ok = np.all(np.isfinite(start.x), axis=1)
+        x[ok] = start.x[ok]
+        g = np.where(free_g, start.g, g)
+        if start.theta.shape == theta.shape:
+            theta = start.theta.copy()
     local = _LocalProblem(
         model,
         data,

@@ -394,6 +394,10 @@ def run_batch(
     responses = []
     terms = curvature_terms(shot.meta.layout, shot.meta.calibration,
                             instant_readings(data.y_pa, data.weight))  # fmt: skip
+    # The linear response: two Gauss-Newton steps from the solution (a third moves it by
+    # ~0.1 %), not a new solve from the prior, whose end in the flat directions (epsilon,
+    # the common scale and Mach) is set by its stopping rule rather than by the data.
+    response_opt = dataclasses.replace(opt, max_iter=2)
     for term in terms if mopt.consider else []:
         y2 = data.y_pa.copy()
         col = np.full(y2.shape[0], term.tap)
@@ -401,7 +405,8 @@ def run_batch(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", EstimationWarning)
             responses.append(solve_batch(model, dataclasses.replace(data, y_pa=y2), method=method,
-                                         prior=prior, options=opt, model_params=mp))  # fmt: skip
+                                         prior=prior, options=response_opt, model_params=mp,
+                                         start=sol))  # fmt: skip
     calibration = off_calibration()
     if mp is not None:
         names = tuple(f"fads_epsilon_{b}" for b in range(mp.knots.shape[0]))

@@ -208,6 +208,19 @@ def test_model_parameters_are_recovered_and_cover_the_truth() -> None:
     assert sol.x_theta_cov.shape == (n_inst, 3, 3) and sol.g_theta_cov.shape == (2 * n, 3)
 
 
+def test_a_warm_start_reaches_the_cold_start_optimum_in_fewer_iterations() -> None:
+    # The static error's consider runs re-solve a slightly perturbed problem from the
+    # solution: only the starting point changes.
+    model, data, _, prior = _synthetic(12, 3)
+    opt = BatchOptions(tol=1e-10, outlier_sigma=0)
+    sol = solve_batch(model, data, method="minvar", prior=prior, options=opt)
+    nudged = dataclasses.replace(data, y_pa=data.y_pa + 30.0 * np.sin(data.y_pa / 7e3))
+    cold = solve_batch(model, nudged, method="minvar", prior=prior, options=opt)
+    warm = solve_batch(model, nudged, method="minvar", prior=prior, options=opt, start=sol)
+    _assert_same_solution(warm, cold)
+    assert warm.iterations < cold.iterations
+
+
 def test_converged_solution_is_a_fixed_point_of_dense_gauss_newton() -> None:
     model, data, _, prior = _synthetic(12, 3)
     sol = solve_batch(
