@@ -41,6 +41,11 @@ WT_COLUMNS = ("mach", "cone_deg", "alpha_t_deg", "clock_deg", "cp")
 _MACH_TOL = 1e-9
 
 
+# The smallest epsilon sigma anchoring writes: the wind tunnel's own repeatability
+# (about 0.005 of Cp_max), so a table that matches its points is not taken as exact.
+MIN_ANCHORED_EPSILON_SIGMA = 0.005
+
+
 @dataclass(frozen=True)
 class WindTunnelPoints:
     """Wind-tunnel pressure coefficients at one cone angle.
@@ -229,7 +234,7 @@ def anchor(
     given = "uncertainty_epsilon_sigma" in db.metadata
     if not given or "uncertainty_epsilon_sigma_anchoring" in db.metadata:
         old_sigma = float(meta.get("uncertainty_epsilon_sigma_anchoring", 0.0))
-        new_sigma = max(old_sigma, eps_sigma)
+        new_sigma = max(old_sigma, eps_sigma, MIN_ANCHORED_EPSILON_SIGMA)
         meta["uncertainty_epsilon_sigma_anchoring"] = f"{new_sigma:.6g}"
         meta["uncertainty_epsilon_sigma"] = f"{new_sigma:.6g}"
     anchored = AeroDatabase(m.copy(), cone.copy(), coeffs, db.gamma, meta, form=db.form)

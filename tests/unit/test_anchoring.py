@@ -133,7 +133,9 @@ def test_anchoring_a_harmonic_table_recovers_all_ten_coefficients() -> None:
         anchor(db, lonely)
 
 
-def test_anchoring_turns_the_wind_tunnel_discrepancy_into_the_epsilon_sigma() -> None:
+def test_anchoring_turns_the_wind_tunnel_discrepancy_into_the_epsilon_sigma(
+    tmp_path: Path,
+) -> None:
     # "Wind tunnel" = epsilon-Newtonian with a constant epsilon of 0.04; the table is
     # Newtonian theory (harmonic, exact), so the discrepancy is exactly 0.04 times the
     # epsilon term's shape and its epsilon-equivalent RMS is 0.04.
@@ -157,9 +159,17 @@ def test_anchoring_turns_the_wind_tunnel_discrepancy_into_the_epsilon_sigma() ->
         return WindTunnelPoints(np.repeat(M, n), lam, np.repeat(A, n), rel, cp.ravel())
 
     # The table is the theory (same clock convention): no discrepancy without epsilon.
-    _, exact = anchor(db, points(zero_epsilon))
+    matched, exact = anchor(db, points(zero_epsilon))
     assert np.all(exact.rms_before < 1e-9)
+    # A table that matches its points is not taken as exact: the tunnel's repeatability.
+    assert matched.uncertainty.epsilon_sigma == pytest.approx(0.005)
     anchored, rep = anchor(db, points(const))
     assert "uncertainty_epsilon_sigma" not in db.metadata
     assert rep.epsilon_sigma == pytest.approx(0.04, rel=1e-6)
     assert anchored.uncertainty.epsilon_sigma == pytest.approx(0.04, rel=1e-5)
+    # It travels with the table's file.
+    from cevkf.aerodb import load_database, write_database
+
+    write_database(anchored, tmp_path / "anchored.csv")
+    back = load_database(str(tmp_path / "anchored.csv"))
+    assert back.uncertainty.epsilon_sigma == pytest.approx(0.04, rel=1e-5)
