@@ -30,6 +30,7 @@ from types import FrameType
 from cevkf import __version__
 from cevkf.cli import (
     anchor_cmd,
+    angles_cmd,
     batch_cmd,
     check_cmd,
     layout_cmd,
@@ -47,6 +48,7 @@ COMMANDS = (
     batch_cmd,
     smooth_cmd,
     check_cmd,
+    angles_cmd,
     replay_cmd,
     live_cmd,
     simulate_cmd,

@@ -215,3 +215,54 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
             action="store_true",
             help="also estimate (or consider) a stagnation-point shift of the pressure model",
         )
+
+
+def add_preprocessing(p: argparse.ArgumentParser) -> None:
+    """Preprocessing options of the recorded-shot commands (docs/recorded.md)."""
+    g = p.add_argument_group("preprocessing (thesis ch. 3)")
+    g.add_argument(
+        "--rate",
+        type=positive_float,
+        metavar="HZ",
+        help="rate of the common time base (default: the median channel rate, the PCM frame rate)",
+    )
+    g.add_argument(
+        "--running-mean-ms",
+        type=nonnegative_float,
+        default=10.0,
+        metavar="MS",
+        help="running-mean window on every channel; 0 switches smoothing off",
+    )
+    g.add_argument(
+        "--no-repair",
+        action="store_true",
+        help="drop saturated gyro samples instead of bridging each clipped span with the "
+        "thesis's parabola",
+    )
+    g.add_argument(
+        "--decimate",
+        type=positive_int,
+        default=1,
+        metavar="K",
+        help="keep every K-th instant of the common time base",
+    )
+    g.add_argument(
+        "--spike-sigma",
+        type=outlier_sigma,
+        default=8.0,
+        metavar="K",
+        help="drop samples beyond K robust sigmas from their neighbours' median; 0 keeps all",
+    )
+
+
+def preprocessing_options(args: argparse.Namespace) -> Any:
+    """The :class:`cevkf.pipeline.preprocess.PreprocessOptions` the arguments ask for."""
+    from cevkf.pipeline.preprocess import PreprocessOptions
+
+    return PreprocessOptions(
+        rate_hz=args.rate,
+        running_mean_s=args.running_mean_ms * 1e-3,
+        repair_kinds=() if args.no_repair else ("gyro",),
+        decimate=args.decimate,
+        outlier_sigma=args.spike_sigma,
+    )

@@ -61,7 +61,7 @@ class PreprocessOptions:
     """
 
     rate_hz: float | None = None
-    running_mean_s: float = 2e-3
+    running_mean_s: float = 1e-2
     repair_kinds: tuple[str, ...] = ("gyro",)
     repair_fit_s: float = 5e-3
     decimate: int = 1
@@ -140,6 +140,18 @@ class Preprocessed:
             if name is not None:
                 out |= self.bridged[name]
         return out
+
+    def subset(self, keep: np.ndarray) -> Preprocessed:
+        """The same channels at the instants ``keep`` (a bool mask or indices) only."""
+        return Preprocessed(
+            t_s=self.t_s[keep],
+            values={n: v[keep] for n, v in self.values.items()},
+            bridged={n: v[keep] for n, v in self.bridged.items()},
+            repaired={n: v[keep] for n, v in self.repaired.items()},
+            channels=self.channels,
+            options=self.options,
+            notes=list(self.notes),
+        )
 
     @property
     def record(self) -> dict[str, Any]:
