@@ -67,7 +67,7 @@ def dcm_321(psi_rad: ArrayLike, theta_rad: ArrayLike, phi_rad: ArrayLike) -> Flo
 
 
 def tilt_from_field(field_body: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """``theta = asin(-b_x)``, ``phi = atan2(b_y, b_z)`` (rad) of body-axis field samples ``(..., 3)``.
+    """``theta = asin(-b_x)``, ``phi = atan2(b_y, b_z)`` (rad) of body-axis field ``(..., 3)``.
 
     The field is normalised first, so its magnitude and unit do not matter.
     """
@@ -98,7 +98,10 @@ def cumulative_trapezoid(t_s: FloatArray, rate: FloatArray) -> FloatArray:
 
 
 def euler_from_dcm(dcm: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """3-2-1 Euler angles ``(psi, theta, phi)`` (rad) of DCMs ``(..., 3, 3)``; inverse of :func:`dcm_321`."""
+    """3-2-1 Euler angles ``(psi, theta, phi)`` (rad) of DCMs ``(..., 3, 3)``.
+
+    The inverse of :func:`dcm_321` for ``|theta| < pi/2``.
+    """
     c = np.asarray(dcm, dtype=float)
     theta = np.arcsin(np.clip(-c[..., 0, 2], -1.0, 1.0))
     psi = np.arctan2(c[..., 0, 1], c[..., 0, 0])

@@ -67,7 +67,7 @@ def test_exact_sensors_give_the_true_attitude_and_angles(ideal_shot: Shot) -> No
     quat = np.stack([np.interp(res.t_s, tr["t_s"], tr[c]) for c in ("qx", "qy", "qz", "qw")], -1)
     body_to_range = Rotation.from_quat(quat).as_matrix()
     mag_to_body = np.einsum("nji,kj->nik", body_to_range, range_to_mag(ideal_shot))
-    psi, theta, phi = att.euler_from_dcm(mag_to_body)
+    psi, theta, _phi = att.euler_from_dcm(mag_to_body)
     wrap = np.angle(np.exp(1j * (res.psi_rad - psi)))
     assert np.degrees(np.abs(wrap)).max() < 0.3  # psi0 found, psi integrated
     assert np.degrees(np.abs(res.theta_rad - theta)).max() < 0.3
