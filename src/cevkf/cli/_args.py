@@ -217,7 +217,7 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
         )
 
 
-def add_preprocessing(p: argparse.ArgumentParser) -> None:
+def add_preprocessing(p: argparse.ArgumentParser, *, running_mean_ms: float) -> None:
     """Preprocessing options of the recorded-shot commands (docs/recorded.md)."""
     g = p.add_argument_group("preprocessing (thesis ch. 3)")
     g.add_argument(
@@ -229,7 +229,7 @@ def add_preprocessing(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--running-mean-ms",
         type=nonnegative_float,
-        default=10.0,
+        default=running_mean_ms,
         metavar="MS",
         help="running-mean window on every channel; 0 switches smoothing off",
     )

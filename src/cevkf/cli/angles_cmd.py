@@ -51,7 +51,7 @@ def register(sub: Any) -> None:
         help="Monte Carlo draws for the sigmas",
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N", help="seed of the draws")
-    add_preprocessing(p)
+    add_preprocessing(p, running_mean_ms=10.0)
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
 

@@ -9,6 +9,7 @@ from cevkf.cli._args import (
     add_output,
     add_preprocessing,
     add_quiet,
+    nonnegative_float,
     nonnegative_int,
     positive_int,
     preprocessing_options,
@@ -87,13 +88,22 @@ def register(sub: Any) -> None:
         help="draws of the flight's uncertainty carried into the derivatives' sigmas",
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N", help="seed of the draws")
-    add_preprocessing(p)
+    p.add_argument(
+        "--angles-running-mean-ms",
+        type=nonnegative_float,
+        default=10.0,
+        metavar="MS",
+        help="running-mean window of the IMU/radar path's angles (with --flight imu); "
+        "--running-mean-ms is the window of the forces and moments",
+    )
+    add_preprocessing(p, running_mean_ms=2.0)
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
     """Check the output, read, compute, write the result set as a whole."""
+    import dataclasses
     import sys
     import time
     from pathlib import Path
@@ -119,8 +129,11 @@ def run(args: argparse.Namespace) -> int:
     notes: list[str] = []
     with progress("coefficients", total=None, quiet=args.quiet) as task:
         if flight_file is None:
+            angles_pre = dataclasses.replace(
+                pre_opt, running_mean_s=args.angles_running_mean_ms * 1e-3
+            )
             res = imu_radar_angles(
-                shot, AnglesOptions(psi0=args.psi0, seed=args.seed), pre_opt, progress=task
+                shot, AnglesOptions(psi0=args.psi0, seed=args.seed), angles_pre, progress=task
             )
             notes += res.notes
             flight = flight_from_angles(res)

@@ -9,7 +9,8 @@ frame), ``launch.azimuth_deg`` and ``launch.altitude_m``, ``magnetic_field``
 ``launch.wind_m_s`` (range frame) is subtracted from the radar velocity when
 given (no wind otherwise).
 
-1. :mod:`cevkf.pipeline.preprocess` puts the channels on one time base.
+1. :mod:`cevkf.pipeline.preprocess` puts the channels on one time base
+   (default: a 10 ms running mean, :data:`ANGLES_RUNNING_MEAN_S`).
 2. ``theta``, ``phi`` from the normalised field; ``psi`` integrated from the
    gyros (:mod:`cevkf.core.attitude`) from an unknown ``psi0``.
 3. The radar velocity (a cubic spline through the fixes) is rotated range ->
@@ -54,6 +55,9 @@ from cevkf.progress import NULL_TASK, Task
 from cevkf.shot.model import Shot
 
 PSI0_CRITERIA = ("torque", "force")
+# The angles' default preprocessing: a 10 ms running mean (the magnetometers' white
+# noise dominates the angles; 10 ms bends the field spinning at ~3 Hz by ~0.4 deg at most).
+ANGLES_RUNNING_MEAN_S = 1e-2
 # Smoothing of the differentiated gyros for the moment (s).
 _RATE_DERIVATIVE_SMOOTH_S = 5e-3
 
@@ -301,6 +305,8 @@ def imu_radar_angles(
         )
     vehicle = shot_vehicle(shot)
     c_rm = range_to_mag(shot)
+    if preprocess is None:
+        preprocess = PreprocessOptions(running_mean_s=ANGLES_RUNNING_MEAN_S)
     pre = preprocess_shot(shot, preprocess, kinds=("accel", "gyro", "mag"))
     t = pre.t_s
     inside = (t >= shot.radar.t_s[0]) & (t <= shot.radar.t_s[-1])

@@ -61,7 +61,7 @@ class PreprocessOptions:
     """
 
     rate_hz: float | None = None
-    running_mean_s: float = 1e-2
+    running_mean_s: float = 2e-3
     repair_kinds: tuple[str, ...] = ("gyro",)
     repair_fit_s: float = 5e-3
     decimate: int = 1
