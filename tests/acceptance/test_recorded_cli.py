@@ -1,0 +1,85 @@
+"""``cevkf angles`` and ``cevkf coefficients`` as a user drives them, on the bundled shot."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytestmark = pytest.mark.slow
+
+SAMPLE = Path(__file__).resolve().parents[2] / "data" / "sample_shot"
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cevkf", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env={"PYTHONWARNINGS": "error::RuntimeWarning", **__import__("os").environ},
+    )
+
+
+def test_angles_writes_its_result_set_and_tracks_truth(tmp_path: Path) -> None:
+    out = tmp_path / "angles"
+    res = _run("angles", str(SAMPLE), "-o", str(out), "--draws", "20")
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "summary.json"]
+    ang = pd.read_csv(out / "angles.csv")
+    truth = pd.read_csv(SAMPLE / "truth.csv")
+    err = ang["alpha_deg"] - np.interp(ang["t_s"], truth["t_s"], truth["alpha_deg"])
+    assert np.sqrt(np.mean(err**2)) < 3 * ang["alpha_sigma_deg"].median()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["preprocessing"]["options"]["running_mean_s"] == pytest.approx(0.01)
+    assert summary["uncertainty"]["draws"] == 20
+    # an existing result set is refused without --force, replaced with it
+    again = _run("angles", str(SAMPLE), "-o", str(out), "--draws", "5")
+    assert again.returncode == 3 and "--force" in again.stderr
+    assert _run("angles", str(SAMPLE), "-o", str(out), "--draws", "5", "--force").returncode == 0
+    # results never go into the shot
+    inside = _run("angles", str(SAMPLE), "-o", str(SAMPLE / "angles"))
+    assert inside.returncode == 3
+
+
+def test_angles_without_radar_names_the_field(tmp_path: Path) -> None:
+    import shutil
+
+    shot = tmp_path / "shot"
+    shutil.copytree(SAMPLE, shot)
+    meta = json.loads((shot / "shot.json").read_text())
+    meta["tables"].pop("radar")
+    meta.pop("radar")
+    (shot / "shot.json").write_text(json.dumps(meta))
+    res = _run("angles", str(shot), "-o", str(tmp_path / "out"))
+    assert res.returncode == 3 and "radar" in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_coefficients_from_the_imu_and_from_a_batch_estimate(tmp_path: Path) -> None:
+    out = tmp_path / "coef"
+    res = _run("coefficients", str(SAMPLE), "-o", str(out), "--mach-bands", "none")
+    assert res.returncode == 0, res.stderr
+    d = pd.read_csv(out / "derivatives.csv")
+    assert d.shape[0] == 1
+    assert abs(d["cn_alpha_per_rad"][0] - 0.20) < 3 * d["cn_alpha_per_rad_sigma"][0] + 0.01
+    inst = pd.read_csv(out / "coefficients.csv")
+    for col in ("t_s", "ca", "cn", "cl_lift", "cd_drag", "cl_roll", "cm_pitch", "cn_yaw"):
+        assert col in inst.columns
+    bat = tmp_path / "batch"
+    assert _run("batch", str(SAMPLE), "-o", str(bat), "--no-consider").returncode == 0
+    out2 = tmp_path / "coef2"
+    res = _run(
+        "coefficients", str(SAMPLE), "-o", str(out2), "--flight", str(bat / "estimates.csv"),
+        "--dynamic-pressure", "mach",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out2 / "summary.json").read_text())
+    assert summary["flight"].startswith("estimates") and summary["dynamic_pressure"] == "mach"
+    bad = _run("coefficients", str(SAMPLE), "-o", str(tmp_path / "x"), "--mach-bands", "1,0.5")
+    assert bad.returncode == 2
