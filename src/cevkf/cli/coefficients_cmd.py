@@ -91,10 +91,11 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--angles-running-mean-ms",
         type=nonnegative_float,
-        default=10.0,
+        default=5.0,
         metavar="MS",
-        help="running-mean window of the IMU/radar path's angles (with --flight imu); "
-        "--running-mean-ms is the window of the forces and moments",
+        help="running-mean window of the IMU/radar path's angles (with --flight imu; shorter "
+        "than cevkf angles' 10 ms, which shrinks alpha_t's coning by ~3 %% and biases "
+        "CN_alpha up as much); --running-mean-ms is the window of the forces and moments",
     )
     add_preprocessing(p, running_mean_ms=2.0)
     add_quiet(p)
