@@ -194,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         order.setdefault(r["band"], []).append(r["mach_mean"])
     bands = sorted(order, key=lambda b: -float(np.mean(order[b])))
     print(
-        f"{'band':<10}{'':<9}{'IMU/radar':>24}{'pressure':>24}{'truth':>8}{'IMU %':>8}{'press %':>9}"
+        f"{'band':<10}{'':<9}{'IMU/radar':>24}{'pressure':>24}{'truth':>8}"
+        f"{'IMU %':>8}{'press %':>9}"
     )
     for band in bands:
         for key, label in labels.items():
