@@ -78,6 +78,13 @@ def register(sub: Any) -> None:
         help="TOML file overriding the documented defaults (default: none, the defaults)",
     )
     p.add_argument("--format", choices=SHOT_FORMATS, default="csv", help="table file format")
+    p.add_argument(
+        "--calibration-record",
+        metavar="FILE",
+        help="also (or, without -o, only) write the static calibration record of this seed's "
+        "transducers: stepped pressures in a vessel to 827 kPa, a CSV for cevkf calibrate "
+        "(docs/recorded.md) (default: none)",
+    )
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
@@ -91,8 +98,10 @@ def run(args: argparse.Namespace) -> int:
 
     from cevkf.errors import UsageError
 
-    if not args.output and not args.print_config:
-        raise UsageError("argument -o/--output is required (or give --print-config)")
+    if not args.output and not args.print_config and not args.calibration_record:
+        raise UsageError(
+            "argument -o/--output is required (or give --print-config or --calibration-record)"
+        )
     from cevkf.layouts import load_layout
     from cevkf.outputs import check_output
     from cevkf.progress import progress
@@ -111,7 +120,12 @@ def run(args: argparse.Namespace) -> int:
         "marker": METADATA_FILE,
         "what": "shot",
     }
-    check_output(args.output, **out_rules)
+    if args.output:
+        check_output(args.output, **out_rules)
+    if args.calibration_record:
+        check_output(
+            args.calibration_record, directory=False, force=args.force, inputs=out_rules["inputs"]
+        )
     overrides: dict[str, Any] = {}
     for name, key in (
         ("duration", "duration_s"),
@@ -126,6 +140,22 @@ def run(args: argparse.Namespace) -> int:
     layout = load_layout(args.layout)
     t0 = time.perf_counter()
     cfg_dir = Path(args.config).parent if args.config else None
+    if args.calibration_record:
+        from cevkf.outputs import output_file
+        from cevkf.sim.calibration import simulate_calibration
+        from cevkf.tables import write_csv_atomic
+
+        rec = simulate_calibration(layout, cfg, args.seed)
+        with output_file(
+            args.calibration_record, force=args.force, inputs=out_rules["inputs"]
+        ) as o:
+            write_csv_atomic(rec.table, o.path)
+        print(
+            f"wrote {args.calibration_record}: static calibration record, {rec.table.shape[0]} "
+            f"rows, {len(rec.scale)} transducers"
+        )
+        if not args.output:
+            return 0
     with progress("simulating", quiet=args.quiet) as task:
         res = simulate_shot(
             layout,

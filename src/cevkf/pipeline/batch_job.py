@@ -78,8 +78,16 @@ PRIOR_KEYS = {
     "alpha_deg",
     "beta_deg",
     "taps",
+    "calibration",  # written by cevkf calibrate: the record's details, not read
 }
-TAP_PRIOR_KEYS = {"scale", "scale_sigma", "bias_pa", "bias_sigma_pa"}
+TAP_PRIOR_KEYS = {
+    "scale",
+    "scale_sigma",
+    "bias_pa",
+    "bias_sigma_pa",
+    "noise_sigma_pa",
+    "static_error_pa",
+}
 MACH_SOURCES = ("radar", "none")
 NOSE_REFUSED = (
     "'nose' is no longer accepted: the nose tap read as a stagnation pressure is biased low "
@@ -199,6 +207,17 @@ def read_prior_file(path: str | Path | None) -> dict[str, Any]:
                         )
                     if not is_number(v2):
                         raise InputError("expected a number", path=p, field=f"taps.{tap}.{k2}")
+                    if k2 == "noise_sigma_pa" and not v2 > 0:
+                        raise InputError(
+                            "expected a positive number", path=p, field=f"taps.{tap}.{k2}"
+                        )
+                    if k2 == "static_error_pa" and not v2 >= 0:
+                        raise InputError("expected a number >= 0", path=p, field=f"taps.{tap}.{k2}")
+        elif key == "calibration":
+            if not isinstance(value, dict):
+                raise InputError(
+                    "expected an object (written by cevkf calibrate)", path=p, field=key
+                )
         elif key == "mach_source":
             if value == "nose":
                 raise InputError(NOSE_REFUSED, path=p, field=key)
@@ -213,6 +232,40 @@ def read_prior_file(path: str | Path | None) -> dict[str, Any]:
         elif not abs(value) <= (90.0 if key == "beta_deg" else 180.0):
             raise InputError(f"angle {value} deg is impossible", path=p, field=key)
     return doc
+
+
+def apply_transducer_prior(
+    shot: Shot, doc: dict[str, Any], prior_path: str | Path | None = None
+) -> Shot:
+    """The shot with the prior file's per-tap ``noise_sigma_pa`` and ``static_error_pa``.
+
+    A calibration (``cevkf calibrate``) measures each transducer's noise and
+    non-linearity; they replace the shot's ``layout.taps[i].noise_sigma_pa`` and
+    ``static_error_pa`` for the estimation. Taps the file does not name keep theirs.
+    """
+    entries = doc.get("taps", {})
+    if not any("noise_sigma_pa" in e or "static_error_pa" in e for e in entries.values()):
+        return shot
+    layout = shot.meta.layout
+    cal = shot.meta.calibration
+    noise = np.array(layout.noise_sigma_pa, dtype=float)
+    static = np.array(cal.static_error_bounds(layout.full_scale_pa), dtype=float)
+    for tap, entry in entries.items():
+        if tap not in layout.tap_ids:
+            raise InputError(
+                f"unknown tap {tap!r}",
+                path=None if prior_path is None else Path(prior_path),
+                field=f"taps.{tap}",
+            )
+        j = layout.index(tap)
+        noise[j] = entry.get("noise_sigma_pa", noise[j])
+        static[j] = entry.get("static_error_pa", static[j])
+    meta = dataclasses.replace(
+        shot.meta,
+        layout=dataclasses.replace(layout, noise_sigma_pa=noise),
+        calibration=dataclasses.replace(cal, static_error_pa=static),
+    )
+    return dataclasses.replace(shot, meta=meta)
 
 
 def build_prior(
@@ -343,11 +396,12 @@ def run_batch(
         Singular normal equations (exit code 4).
     """
     notes = check_shot(shot)
+    doc = read_prior_file(prior_path)
+    shot = apply_transducer_prior(shot, doc, prior_path)
     atmosphere = shot_atmosphere(shot)
     groups = group_frames(shot)
     data = pressure_data(shot, atmosphere, groups)
     frame, t_frame = instant_frames(shot, groups)
-    doc = read_prior_file(prior_path)
     prior, source = build_prior(
         shot, data, atmosphere, doc, None if prior_path is None else Path(prior_path)
     )

@@ -41,7 +41,13 @@ from cevkf.estimators.sequential import (
 )
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout, flight_batch
 from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import INSTANT_TIME, build_prior, instant_frames, read_prior_file
+from cevkf.pipeline.batch_job import (
+    INSTANT_TIME,
+    apply_transducer_prior,
+    build_prior,
+    instant_frames,
+    read_prior_file,
+)
 from cevkf.pipeline.metrics import chi2_ppf
 from cevkf.pipeline.model_error import (
     OUTCOME_CALIBRATED,
@@ -208,9 +214,10 @@ def run_smooth(
     """
     mopt = model_error or ModelErrorOptions()
     t0 = time.perf_counter()
+    doc = read_prior_file(prior_path)
+    shot = apply_transducer_prior(shot, doc, prior_path)
     atmosphere = shot_atmosphere(shot)
     build = build_stream(shot, atmosphere, with_imu=imu is not False)
-    doc = read_prior_file(prior_path)
     prior, source = build_prior(
         shot, build.instants, atmosphere, doc, None if prior_path is None else Path(prior_path)
     )

@@ -64,6 +64,7 @@ _STREAMS = {
     "imu_units": 8,
     "launch": 9,
     "static_error": 10,
+    "calibration_record": 11,  # cevkf.sim.calibration: the vessel record's noise
 }
 
 
