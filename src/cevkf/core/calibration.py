@@ -59,9 +59,9 @@ class TransducerFit:
     scale_sigma, bias_sigma_pa : float
         Their one-sigma uncertainty (least squares, the residual scatter about the line).
     white_sigma_pa : float
-        White noise of one sample at the record's rate, from the scatter about each
-        plateau's trend (less the rounding when the noise dithers the converter; the
-        scatter itself when the codes hardly move).
+        White noise of one sample at the record's rate, from the first differences
+        within the plateaus (robust: 1.4826 MAD / sqrt 2), less the rounding when the
+        noise dithers the converter; the scatter itself when the codes hardly move.
     lsb_pa : float
         Smallest step between readings (quantisation), 0 when not quantised.
     nonlinearity_pa : float
@@ -119,16 +119,10 @@ def fit_transducer(
         raise ValueError(f"need at least three plateaus, found {len(spans)}")
     pm = np.array([np.mean(p_ref_pa[a:b]) for a, b in spans])
     ym = np.array([np.mean(reading_pa[a:b]) for a, b in spans])
-    # white noise: scatter about each plateau's straight-line trend (the vessel settling)
-    sq, dof = 0.0, 0
-    for a, b in spans:
-        tt = t_s[a:b] - t_s[a:b].mean()
-        yy = reading_pa[a:b] - reading_pa[a:b].mean()
-        slope = float(tt @ yy / (tt @ tt))
-        r = yy - slope * tt
-        sq += float(r @ r)
-        dof += b - a - 2
-    white = float(np.sqrt(sq / max(dof, 1)))
+    # white noise: first differences within the plateaus (robust to the vessel's slow
+    # settling and to the odd code step it causes), 1.4826 MAD / sqrt 2
+    diffs = np.concatenate([np.diff(reading_pa[a:b]) for a, b in spans])
+    white = float(_MAD_TO_SIGMA * np.median(np.abs(diffs - np.median(diffs))) / np.sqrt(2.0))
     lsb = quantisation_step(reading_pa)
     if lsb > 0 and white > 0.9 * lsb / np.sqrt(12.0):
         # dithered: the scatter includes the rounding; what is left is the white part
