@@ -83,3 +83,27 @@ def test_coefficients_from_the_imu_and_from_a_batch_estimate(tmp_path: Path) -> 
     assert summary["flight"].startswith("estimates") and summary["dynamic_pressure"] == "mach"
     bad = _run("coefficients", str(SAMPLE), "-o", str(tmp_path / "x"), "--mach-bands", "1,0.5")
     assert bad.returncode == 2
+
+
+def test_simulated_calibration_record_to_a_prior_batch_reads(tmp_path: Path) -> None:
+    rec = tmp_path / "record.csv"
+    res = _run("simulate", "--seed", "2026", "--calibration-record", str(rec), "-q")
+    assert res.returncode == 0, res.stderr
+    assert not (tmp_path / "shot").exists()
+    prior = tmp_path / "prior.json"
+    res = _run("calibrate", str(rec), "-o", str(prior), "--bias-allowance-pa", "500")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(prior.read_text())
+    truth = pd.read_csv(SAMPLE / "truth_taps.csv")  # the sample shot is seed 2026
+    for _, row in truth.iterrows():
+        e = doc["taps"][row["tap"]]
+        assert abs(e["scale"] - row["scale"]) < 4 * e["scale_sigma"]
+        assert abs(e["bias_pa"] - row["bias_pa"]) < 4 * e["bias_sigma_pa"]
+    assert _run("calibrate", str(rec), "-o", str(prior)).returncode == 3  # exists
+    out = tmp_path / "batch"
+    res = _run("batch", str(SAMPLE), "-o", str(out), "--prior", str(prior), "--no-consider")
+    assert res.returncode == 0, res.stderr
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,P0_pa\n0,1\n")
+    res = _run("calibrate", str(bad), "-o", str(tmp_path / "p2.json"))
+    assert res.returncode == 3 and "p_ref_pa" in res.stderr
