@@ -86,23 +86,55 @@ def epsilon_equivalent(
     return float(np.sqrt(np.sum(resid * resid) / den)) if den > 0.0 else float("nan")
 
 
+THESIS_CLOCK_COLUMNS = ("clock_thesis_deg", "psi_thesis_deg")
+
+
 def read_wind_tunnel_points(path: str | Path) -> list[WindTunnelPoints]:
     """Read wind-tunnel points (``mach, cone_deg, alpha_t_deg, clock_deg, cp``).
+
+    Instead of ``clock_deg`` (the tap's clock angle relative to the wind, ours),
+    the points may give the thesis's convention (:mod:`cevkf.core.thesis`):
+    ``clock_thesis_deg`` (the tap's clock angle, from the body's +z axis) and
+    optionally ``psi_thesis_deg`` (the wind angle psi of eq. 5.3, 0 when absent:
+    the sting pitches the model nose up, alpha = alpha_t > 0); the clock angle
+    relative to the wind is then ``clock_thesis_deg + psi_thesis_deg``.
 
     Returns one :class:`WindTunnelPoints` per cone angle.
     """
     p = Path(path)
-    df = read_csv_table(p, required=WT_COLUMNS, numeric=WT_COLUMNS, what="wind-tunnel points")
+    base = ("mach", "cone_deg", "alpha_t_deg", "cp")
+    head = read_csv_table(
+        p, required=base, optional=("clock_deg", *THESIS_CLOCK_COLUMNS), what="wind-tunnel points"
+    ).columns
+    thesis = "clock_thesis_deg" in head
+    if thesis and "clock_deg" in head:
+        raise InputError(
+            "give clock_deg (relative to the wind) or clock_thesis_deg, not both",
+            path=p,
+            column="clock_thesis_deg",
+        )
+    if "psi_thesis_deg" in head and not thesis:
+        raise InputError("psi_thesis_deg needs clock_thesis_deg", path=p, column="psi_thesis_deg")
+    clock_cols = [c for c in ("clock_thesis_deg", "psi_thesis_deg") if c in head] if thesis else []
+    required = (*base, *(clock_cols or ["clock_deg"]))
+    df = read_csv_table(p, required=required, numeric=required, what="wind-tunnel points")
+    if thesis:
+        rel = df["clock_thesis_deg"].to_numpy(dtype=float)
+        if "psi_thesis_deg" in df.columns:
+            rel = rel + df["psi_thesis_deg"].to_numpy(dtype=float)
+    else:
+        rel = df["clock_deg"].to_numpy(dtype=float)
     out = []
     cones = df["cone_deg"].to_numpy(dtype=float)
     for cone in np.unique(cones):
-        grp = df[cones == cone]
+        sel = cones == cone
+        grp = df[sel]
         out.append(
             WindTunnelPoints(
                 grp["mach"].to_numpy(dtype=float),
                 float(np.radians(cone)),
                 np.radians(grp["alpha_t_deg"].to_numpy(dtype=float)),
-                np.radians(grp["clock_deg"].to_numpy(dtype=float)),
+                np.radians(rel[sel]),
                 grp["cp"].to_numpy(dtype=float),
             )
         )

@@ -9,8 +9,9 @@ Conventions (see ``docs/conventions.md``):
   ``(u, v, w) / V = (cos a cos b, sin b, sin a cos b)``.
 * Total angle of attack ``alpha_t = acos(cos a cos b)``; wind clock angle
   ``phi_w = atan2(w, v)``, the direction of the cross-flow in the body y-z
-  plane measured from +y towards +z. The thesis's ``psi`` is ``-phi_w``: it
-  writes ``cos(phi + psi)`` where we write ``cos(phi - phi_w)``.
+  plane measured from +y towards +z. The thesis writes ``cos(phi + psi)`` where
+  we write ``cos(phi - phi_w)``, with its ``psi = pi/2 - phi_w`` and its clock
+  angle ``phi - pi/2`` (:mod:`cevkf.core.thesis`).
 * A tap's clock angle ``phi`` is measured the same way (from +y towards +z),
   its cone angle ``lambda`` from +x; its outward normal is
   ``(cos lambda, sin lambda cos phi, sin lambda sin phi)``.

@@ -4,7 +4,7 @@ Two forms share one compiled kernel; the number of coefficients picks the form.
 
     Cp = c1 + aT (c2 + aT c3) + aT (c4 + aT c5) cos D + aT (c6 + aT c7) cos 2D
 
-with ``D = phi - phi_w`` (the thesis writes ``phi + psi``, ``psi = -phi_w``) and
+with ``D = phi - phi_w`` (the thesis writes ``phi + psi``: ``cevkf.core.thesis``) and
 ``c1..c7`` piecewise-cubic functions of Mach for each tap.
 
 Regularity at ``aT = 0``. ``Cp`` must be a smooth function of the cross-flow
