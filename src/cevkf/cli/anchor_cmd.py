@@ -20,7 +20,12 @@ def register(sub: Any) -> None:
         "model's partial derivatives; above the last wind-tunnel Mach half the correction. "
         "Prints the corrections (CSV) once the anchored database has been written.",
     )
-    p.add_argument("points", help="CSV: mach, cone_deg, alpha_t_deg, clock_deg, cp")
+    p.add_argument(
+        "points",
+        help="CSV: mach, cone_deg, alpha_t_deg, clock_deg (relative to the wind), cp; or the "
+        "thesis's clock_thesis_deg [, psi_thesis_deg] instead of clock_deg "
+        "(docs/conventions.md)",
+    )
     add_output(p, what="anchored database CSV file")
     p.add_argument(
         "--database",
