@@ -23,8 +23,9 @@ given (no wind otherwise).
    normalisation by the maxima, the proportionality factor is fitted by least
    squares; ``psi0`` minimises the residual over a grid of one degree, then
    refined. ``force`` uses the lateral specific force per ``q S / m`` (the
-   normal-force coefficient) instead: no differentiated gyros, but the
-   accelerometers' lateral bias enters.
+   normal-force coefficient; an IMU off the CG, ``vehicle.imu_position_m``,
+   corrected) instead: no differentiated gyros, but the accelerometers'
+   lateral bias enters.
 5. **Uncertainty** by Monte Carlo over what the data say about their own
    errors: the magnetometers' white noise (fourth differences) and a constant
    bias per axis of the size of the scatter of the field's magnitude (a bias
@@ -45,6 +46,7 @@ from scipy.optimize import minimize_scalar
 
 from cevkf.core import attitude as att
 from cevkf.core import preprocess as pp
+from cevkf.core.aerocoef import lever_arm_acceleration
 from cevkf.core.angles import alpha_beta_from_velocity, total_angle_of_attack
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError, is_number
@@ -339,6 +341,16 @@ def imu_radar_angles(
         ref = np.linalg.norm(transverse_moment_coefficient(t, omega, q_inf, vehicle), axis=-1)
     else:
         f = pre.vector("accel")
+        r_imu = np.asarray(shot.meta.vehicle.get("imu_position_m", [0.0, 0.0, 0.0]), dtype=float)
+        if r_imu.shape != (3,) or not np.isfinite(r_imu).all():
+            raise InputError("expected three numbers (m)", field="vehicle.imu_position_m")
+        if np.any(r_imu):
+            rate = 1.0 / float(np.median(np.diff(t)))
+            win = max(1, round(_RATE_DERIVATIVE_SMOOTH_S * rate)) | 1
+            omega_dot = np.stack(
+                [pp.running_mean(pp.derivative(t, omega[:, i]), win) for i in range(3)], axis=-1
+            )
+            f = f - lever_arm_acceleration(omega, omega_dot, r_imu)
         ref = np.hypot(f[:, 1], f[:, 2]) * vehicle.mass_kg / (q_inf * vehicle.area_m2)
     task.update(advance=1, description="psi0")
     psi0, psi0_sigma, figures = fit_psi0(v_mag, dpsi, theta, phi, ref)
