@@ -30,8 +30,11 @@ from types import FrameType
 from cevkf import __version__
 from cevkf.cli import (
     anchor_cmd,
+    angles_cmd,
     batch_cmd,
+    calibrate_cmd,
     check_cmd,
+    coefficients_cmd,
     layout_cmd,
     live_cmd,
     pressure_cmd,
@@ -47,6 +50,9 @@ COMMANDS = (
     batch_cmd,
     smooth_cmd,
     check_cmd,
+    angles_cmd,
+    coefficients_cmd,
+    calibrate_cmd,
     replay_cmd,
     live_cmd,
     simulate_cmd,
