@@ -137,12 +137,13 @@ def add_output(
 
 
 def add_quiet(p: argparse.ArgumentParser) -> None:
-    """``-q/--quiet``: no progress display and no status lines."""
+    """``-q/--quiet``: no progress display (the results are still printed)."""
     p.add_argument(
         "-q",
         "--quiet",
         action="store_true",
-        help="no progress display or status lines (progress is shown only on a terminal)",
+        help="no progress display (shown only on a terminal anyway); the closing summary "
+        "lines are still printed",
     )
 
 

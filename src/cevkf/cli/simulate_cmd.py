@@ -68,9 +68,10 @@ def register(sub: Any) -> None:
         "--pressure-truth",
         choices=PRESSURE_TRUTHS,
         default="fads",
-        help="true tap pressures from: table (the estimators' database: no model "
-        "error), newtonian (exact Newtonian: fit error only), fads (epsilon-Newtonian, "
-        "model error as in flight)",
+        help="true tap pressures from: table (the estimators' default database: no model "
+        "error), newtonian (exact modified Newtonian), fads (epsilon-Newtonian, model error "
+        "as in flight), shifted (Newtonian with the stagnation point 10 %% further than the "
+        "flow direction)",
     )
     p.add_argument(
         "--config",
@@ -169,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
         write_shot(res.shot, args.output, fmt=args.format, overwrite=args.force)
     n = sum(c.t_s.shape[0] for c in res.shot.channels.values())
     print(
-        f"wrote {args.output}: {len(res.shot.channels)} channels, {n} samples, "
-        f"{time.perf_counter() - t0:.1f} s"
+        f"wrote {args.output}: {len(res.shot.channels)} channels, {n} samples of a "
+        f"{res.shot.meta.telemetry['duration_s']:g}-s record, in {time.perf_counter() - t0:.1f} s"
     )
     return 0

@@ -451,14 +451,18 @@ def run_batch(
     # The linear response: two Gauss-Newton steps from the solution (a third moves it by
     # ~0.1 %), not a new solve from the prior, whose end in the flat directions (epsilon,
     # the common scale and Mach) is set by its stopping rule rather than by the data.
-    response_opt = dataclasses.replace(opt, max_iter=2)
+    # The same samples as the solution (no new outlier screening), so that an instant's
+    # response is defined wherever its estimate is.
+    response_opt = dataclasses.replace(opt, max_iter=2, outlier_sigma=0.0)
+    kept_w = np.where(np.isfinite(sol.residual_pa), data.weight, 0.0)
     for term in terms if mopt.consider else []:
         y2 = data.y_pa.copy()
         col = np.full(y2.shape[0], term.tap)
         y2[:, term.tap] = perturbed_readings(y2[:, term.tap], col, term)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", EstimationWarning)
-            responses.append(solve_batch(model, dataclasses.replace(data, y_pa=y2), method=method,
+            responses.append(solve_batch(model, dataclasses.replace(data, y_pa=y2, weight=kept_w),
+                                         method=method,
                                          prior=prior, options=response_opt, model_params=mp,
                                          start=sol))  # fmt: skip
     calibration = off_calibration()
@@ -479,6 +483,8 @@ def run_batch(
     else:
         d_x, d_g = [r.x - sol.x for r in responses], [r.g - sol.g for r in responses]
     if responses:
+        # Instants the estimator does not estimate have no response (and no estimate).
+        d_x = [np.where(np.isfinite(d), d, 0.0) for d in d_x]
         sol = dataclasses.replace(
             sol, x_cov=sol.x_cov + outer_sum(d_x), g_cov=sol.g_cov + outer_sum(d_g)
         )
