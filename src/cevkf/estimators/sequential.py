@@ -587,6 +587,12 @@ class Stepper:
     ``advance(k1)`` processes epochs up to ``k1`` (exclusive) of ``stream``,
     which may grow between calls as telemetry arrives; the state is carried
     in between. Create it with :meth:`start`.
+
+    With ``reuse_outputs`` the arrays of the result are the stepper's own,
+    overwritten by the next :meth:`advance` (copy what is kept): a block then
+    allocates nothing, which spares a live run the cost of touching fresh
+    memory for every block (a page fault per 4 KiB, more than the filter's
+    own work on some machines).
     """
 
     model: FilterModel
@@ -595,14 +601,45 @@ class Stepper:
     p: FloatArray
     k: int = 0
     state: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=np.int64))
+    reuse_outputs: bool = False
+    _out: ForwardOutputs | None = field(default=None, repr=False)
 
     @classmethod
     def start(
-        cls, model: FilterModel, stream: SampleStream, prior: Prior, method: str = "ekf"
+        cls,
+        model: FilterModel,
+        stream: SampleStream,
+        prior: Prior,
+        method: str = "ekf",
+        *,
+        reuse_outputs: bool = False,
     ) -> Stepper:
         """A stepper positioned before the first epoch."""
         x0, p0 = initial_prior(model, stream, prior)
-        return cls(model, method, x0.copy(), p0.copy())
+        return cls(model, method, x0.copy(), p0.copy(), reuse_outputs=reuse_outputs)
+
+    def _outputs(self, kk: int, ns: int) -> ForwardOutputs:
+        """Outputs for ``kk`` epochs and ``ns`` samples: new, or the kept ones (cleared as
+        :meth:`ForwardOutputs.allocate` leaves them) when they are large enough."""
+        st = self.model.state
+        if not self.reuse_outputs:
+            return ForwardOutputs.allocate(kk, st.n, st.lead, ns, self.method)
+        buf = self._out
+        if buf is None or buf.x.shape[0] < kk or buf.s_nis.shape[0] < ns:
+            k_cap = kk if buf is None else max(kk, buf.x.shape[0])
+            s_cap = ns if buf is None else max(ns, buf.s_nis.shape[0])
+            buf = self._out = ForwardOutputs.allocate(k_cap, st.n, st.lead, s_cap, self.method)
+        out = ForwardOutputs(
+            buf.x[:kk], buf.p[:kk], buf.xpred[:kk], buf.f[:kk], buf.q[:kk],
+            buf.s_nis[:ns], buf.s_status[:ns], buf.ep_nis[:kk], buf.ep_m[:kk],
+        )  # fmt: skip
+        out.f[:1] = 0.0
+        out.q[:1] = 0.0
+        out.s_nis.fill(np.nan)
+        out.s_status.fill(1)
+        out.ep_nis.fill(0.0)
+        out.ep_m.fill(0)
+        return out
 
     def advance(self, stream: SampleStream, prior: Prior, k1: int) -> FilterResult:
         """Process epochs ``self.k .. k1 - 1``; returns their filtered estimates."""
@@ -613,7 +650,7 @@ class Stepper:
         ki = kernel_inputs(self.model, stream, prior)
         st = self.model.state
         # Epoch outputs for this block only (rows k - k0); sample outputs by sample.
-        out = ForwardOutputs.allocate(k1 - k0, st.n, st.lead, stream.n_samples, self.method)
+        out = self._outputs(k1 - k0, stream.n_samples)
         self.state[3] = k0
         _forward(self.model, self.method, ki, self.x, self.p, k0, k1, None, out, self.state)
         _check_state(self.state, ki.ep_t, self.method.upper())

@@ -121,6 +121,38 @@ def screen_samples(
     return n_kept, spikes, n_sat, n_bad
 
 
+@numba.njit(cache=True)
+def held_values(
+    bounds: tuple[FloatArray, ...],
+    kept_v: tuple[FloatArray, ...],
+    kept_q: tuple[FloatArray, ...],
+    probe: FloatArray,
+    u: FloatArray,
+    q: FloatArray,
+) -> None:
+    """The held sample of every channel at increasing ``probe`` instants, into ``u, q``.
+
+    Channel ``c`` holds kept sample ``j`` on ``[bounds[c][j - 1], bounds[c][j])``:
+    the index is ``np.searchsorted(bounds[c], probe, side="right")``, found by
+    one binary search for the first probe and a forward walk for the others.
+    """
+    m = probe.shape[0]
+    if m == 0:
+        return
+    for c in range(len(bounds)):
+        b = bounds[c]
+        v = kept_v[c]
+        qq = kept_q[c]
+        nb = b.shape[0]
+        j = np.searchsorted(b, probe[0], side="right")
+        for i in range(m):
+            x = probe[i]
+            while j < nb and b[j] <= x:
+                j += 1
+            u[i, c] = v[j]
+            q[i, c] = qq[j]
+
+
 @dataclass
 class _ChannelState:
     """One IMU channel: received samples, their screening, the kept ones."""
@@ -323,13 +355,20 @@ class CausalImu:
             self.cuts.extend(np.unique(np.concatenate(new)))
 
     def _values(self, probe: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Held inputs and noise densities at the probes, in the segment buffers' free room
+        (views: :meth:`_extend_segments` then takes them in)."""
         m = probe.shape[0]
-        u = np.empty((m, 6))
-        q = np.empty((m, 6))
-        for c, st in enumerate(self.states):
-            idx = np.searchsorted(st.bounds.view, probe, side="right")
-            u[:, c] = st.kept_v.view[idx]
-            q[:, c] = st.kept_q.view[idx]
+        n = len(self.seg_u)
+        u = self.seg_u.reserve(m)[n : n + m]
+        q = self.seg_q.reserve(m)[n : n + m]
+        held_values(
+            tuple(st.bounds.view for st in self.states),
+            tuple(st.kept_v.view for st in self.states),
+            tuple(st.kept_q.view for st in self.states),
+            np.ascontiguousarray(probe),
+            u,
+            q,
+        )
         return u, q
 
     def _lever_until(self) -> float:
@@ -398,8 +437,8 @@ class CausalImu:
                 np.cross(wd, self.r) + np.cross(om, np.cross(om, self.r)), dtype=float
             )
         self.seg_lo.extend(lower)
-        self.seg_u.extend(u)
-        self.seg_q.extend(q)
+        self.seg_u.resize(len(self.seg_u) + u.shape[0])  # u, q were written in place
+        self.seg_q.resize(len(self.seg_q) + q.shape[0])
         self.valid_until = float(upper[-1])
 
     # --- output --------------------------------------------------------------------------
@@ -418,7 +457,8 @@ class CausalImu:
         lo = self.seg_lo.view[first:]
         seg_t = np.concatenate([lo, [np.inf]])
         seg_t[0] = -np.inf
-        return ImuInputs(seg_t, self.seg_u.view[first:].copy(), self.seg_q.view[first:].copy())
+        # Views: appends write past the filled rows only, so these rows never change.
+        return ImuInputs(seg_t, self.seg_u.view[first:], self.seg_q.view[first:])
 
     def reports(self) -> dict[str, ChannelReport]:
         """What was found in every channel so far (as the batch builder reports it)."""

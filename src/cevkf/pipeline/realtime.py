@@ -501,7 +501,9 @@ class RealtimeEstimator:
         while sel.size:
             win, prior, _ = self._window(sel[:1])
             try:
-                self.stepper = Stepper.start(self.model, win, prior, self.opt.method)
+                self.stepper = Stepper.start(
+                    self.model, win, prior, self.opt.method, reuse_outputs=True
+                )
                 return sel
             except CevkfError as exc:
                 # Fewer than 3 usable taps in that frame: start at the next one.

@@ -17,12 +17,19 @@ class GrowingArray:
     dtype : numpy dtype
     capacity : int
         Rows allocated at first; doubled whenever full.
+
+    The rows allocated are written (zeros) when they are allocated: the
+    operating system maps fresh memory page by page on its first write, a
+    fault per 4 KiB that costs more than filling it on some machines, and
+    that cost belongs where the room is made (a stream's start, room for the
+    whole record), not to the appends that follow.
     """
 
     def __init__(
         self, shape: tuple[int, ...] = (), dtype: Any = float, capacity: int = 1024
     ) -> None:
         self._data = np.empty((max(int(capacity), 1), *shape), dtype=dtype)
+        self._data.fill(0)
         self._n = 0
 
     def __len__(self) -> int:
@@ -41,6 +48,7 @@ class GrowingArray:
             cap *= 2
         new = np.empty((cap, *self._data.shape[1:]), dtype=self._data.dtype)
         new[: self._n] = self._data[: self._n]
+        new[self._n :].fill(0)
         self._data = new
 
     def reserve(self, extra: int) -> np.ndarray:
