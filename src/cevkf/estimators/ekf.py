@@ -252,12 +252,16 @@ def scalar_update(
             nz[nnz] = j
             nnz += 1
     s0 = 0.0
+    # u = P h a column of P at a time: every u[i] sums the same terms in the same order
+    # as a dot product per row, but the n sums are independent (no chain of dependent
+    # additions, which made this product half the cost of the update).
     for i in range(n):
-        acc = 0.0
-        for t in range(nnz):
-            j = nz[t]
-            acc += p[i, j] * h[j]
-        u[i] = acc
+        u[i] = 0.0
+    for t in range(nnz):
+        j = nz[t]
+        hj = h[j]
+        for i in range(n):
+            u[i] += p[i, j] * hj
     for t in range(nnz):
         s0 += h[nz[t]] * u[nz[t]]
     s = s0 + r
