@@ -67,6 +67,34 @@ def _median_of(w: FloatArray, scratch: FloatArray) -> float:
 
 
 @numba.njit(cache=True)
+def _median5(a: float, b: float, c: float, d: float, e: float) -> float:
+    """The middle one of five numbers (none NaN): an optimal sorting network's third output.
+
+    The same value as :func:`_median_of` (np.median) of the five: the median of an odd
+    count is one of them, whatever the order they are sorted in.
+    """
+    if b < a:
+        a, b = b, a
+    if e < d:
+        d, e = e, d
+    if e < c:
+        c, e = e, c
+    if d < c:
+        c, d = d, c
+    if d < a:
+        a, d = d, a
+    if c < a:
+        a, c = c, a
+    if e < b:
+        b, e = e, b
+    if d < b:
+        b, d = d, b
+    if c < b:
+        b, c = c, b
+    return c
+
+
+@numba.njit(cache=True)
 def screen_samples(
     t: FloatArray,
     v: FloatArray,
@@ -106,10 +134,21 @@ def screen_samples(
         if sat[i]:
             n_sat += 1
         elif test:
+            clean = True
             for j in range(-SPIKE_WINDOW, SPIKE_WINDOW + 1):
                 jj = min(max(i + j, 0), n - 1)
-                w[j + SPIKE_WINDOW] = np.nan if bad[jj] else v[jj]
-            if abs(v[i] - _median_of(w, scratch)) > k * sigma:
+                if bad[jj]:
+                    clean = False
+                    w[j + SPIKE_WINDOW] = np.nan
+                else:
+                    w[j + SPIKE_WINDOW] = v[jj]
+            # Bad samples are the only NaN (non-finite ones are bad): a clean window of
+            # five takes the sorting network, any other the general median.
+            if clean and SPIKE_WINDOW == 2:
+                med = _median5(w[0], w[1], w[2], w[3], w[4])
+            else:
+                med = _median_of(w, scratch)
+            if abs(v[i] - med) > k * sigma:
                 spikes += 1
                 continue
         kt[n_kept] = t[i]
@@ -151,6 +190,30 @@ def held_values(
                 j += 1
             u[i, c] = v[j]
             q[i, c] = qq[j]
+
+
+@numba.njit(cache=True)
+def channel_samples(
+    t_tab: FloatArray,
+    v_tab: FloatArray,
+    col: int,
+    rail: tuple[float, float, float, float],
+    out_t: FloatArray,
+    out_v: FloatArray,
+    out_bad: np.ndarray,
+    out_sat: np.ndarray,
+) -> None:
+    """Column ``col`` of table rows into a channel's samples: time, value, bad (non-finite
+    or beyond a rail), saturated (at a rail, not bad) — :class:`Rails`' rules."""
+    lo, hi, tol, eps = rail
+    for r in range(t_tab.shape[0]):
+        v = v_tab[r, col]
+        bad = (v < lo - tol or v > hi + tol) or not np.isfinite(v)
+        sat = (v <= lo + eps and v >= lo - tol) or (v >= hi - eps and v <= hi + tol)
+        out_t[r] = t_tab[r, col]
+        out_v[r] = v
+        out_bad[r] = bad
+        out_sat[r] = sat and not bad
 
 
 @dataclass
@@ -246,20 +309,36 @@ class CausalImu:
 
     def add_many(self, indices: list[int], t_s: FloatArray, values: FloatArray) -> None:
         """Samples of several IMU inputs sampled together: ``(rows, len(indices))`` arrays."""
-        if t_s.shape[0] == 0:
+        self.add_columns(indices, list(range(len(indices))), t_s, values)
+
+    def add_columns(
+        self, indices: list[int], cols: list[int], t_s: FloatArray, values: FloatArray
+    ) -> None:
+        """Samples of IMU inputs ``indices`` from columns ``cols`` of a table's rows
+        ``(rows, columns)`` (compiled: :func:`channel_samples`)."""
+        k = t_s.shape[0]
+        if k == 0:
             return
-        key = tuple(indices)
-        rails = self._rails.get(key)
-        if rails is None:
-            rails = self._rails[key] = Rails.of([self.states[i].channel for i in indices])
-        bad = rails.out_of_range(values) | ~np.isfinite(values)
-        sat = rails.saturated(values) & ~bad
-        for c, i in enumerate(indices):
+        t_tab = np.ascontiguousarray(t_s, dtype=float)
+        v_tab = np.ascontiguousarray(values, dtype=float)
+        for i, col in zip(indices, cols, strict=True):
             st = self.states[i]
-            st.t.extend(t_s[:, c])
-            st.v.extend(values[:, c])
-            st.bad.extend(bad[:, c])
-            st.sat.extend(sat[:, c])
+            rail = self._rails.get((i,))
+            if rail is None:
+                rail = self._rails[(i,)] = Rails.of([st.channel])
+            n = len(st.t)
+            channel_samples(
+                t_tab,
+                v_tab,
+                col,
+                (float(rail.lo[0]), float(rail.hi[0]), float(rail.tol[0]), float(rail.eps[0])),
+                st.t.reserve(k)[n : n + k],
+                st.v.reserve(k)[n : n + k],
+                st.bad.reserve(k)[n : n + k],
+                st.sat.reserve(k)[n : n + k],
+            )
+            for g in (st.t, st.v, st.bad, st.sat):
+                g.resize(n + k)
 
     def finish(self) -> None:
         """No more samples: decide the last ones and extend the last hold to +inf."""

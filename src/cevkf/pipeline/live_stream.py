@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from cevkf.atmosphere import AtmosphereModel
@@ -43,6 +44,69 @@ from cevkf.pipeline.frames import tap_channels
 from cevkf.pipeline.rails import Rails
 from cevkf.shot.model import Channel, RadarTrack, Shot
 from cevkf.telemetry.buffers import GrowingArray
+
+
+@numba.njit(cache=True)
+def _before(a: float, b: float) -> bool:
+    """``a`` sorts before ``b`` (NaN last, as numpy sorts)."""
+    return a < b or (np.isnan(b) and not np.isnan(a))
+
+
+@numba.njit(cache=True)
+def frame_samples(
+    times: FloatArray,
+    values: FloatArray,
+    cols: np.ndarray,
+    rails: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    first0: int,
+    out_ep: FloatArray,
+    out_anchor: FloatArray,
+    out_first: np.ndarray,
+    out_t: FloatArray,
+    out_tap: np.ndarray,
+    out_p: FloatArray,
+    out_ok: np.ndarray,
+) -> None:
+    """The epochs and samples of tap rows (``CausalStream._add_frames``), into the outputs.
+
+    Row ``r`` of ``times``/``values`` (the table's rows; the taps are columns
+    ``cols``) gives epoch ``r`` — the mean tap time summed in tap order, the
+    first tap's time, its samples from ``first0 + n (r + 1)`` on — and its ``n``
+    samples sorted by time (stable: ties keep the tap order, as
+    ``np.argsort(kind="stable")``), unusable ones (non-finite, at or beyond a
+    rail: :class:`cevkf.pipeline.rails.Rails`) read as 0 and marked.
+    """
+    lo, hi, tol, eps = rails
+    kk = times.shape[0]
+    n = cols.shape[0]
+    order = np.empty(n, dtype=np.int64)
+    for r in range(kk):
+        ep = times[r, cols[0]]
+        for j in range(1, n):
+            ep += times[r, cols[j]]
+        out_ep[r] = ep / n
+        out_anchor[r] = times[r, cols[0]]
+        out_first[r] = first0 + n * (r + 1)
+        for j in range(n):  # stable insertion sort of the taps by time
+            t = times[r, cols[j]]
+            m = j
+            while m > 0 and _before(t, times[r, cols[order[m - 1]]]):
+                order[m] = order[m - 1]
+                m -= 1
+            order[m] = j
+        base = r * n
+        for m in range(n):
+            j = order[m]
+            v = values[r, cols[j]]
+            sat = (v <= lo[j] + eps[j] and v >= lo[j] - tol[j]) or (
+                v >= hi[j] - eps[j] and v <= hi[j] + tol[j]
+            )
+            oor = v < lo[j] - tol[j] or v > hi[j] + tol[j]
+            ok = np.isfinite(v) and not (sat or oor)
+            out_t[base + m] = times[r, cols[j]]
+            out_tap[base + m] = j
+            out_p[base + m] = v if ok else 0.0
+            out_ok[base + m] = ok
 
 
 @dataclass(frozen=True)
@@ -270,31 +334,36 @@ class CausalStream:
         imu = self._imu_cols.get(table)
         if imu:
             assert self.imu is not None
-            cols = [c for _, c in imu]
-            self.imu.add_many([i for i, _ in imu], t_s[:, cols], values[:, cols])
+            self.imu.add_columns([i for i, _ in imu], [c for _, c in imu], t_s, values)
         if table == self.tap_table:
-            self._add_frames(t_s[:, self._tap_cols], values[:, self._tap_cols])
+            self._add_frames(t_s, values)
 
     def _add_frames(self, times: FloatArray, values: FloatArray) -> None:
-        kk, n = times.shape
+        """Epochs and samples of tap-table rows (compiled: :func:`frame_samples`)."""
+        kk = times.shape[0]
+        n = self._n_taps
+        k0 = len(self.ep_t)
+        s0 = len(self.s_t)
+        f0 = len(self.first)
         r = self._tap_rails
-        usable = np.isfinite(values) & ~(r.saturated(values) | r.out_of_range(values))
-        y = np.where(usable, values, 0.0)
-        within = np.argsort(times, axis=1, kind="stable")
-        rows = np.arange(kk)[:, None]
-        # The mean tap time, summed in a fixed order (numpy's mean may sum a block in
-        # another order than the whole table: the same rows must give the same epochs).
-        ep = times[:, 0].copy()
-        for j in range(1, n):
-            ep += times[:, j]
-        self.ep_t.extend(ep / n)
-        self.anchor_t.extend(times[:, 0])
-        last = int(self.first.view[-1])
-        self.first.extend(last + n * np.arange(1, kk + 1))
-        self.s_t.extend(times[rows, within].reshape(-1))
-        self.s_tap.extend(within.reshape(-1))
-        self.s_p.extend(y[rows, within].reshape(-1))
-        self.s_ok.extend(usable[rows, within].reshape(-1))
+        frame_samples(
+            np.ascontiguousarray(times, dtype=float),
+            np.ascontiguousarray(values, dtype=float),
+            self._tap_cols,
+            (r.lo, r.hi, r.tol, r.eps),
+            int(self.first.view[-1]),
+            self.ep_t.reserve(kk)[k0 : k0 + kk],
+            self.anchor_t.reserve(kk)[k0 : k0 + kk],
+            self.first.reserve(kk)[f0 : f0 + kk],
+            self.s_t.reserve(n * kk)[s0 : s0 + n * kk],
+            self.s_tap.reserve(n * kk)[s0 : s0 + n * kk],
+            self.s_p.reserve(n * kk)[s0 : s0 + n * kk],
+            self.s_ok.reserve(n * kk)[s0 : s0 + n * kk],
+        )
+        for g, m in ((self.ep_t, k0 + kk), (self.anchor_t, k0 + kk), (self.first, f0 + kk)):
+            g.resize(m)
+        for g in (self.s_t, self.s_tap, self.s_p, self.s_ok):
+            g.resize(s0 + n * kk)
 
     def add_radar(self, t_s: FloatArray, position_m: FloatArray, velocity_m_s: FloatArray) -> None:
         """Radar fixes in time order (range frame, m and m/s)."""

@@ -8,6 +8,7 @@ import pytest
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.pipeline.causal_imu import CausalImu
 from cevkf.pipeline.imu_inputs import build_imu_inputs, robust_noise_sigma
+from cevkf.pipeline.rails import Rails
 from cevkf.shot.model import Channel, Shot
 from tests.unit.pipeline.conftest import with_lever_arm
 
@@ -100,3 +101,35 @@ def test_nothing_is_settled_before_the_warm_up(faulty_shot) -> None:  # type: ig
     # Settled up to about two samples of the slowest channel before the newest.
     newest = min(float(chans[c].t_s[119]) for c in range(6))
     assert newest - 3.5 / 11500 < imu.valid_until <= newest
+
+
+def test_the_compiled_sample_flags_follow_the_rails(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    chans = _channels(faulty_shot)
+    imu = CausalImu(chans, np.zeros(3))
+    rng = np.random.default_rng(5)
+    rows = 500
+    t = np.sort(rng.uniform(0.0, 1.0, rows))
+    vals = np.empty((rows, 6))
+    for c, ch in enumerate(chans):
+        lo, hi = ch.range_lo, ch.range_hi
+        v = rng.uniform(lo - 0.01 * (hi - lo), hi + 0.01 * (hi - lo), rows)
+        v[::7] = lo
+        v[1::7] = hi + 0.5 * ch.range_tolerance
+        v[2::11] = np.nan
+        v[3::13] = -np.inf
+        vals[:, c] = v
+    # Columns of a wider table, in another order.
+    cols = [5, 3, 1, 0, 2, 4]
+    t_tab = np.repeat(t[:, None], 7, axis=1)
+    v_tab = np.zeros((rows, 7))
+    v_tab[:, cols] = vals
+    imu.add_columns(list(range(6)), cols, t_tab, v_tab)
+    rails = Rails.of(chans)
+    bad = rails.out_of_range(vals) | ~np.isfinite(vals)
+    sat = rails.saturated(vals) & ~bad
+    for c, st in enumerate(imu.states):
+        np.testing.assert_array_equal(st.t.view, t)
+        np.testing.assert_array_equal(st.v.view, vals[:, c])
+        np.testing.assert_array_equal(st.bad.view, bad[:, c])
+        np.testing.assert_array_equal(st.sat.view, sat[:, c])
+    assert bad.any() and sat.any()

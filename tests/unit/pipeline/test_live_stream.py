@@ -7,7 +7,8 @@ import pytest
 
 from cevkf.pipeline.ambient import shot_atmosphere
 from cevkf.pipeline.batch_job import build_prior, instant_frames
-from cevkf.pipeline.live_stream import CausalStream
+from cevkf.pipeline.live_stream import CausalStream, frame_samples
+from cevkf.pipeline.rails import Rails
 from cevkf.pipeline.replay_job import ReplaySource
 from cevkf.pipeline.stream_build import build_stream
 from cevkf.shot.model import Shot
@@ -102,3 +103,56 @@ def test_taps_in_several_tables_are_refused(faulty_shot) -> None:  # type: ignor
     ch["P3"] = dataclasses.replace(ch["P3"], table="other")
     with pytest.raises(InputError, match="every tap channel in one table"):
         CausalStream(dataclasses.replace(faulty_shot, channels=ch), shot_atmosphere(faulty_shot))
+
+
+def _frames_numpy(times: np.ndarray, values: np.ndarray, rails: Rails) -> tuple[np.ndarray, ...]:
+    """The epochs and samples of tap rows, vectorised (what the compiled loop replaced)."""
+    kk, n = times.shape
+    usable = np.isfinite(values) & ~(rails.saturated(values) | rails.out_of_range(values))
+    y = np.where(usable, values, 0.0)
+    within = np.argsort(times, axis=1, kind="stable")
+    rows = np.arange(kk)[:, None]
+    ep = times[:, 0].copy()
+    for j in range(1, n):
+        ep += times[:, j]
+    return (
+        ep / n,
+        times[:, 0].copy(),
+        n * np.arange(1, kk + 1),
+        times[rows, within].reshape(-1),
+        within.reshape(-1),
+        y[rows, within].reshape(-1),
+        usable[rows, within].reshape(-1),
+    )
+
+
+def test_the_compiled_frames_equal_the_vectorised_ones() -> None:
+    rng = np.random.default_rng(3)
+    kk, n, extra = 400, 9, 3
+    lo = rng.uniform(-2e4, 0.0, n)
+    hi = lo + rng.uniform(1e5, 2e5, n)
+    rails = Rails(lo, hi, np.full(n, 5.0), 1e-9 * (hi - lo))
+    times = np.sort(rng.uniform(0.0, 1e-3, (kk, n)), axis=1)[:, rng.permutation(n)]
+    times[::7, 3] = times[::7, 5]  # ties keep the tap order
+    times[::11, 2] = np.nan  # NaN sorts last
+    values = rng.uniform(lo - 10.0, hi + 10.0, (kk, n))
+    values[::5, 1] = lo[1]
+    values[::6, 4] = hi[4] + 2.0
+    values[::9, 6] = hi[6] + 50.0
+    values[::13, 0] = np.nan
+    values[::17, 8] = np.inf
+    # The taps are columns of a wider table.
+    cols = np.array([2 * j + 1 for j in range(n)], dtype=np.int64)
+    t_tab = np.zeros((kk, 2 * n + extra))
+    v_tab = np.zeros((kk, 2 * n + extra))
+    t_tab[:, cols] = times
+    v_tab[:, cols] = values
+    ns = kk * n
+    i64 = np.int64
+    out = (np.empty(kk), np.empty(kk), np.empty(kk, dtype=i64), np.empty(ns),
+           np.empty(ns, dtype=i64), np.empty(ns), np.empty(ns, dtype=bool))  # fmt: skip
+    frame_samples(t_tab, v_tab, cols, (rails.lo, rails.hi, rails.tol, rails.eps), 0, *out)
+    want = _frames_numpy(times, values, rails)
+    for got, ref in zip(out, want, strict=True):
+        np.testing.assert_array_equal(got, ref)
+    assert (~out[6]).sum() > kk // 2  # unusable samples of every kind occur
