@@ -347,6 +347,7 @@ class RealtimeEstimator:
         self.theta = np.zeros(0)
         self.theta_sigma = np.zeros(0)
         self._idx_lead: np.ndarray | None = None
+        self._cal_keys: list[tuple[str, str, str, str]] = []
         self._idx_diag: np.ndarray | None = None
 
     # --- the model ------------------------------------------------------------------------
@@ -751,30 +752,50 @@ class RealtimeEstimator:
         tap_ids = st.layout.tap_ids
         frame_no = frames[out]
         t_frame = st.frame_start(frame_no)
-        for i, r in enumerate(out):
+        # Python numbers a column at a time (tolist), not an element at a time.
+        keys = self._cal_keys
+        if len(keys) != len(tap_ids):
+            keys = self._cal_keys = [
+                (f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa", f"bias_{tap}_sigma_pa")
+                for tap in tap_ids
+            ]
+        c_t = t[out].tolist()
+        c_frame = frame_no.tolist()
+        c_tf = t_frame.tolist()
+        deg = np.degrees(est.x[:, 1:3]).tolist()
+        deg_sig = np.degrees(sig[:, 1:3]).tolist()
+        c_mach = est.x[:, 0].tolist()
+        c_msig = sig[:, 0].tolist()
+        c_m = res.epoch_m[out].tolist()
+        c_nis = res.epoch_nis[out].tolist()
+        c_ready = self.ready_wall.view[sel[out]].tolist()
+        c_cal = x[:, cal : cal + 2 * n].tolist()
+        c_gsig = gsig.tolist()
+        for i in range(out.shape[0]):
             now = self.clock()
-            k = int(sel[r])
             row: dict[str, Any] = {
-                "t_s": float(t[r]),
-                "frame": int(frame_no[i]),
-                "t_frame_s": float(t_frame[i]),
-                "mach": float(est.x[i, 0]),
-                "mach_sigma": float(sig[i, 0]),
-                "alpha_deg": float(np.degrees(est.x[i, 1])),
-                "alpha_sigma_deg": float(np.degrees(sig[i, 1])),
-                "beta_deg": float(np.degrees(est.x[i, 2])),
-                "beta_sigma_deg": float(np.degrees(sig[i, 2])),
-                "taps_used": int(res.epoch_m[r]),
-                "nis": float(res.epoch_nis[r]),
+                "t_s": c_t[i],
+                "frame": c_frame[i],
+                "t_frame_s": c_tf[i],
+                "mach": c_mach[i],
+                "mach_sigma": c_msig[i],
+                "alpha_deg": deg[i][0],
+                "alpha_sigma_deg": deg_sig[i][0],
+                "beta_deg": deg[i][1],
+                "beta_sigma_deg": deg_sig[i][1],
+                "taps_used": c_m[i],
+                "nis": c_nis[i],
                 "frame_step": self.step,
-                "latency_ms": 1e3 * (now - float(self.ready_wall.view[k])),
-                "age_ms": None if self.to_wall is None else 1e3 * (now - self.to_wall(float(t[r]))),
+                "latency_ms": 1e3 * (now - c_ready[i]),
+                "age_ms": None if self.to_wall is None else 1e3 * (now - self.to_wall(c_t[i])),
             }
-            for j, tap in enumerate(tap_ids):
-                row[f"scale_{tap}"] = float(x[i, cal + j])
-                row[f"scale_{tap}_sigma"] = float(gsig[i, j])
-                row[f"bias_{tap}_pa"] = float(x[i, cal + n + j])
-                row[f"bias_{tap}_sigma_pa"] = float(gsig[i, n + j])
+            gi = c_cal[i]
+            si = c_gsig[i]
+            for j, (k_s, k_ss, k_b, k_bs) in enumerate(keys):
+                row[k_s] = gi[j]
+                row[k_ss] = si[j]
+                row[k_b] = gi[n + j]
+                row[k_bs] = si[n + j]
             self.last_row = row
             self.rows_written += 1
             if self.emit is not None:
