@@ -387,6 +387,72 @@ def imu_propagate(
 
 
 @numba.njit(cache=True)
+def imu_step_inputs(
+    t0: float,
+    t1: float,
+    seg_t: FloatArray,
+    seg_u: FloatArray,
+    seg_q: FloatArray,
+    hint: int,
+    ubar: FloatArray,
+    dur: FloatArray,
+    qbar: FloatArray,
+) -> int:
+    """The inputs :func:`imu_propagate` applies from ``t0`` to ``t1``, which do not depend on
+    the state: the mean input ``ubar[s]`` (6,) over each of its ``len(dur)`` steps (of
+    ``ceil((t1 - t0) / MAX_STEP_S)``) and the step's length ``dur[s]`` (<= 0: skipped), and the
+    time-averaged noise densities ``qbar``. With :func:`imu_apply_steps` the same numbers,
+    bit for bit, as :func:`imu_propagate`, for a sigma point each at the cost of the steps.
+    Returns the segment of ``t1``.
+    """
+    for c in range(6):
+        qbar[c] = 0.0
+    m = segment_index(seg_t, t0, hint)
+    span = t1 - t0
+    n_steps = dur.shape[0]
+    t = t0
+    for step in range(n_steps):
+        t_end = t1 if step == n_steps - 1 else t0 + span * (step + 1) / n_steps
+        for c in range(6):
+            ubar[step, c] = 0.0
+        ts = t
+        while t < t_end:
+            end = min(t_end, seg_t[m + 1])
+            tau = end - t
+            if tau > 0.0:
+                for c in range(6):
+                    ubar[step, c] += tau * seg_u[m, c]
+                    qbar[c] += tau * seg_q[m, c]
+            t = end
+            if t >= seg_t[m + 1] and m < seg_t.shape[0] - 2:
+                m += 1
+        d = t_end - ts
+        dur[step] = d
+        if not d <= 0.0:  # imu_propagate skips the step when d <= 0
+            for c in range(6):
+                ubar[step, c] /= d
+    if span > 0.0:
+        for c in range(6):
+            qbar[c] /= span
+    return m
+
+
+@numba.njit(cache=True)
+def imu_steps(t0: float, t1: float) -> int:
+    """Closed-form steps of :func:`imu_propagate` from ``t0`` to ``t1``."""
+    return max(1, int(np.ceil((t1 - t0) / MAX_STEP_S)))
+
+
+@numba.njit(cache=True)
+def imu_apply_steps(xl: FloatArray, ubar: FloatArray, dur: FloatArray, scales: bool) -> None:
+    """Advance the lead block through the steps of :func:`imu_step_inputs` (no Jacobian)."""
+    seg = np.empty((6, xl.shape[0]))
+    for step in range(dur.shape[0]):
+        if not dur[step] <= 0.0:
+            imu_segment(xl, ubar[step], dur[step], scales, seg, False)
+
+
+@numba.njit(cache=True)
 def imu_process_noise(
     xl: FloatArray, span: float, qbar: FloatArray, q_imu: FloatArray, scales: bool, out: FloatArray
 ) -> None:

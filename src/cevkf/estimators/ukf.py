@@ -43,8 +43,11 @@ from cevkf.estimators.statespace import (
     KIND_NCR,
     KIND_RESET,
     flight_at,
+    imu_apply_steps,
     imu_process_noise,
     imu_propagate,
+    imu_step_inputs,
+    imu_steps,
     model_pressure,
     ncr_transition,
     segment_index,
@@ -154,19 +157,19 @@ def _propagate_points(
                     acc += phi[r, c] * dev[c]
                 sig[i, r] = acc
         return next_hint
+    # The inputs over the interval do not depend on the state: averaged once, applied to
+    # every point (imu_propagate's numbers, without walking the segments for each point).
+    n_steps = imu_steps(ep_t[k - 1], ep_t[k])
+    ubar = np.empty((n_steps, 6))
+    dur = np.empty(n_steps)
+    next_hint = imu_step_inputs(ep_t[k - 1], ep_t[k], seg_t, seg_u, seg_q, hint, ubar, dur, qbar)
     for i in range(m):
         if not _moves_lead(i, n, lead):
             sig[i, :lead] = sig[0, :lead]
             continue
         xl = sig[i, :lead].copy()
-        qb = np.empty(6)
-        h = imu_propagate(
-            xl, ep_t[k - 1], ep_t[k], seg_t, seg_u, seg_q, scales, hint, phi, qb, False
-        )
+        imu_apply_steps(xl, ubar, dur, scales)
         sig[i, :lead] = xl
-        if i == 0:
-            next_hint = h
-            qbar[:] = qb
     return next_hint
 
 
@@ -213,13 +216,21 @@ def _moments(
     for i in range(m):
         for j in range(n):
             dev[i, j] = sig[i, j] - mean[j]
+    # Point by point into the upper triangle: every element sums the same terms in the same
+    # order as a sum over the points per element would, but the sums are independent and
+    # run along contiguous rows (no chain of dependent additions).
     for a in range(n):
         for b in range(a, n):
-            acc = 0.0
-            for i in range(m):
-                acc += wc[i] * dev[i, a] * dev[i, b]
-            cov[a, b] = acc
-            cov[b, a] = acc
+            cov[a, b] = 0.0
+    for i in range(m):
+        w = wc[i]
+        for a in range(n):
+            wa = w * dev[i, a]
+            for b in range(a, n):
+                cov[a, b] += wa * dev[i, b]
+    for a in range(n):
+        for b in range(a + 1, n):
+            cov[b, a] = cov[a, b]
 
 
 @numba.njit(cache=True)
@@ -351,13 +362,20 @@ def _vector_update(
         for a in range(mk):
             acc += kt[a, r] * (zval[idx[a]] - zmean[idx[a]])
         x[r] += acc
-    # P <- P - K S K^T = P - Pxz K^T, symmetrised.
+    # P <- P - K S K^T = P - Pxz K^T, symmetrised. The sums a component at a time into the
+    # upper triangle: each element sums the same terms in the same order as a sum per
+    # element would, without a chain of dependent additions.
+    pk = np.zeros((n, n))
+    for a in range(mk):
+        ia = idx[a]
+        for r in range(n):
+            pr = pxz[r, ia]
+            kr = kt[a, r]
+            for c in range(r, n):
+                pk[r, c] += pr * kt[a, c] + pxz[c, ia] * kr
     for r in range(n):
         for c in range(r, n):
-            acc = 0.0
-            for a in range(mk):
-                acc += pxz[r, idx[a]] * kt[a, c] + pxz[c, idx[a]] * kt[a, r]
-            v = p[r, c] - 0.5 * acc
+            v = p[r, c] - 0.5 * pk[r, c]
             p[r, c] = v
             p[c, r] = v
     return vnis, mk, True

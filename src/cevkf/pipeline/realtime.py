@@ -414,12 +414,12 @@ class RealtimeEstimator:
         lay = self.model.state
         n, lead = lay.n, lay.lead
 
-        def packed(i: int, j: int) -> int:
-            i, j = min(i, j), max(i, j)
-            return i * n - i * (i - 1) // 2 + (j - i)
-
-        self._idx_lead = np.array([[packed(i, j) for j in range(lead)] for i in range(lead)])
-        self._idx_diag = np.array([packed(i, i) for i in range(n)])
+        # Index of (i, j) in the packed upper triangle, row by row (``pack_upper``).
+        r = np.arange(lead)
+        i, j = np.minimum.outer(r, r), np.maximum.outer(r, r)
+        self._idx_lead = i * n - i * (i - 1) // 2 + (j - i)
+        d = np.arange(n)
+        self._idx_diag = d * n - d * (d - 1) // 2
         self._choose_first_step()
 
     def _choose_first_step(self) -> None:
