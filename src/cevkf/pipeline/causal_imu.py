@@ -216,6 +216,34 @@ def channel_samples(
         out_sat[r] = sat and not bad
 
 
+@numba.njit(cache=True)
+def merge_unique(
+    parts: tuple[FloatArray, ...], lo: np.ndarray, hi: np.ndarray, out: FloatArray
+) -> int:
+    """Sorted distinct values of ``parts[c][lo[c]:hi[c]]`` (each sorted) into ``out``; their
+    number (``np.unique`` of their concatenation, for values without NaN)."""
+    k = len(parts)
+    pos = lo.copy()
+    n = 0
+    while True:
+        best = np.inf
+        found = False
+        for c in range(k):
+            if pos[c] < hi[c]:
+                v = parts[c][pos[c]]
+                if not found or v < best:
+                    best = v
+                    found = True
+        if not found:
+            return n
+        if n == 0 or out[n - 1] != best:
+            out[n] = best
+            n += 1
+        for c in range(k):
+            while pos[c] < hi[c] and parts[c][pos[c]] == best:
+                pos[c] += 1
+
+
 @dataclass
 class _ChannelState:
     """One IMU channel: received samples, their screening, the kept ones."""
@@ -422,16 +450,18 @@ class CausalImu:
         self._extend_segments()
 
     def _extend_cuts(self, settled: float) -> None:
+        """Every channel's hold boundaries after the last cut and before ``settled``, merged
+        (sorted, distinct) onto the cuts."""
         last = float(self.cuts.view[-1]) if len(self.cuts) else -float("inf")
-        new = []
-        for st in self.states:
-            b = st.bounds.view
-            a = int(np.searchsorted(b, last, side="right"))
-            e = int(np.searchsorted(b, settled, side="left"))
-            if e > a:
-                new.append(b[a:e])
-        if new:
-            self.cuts.extend(np.unique(np.concatenate(new)))
+        parts = tuple(st.bounds.view for st in self.states)
+        lo = np.array([np.searchsorted(b, last, side="right") for b in parts], dtype=np.int64)
+        hi = np.array([np.searchsorted(b, settled, side="left") for b in parts], dtype=np.int64)
+        room = int(np.maximum(hi - lo, 0).sum())
+        if room == 0:
+            return
+        n = len(self.cuts)
+        got = merge_unique(parts, lo, hi, self.cuts.reserve(room)[n : n + room])
+        self.cuts.resize(n + got)
 
     def _values(self, probe: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Held inputs and noise densities at the probes, in the segment buffers' free room

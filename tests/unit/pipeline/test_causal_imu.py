@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cevkf.estimators.statespace import IMU_INPUTS
-from cevkf.pipeline.causal_imu import CausalImu
+from cevkf.pipeline.causal_imu import CausalImu, merge_unique
 from cevkf.pipeline.imu_inputs import build_imu_inputs, robust_noise_sigma
 from cevkf.pipeline.rails import Rails
 from cevkf.shot.model import Channel, Shot
@@ -133,3 +133,17 @@ def test_the_compiled_sample_flags_follow_the_rails(faulty_shot) -> None:  # typ
         np.testing.assert_array_equal(st.bad.view, bad[:, c])
         np.testing.assert_array_equal(st.sat.view, sat[:, c])
     assert bad.any() and sat.any()
+
+
+def test_the_cut_merge_is_np_unique() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        parts = tuple(
+            np.sort(rng.integers(0, 50, rng.integers(0, 30)).astype(float) * 0.1) for _ in range(6)
+        )
+        hi = np.array([rng.integers(0, p.size + 1) for p in parts], dtype=np.int64)
+        lo = np.array([rng.integers(0, h + 1) for h in hi], dtype=np.int64)
+        out = np.empty(200)
+        n = merge_unique(parts, lo, hi, out)
+        want = np.unique(np.concatenate([p[a:b] for p, a, b in zip(parts, lo, hi, strict=True)]))
+        np.testing.assert_array_equal(out[:n], want)
