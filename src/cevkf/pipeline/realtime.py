@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from cevkf.aerodb import AeroDatabase, bind, load_database
@@ -247,6 +248,18 @@ def _flight(
     )
     cov = np.matmul(np.matmul(jac, p_lead), jac.transpose(0, 2, 1))
     return FlightEstimate(out, cov)
+
+
+@numba.njit(cache=True)
+def count_skipped_taps(
+    first: np.ndarray, s_tap: np.ndarray, k_a: int, keep: np.ndarray, out: np.ndarray
+) -> None:
+    """Add to ``out[tap]`` the samples of every frame ``k_a + r`` with ``keep[r]`` False."""
+    for r in range(keep.shape[0]):
+        if keep[r]:
+            continue
+        for i in range(first[k_a + r], first[k_a + r + 1]):
+            out[s_tap[i]] += 1
 
 
 def _ewma(old: float, new: float, weight: float) -> float:
@@ -483,18 +496,14 @@ class RealtimeEstimator:
         x_sigma[:, 1:] = self.ab_sigma
         return stream, Prior(x_mean, x_sigma, self.g_mean, self.g_sigma), seg0
 
-    def _count_skipped(self, k_a: int, k_b: int, keep: np.ndarray) -> None:
+    def count_skipped(self, k_a: int, k_b: int, keep: np.ndarray) -> None:
+        """Count the samples of frames ``k_a .. k_b - 1`` not kept (``keep`` False) as skipped."""
         st = self.stream
-        skip = np.arange(k_a, k_b)[~keep]
-        if skip.size == 0:
+        n_skip = int(keep.shape[0] - np.count_nonzero(keep))
+        if n_skip == 0:
             return
-        first = st.first.view
-        a = first[skip]
-        counts = first[skip + 1] - a
-        starts = np.repeat(a - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-        taps = st.s_tap.view[starts + np.arange(int(counts.sum()))]
-        self.samples["skipped"] += np.bincount(taps, minlength=self.samples["skipped"].shape[0])
-        self.frames_skipped += int(skip.size)
+        count_skipped_taps(st.first.view, st.s_tap.view, k_a, keep, self.samples["skipped"])
+        self.frames_skipped += n_skip
 
     def _start(self, sel: np.ndarray) -> np.ndarray:
         """Start the filter at the first selected epoch that allows it; the epochs left."""
@@ -511,7 +520,7 @@ class RealtimeEstimator:
                 self.start_skipped += 1
                 if self.start_skipped <= 3:
                     self.warnings.append(str(exc))
-                self._count_skipped(int(sel[0]), int(sel[0]) + 1, np.zeros(1, dtype=bool))
+                self.count_skipped(int(sel[0]), int(sel[0]) + 1, np.zeros(1, dtype=bool))
                 sel = sel[1:]
         return sel
 
@@ -539,7 +548,7 @@ class RealtimeEstimator:
             frames = st.frames(k_a, k_b)
             keep = frames % self.step == 0
             self.step_frames[self.step] = self.step_frames.get(self.step, 0) + (k_b - k_a)
-            self._count_skipped(k_a, k_b, keep)
+            self.count_skipped(k_a, k_b, keep)
             sel = np.arange(k_a, k_b)[keep]
             first_block = self.stepper is None
             if first_block and sel.size:

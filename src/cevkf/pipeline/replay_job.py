@@ -149,6 +149,8 @@ def warm_up(
     src.feed(stream, math.inf)
     stream.finish()
     est.process()
+    # What only a degraded run (frame step above 1) calls: loaded here, not on the clock.
+    est.count_skipped(0, 1, np.zeros(1, dtype=bool))
     cost = est.cost_per_epoch if est.epochs_costed >= 16 else None
     return time.perf_counter() - t0, cost
 
