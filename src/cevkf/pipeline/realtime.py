@@ -700,7 +700,8 @@ class RealtimeEstimator:
             ("gated", STATUS_GATED),
             ("unusable", STATUS_UNUSABLE),
         ):
-            np.add.at(self.samples[key], taps[status == code], 1)
+            cnt = self.samples[key]
+            cnt += np.bincount(taps[status == code], minlength=cnt.shape[0])
         self._outputs(res, sel, frames, win, first_block)
 
     def _outputs(
