@@ -253,16 +253,26 @@ def test_iterated_smoother_reaches_batch_minimum_variance() -> None:
     np.testing.assert_allclose(np.sqrt(np.diag(sm.p_first)[3:]), sol.g_sigma, rtol=1e-6)
 
 
+@pytest.mark.parametrize("reuse", [False, True])
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
-def test_stepper_in_blocks_equals_one_pass(tiny, method: str) -> None:  # type: ignore[no-untyped-def]
+def test_stepper_in_blocks_equals_one_pass(tiny, method: str, reuse: bool) -> None:  # type: ignore[no-untyped-def]
     shot, atm, sb = tiny
     model = _model("imu", sb)
     prior = _prior("imu", shot, atm, sb)
     whole = run_filter(model, sb.stream, prior, method=method)
-    stepper = Stepper.start(model, sb.stream, prior, method)
-    parts = [stepper.advance(sb.stream, prior, k1) for k1 in (1, 7, 30, sb.stream.n_epochs)]
-    np.testing.assert_array_equal(np.concatenate([p.x for p in parts]), whole.x)
-    np.testing.assert_array_equal(np.concatenate([p.p_packed for p in parts]), whole.p_packed)
+    stepper = Stepper.start(model, sb.stream, prior, method, reuse_outputs=reuse)
+    parts = []
+    for k1 in (1, 7, 30, 31, sb.stream.n_epochs):
+        res = stepper.advance(sb.stream, prior, k1)
+        # Kept outputs are overwritten by the next block: copy what is kept.
+        arrays = (res.x, res.p_packed, res.sample_status, res.sample_nis, res.epoch_nis)
+        parts.append(tuple(a.copy() for a in arrays))
+    a0, a1 = int(sb.stream.first[0]), int(sb.stream.first[-1])
+    for i, want in enumerate(
+        (whole.x, whole.p_packed, whole.sample_status[a0:a1], whole.sample_nis[a0:a1],
+         whole.epoch_nis)
+    ):  # fmt: skip
+        np.testing.assert_array_equal(np.concatenate([p[i] for p in parts]), want)
 
 
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
