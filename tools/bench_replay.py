@@ -13,7 +13,8 @@ of record from 0.2 s after muzzle exit at 11.5 kHz, FADS pressures):
    estimates formatted as JSON lines into ``os.devnull``): pressure samples
    per second and multiple of real time, for the EKF and the UKF at every
    frame step of ``--steps`` (the degraded mode: one epoch per M frames),
-   medians of ``--repeat`` runs; the filter's share alone (its wall time per
+   medians of ``--repeat`` runs (and the best of them, ``best x``: on a shared
+   machine the least disturbed run); the filter's share alone (its wall time per
    processed epoch, the start included); the start (first ready frame to first
    estimate: the model, the first fit); and in the same
    run the same filter through the filterpy engine. The filterpy engine is
@@ -216,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{'filter':<8}{'step':>5}{'engine':>10}{'samples/s':>12}{'x real time':>13}"
             f"{'x (CPU time)':>14}{'filter alone x':>16}{'us/epoch':>10}{'start ms':>10}"
+            f"{'best x':>8}"
         )
         jobs = [(m, s) for m in ("ekf", "ukf") for s in steps]
         for method, step in track(jobs, "replay --asap", quiet=args.quiet):
@@ -232,9 +234,10 @@ def main(argv: list[str] | None = None) -> int:
             ct = statistics.median(r["cpu_real_time_multiple"] for r in reps)
             per_epoch = statistics.median(r["filter_busy_s"] / r["epochs_processed"] for r in reps)
             start = statistics.median(r["startup"]["first_estimate_ms"] for r in reps)
+            best = max(r["real_time_multiple"] for r in reps)
             print(
                 f"{method:<8}{step:>5}{'compiled':>10}{sps:>12.0f}{rt:>13.2f}{ct:>14.2f}"
-                f"{ft:>16.2f}{1e6 * per_epoch:>10.1f}{start:>10.1f}"
+                f"{ft:>16.2f}{1e6 * per_epoch:>10.1f}{start:>10.1f}{best:>8.2f}"
             )
             per_sample, _ = _filterpy(est, args.filterpy_epochs)
             rep = reps[0]
