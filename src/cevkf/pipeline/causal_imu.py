@@ -67,6 +67,34 @@ def _median_of(w: FloatArray, scratch: FloatArray) -> float:
 
 
 @numba.njit(cache=True)
+def _median5(a: float, b: float, c: float, d: float, e: float) -> float:
+    """The middle one of five numbers (none NaN): an optimal sorting network's third output.
+
+    The same value as :func:`_median_of` (np.median) of the five: the median of an odd
+    count is one of them, whatever the order they are sorted in.
+    """
+    if b < a:
+        a, b = b, a
+    if e < d:
+        d, e = e, d
+    if e < c:
+        c, e = e, c
+    if d < c:
+        c, d = d, c
+    if d < a:
+        a, d = d, a
+    if c < a:
+        a, c = c, a
+    if e < b:
+        b, e = e, b
+    if d < b:
+        b, d = d, b
+    if c < b:
+        b, c = c, b
+    return c
+
+
+@numba.njit(cache=True)
 def screen_samples(
     t: FloatArray,
     v: FloatArray,
@@ -106,10 +134,21 @@ def screen_samples(
         if sat[i]:
             n_sat += 1
         elif test:
+            clean = True
             for j in range(-SPIKE_WINDOW, SPIKE_WINDOW + 1):
                 jj = min(max(i + j, 0), n - 1)
-                w[j + SPIKE_WINDOW] = np.nan if bad[jj] else v[jj]
-            if abs(v[i] - _median_of(w, scratch)) > k * sigma:
+                if bad[jj]:
+                    clean = False
+                    w[j + SPIKE_WINDOW] = np.nan
+                else:
+                    w[j + SPIKE_WINDOW] = v[jj]
+            # Bad samples are the only NaN (non-finite ones are bad): a clean window of
+            # five takes the sorting network, any other the general median.
+            if clean and SPIKE_WINDOW == 2:
+                med = _median5(w[0], w[1], w[2], w[3], w[4])
+            else:
+                med = _median_of(w, scratch)
+            if abs(v[i] - med) > k * sigma:
                 spikes += 1
                 continue
         kt[n_kept] = t[i]
@@ -119,6 +158,90 @@ def screen_samples(
             kb[n_kept - 1] = 0.5 * (kt[n_kept - 1] + kt[n_kept])
         n_kept += 1
     return n_kept, spikes, n_sat, n_bad
+
+
+@numba.njit(cache=True)
+def held_values(
+    bounds: tuple[FloatArray, ...],
+    kept_v: tuple[FloatArray, ...],
+    kept_q: tuple[FloatArray, ...],
+    probe: FloatArray,
+    u: FloatArray,
+    q: FloatArray,
+) -> None:
+    """The held sample of every channel at increasing ``probe`` instants, into ``u, q``.
+
+    Channel ``c`` holds kept sample ``j`` on ``[bounds[c][j - 1], bounds[c][j])``:
+    the index is ``np.searchsorted(bounds[c], probe, side="right")``, found by
+    one binary search for the first probe and a forward walk for the others.
+    """
+    m = probe.shape[0]
+    if m == 0:
+        return
+    for c in range(len(bounds)):
+        b = bounds[c]
+        v = kept_v[c]
+        qq = kept_q[c]
+        nb = b.shape[0]
+        j = np.searchsorted(b, probe[0], side="right")
+        for i in range(m):
+            x = probe[i]
+            while j < nb and b[j] <= x:
+                j += 1
+            u[i, c] = v[j]
+            q[i, c] = qq[j]
+
+
+@numba.njit(cache=True)
+def channel_samples(
+    t_tab: FloatArray,
+    v_tab: FloatArray,
+    col: int,
+    rail: tuple[float, float, float, float],
+    out_t: FloatArray,
+    out_v: FloatArray,
+    out_bad: np.ndarray,
+    out_sat: np.ndarray,
+) -> None:
+    """Column ``col`` of table rows into a channel's samples: time, value, bad (non-finite
+    or beyond a rail), saturated (at a rail, not bad) — :class:`Rails`' rules."""
+    lo, hi, tol, eps = rail
+    for r in range(t_tab.shape[0]):
+        v = v_tab[r, col]
+        bad = (v < lo - tol or v > hi + tol) or not np.isfinite(v)
+        sat = (v <= lo + eps and v >= lo - tol) or (v >= hi - eps and v <= hi + tol)
+        out_t[r] = t_tab[r, col]
+        out_v[r] = v
+        out_bad[r] = bad
+        out_sat[r] = sat and not bad
+
+
+@numba.njit(cache=True)
+def merge_unique(
+    parts: tuple[FloatArray, ...], lo: np.ndarray, hi: np.ndarray, out: FloatArray
+) -> int:
+    """Sorted distinct values of ``parts[c][lo[c]:hi[c]]`` (each sorted) into ``out``; their
+    number (``np.unique`` of their concatenation, for values without NaN)."""
+    k = len(parts)
+    pos = lo.copy()
+    n = 0
+    while True:
+        best = np.inf
+        found = False
+        for c in range(k):
+            if pos[c] < hi[c]:
+                v = parts[c][pos[c]]
+                if not found or v < best:
+                    best = v
+                    found = True
+        if not found:
+            return n
+        if n == 0 or out[n - 1] != best:
+            out[n] = best
+            n += 1
+        for c in range(k):
+            while pos[c] < hi[c] and parts[c][pos[c]] == best:
+                pos[c] += 1
 
 
 @dataclass
@@ -214,20 +337,36 @@ class CausalImu:
 
     def add_many(self, indices: list[int], t_s: FloatArray, values: FloatArray) -> None:
         """Samples of several IMU inputs sampled together: ``(rows, len(indices))`` arrays."""
-        if t_s.shape[0] == 0:
+        self.add_columns(indices, list(range(len(indices))), t_s, values)
+
+    def add_columns(
+        self, indices: list[int], cols: list[int], t_s: FloatArray, values: FloatArray
+    ) -> None:
+        """Samples of IMU inputs ``indices`` from columns ``cols`` of a table's rows
+        ``(rows, columns)`` (compiled: :func:`channel_samples`)."""
+        k = t_s.shape[0]
+        if k == 0:
             return
-        key = tuple(indices)
-        rails = self._rails.get(key)
-        if rails is None:
-            rails = self._rails[key] = Rails.of([self.states[i].channel for i in indices])
-        bad = rails.out_of_range(values) | ~np.isfinite(values)
-        sat = rails.saturated(values) & ~bad
-        for c, i in enumerate(indices):
+        t_tab = np.ascontiguousarray(t_s, dtype=float)
+        v_tab = np.ascontiguousarray(values, dtype=float)
+        for i, col in zip(indices, cols, strict=True):
             st = self.states[i]
-            st.t.extend(t_s[:, c])
-            st.v.extend(values[:, c])
-            st.bad.extend(bad[:, c])
-            st.sat.extend(sat[:, c])
+            rail = self._rails.get((i,))
+            if rail is None:
+                rail = self._rails[(i,)] = Rails.of([st.channel])
+            n = len(st.t)
+            channel_samples(
+                t_tab,
+                v_tab,
+                col,
+                (float(rail.lo[0]), float(rail.hi[0]), float(rail.tol[0]), float(rail.eps[0])),
+                st.t.reserve(k)[n : n + k],
+                st.v.reserve(k)[n : n + k],
+                st.bad.reserve(k)[n : n + k],
+                st.sat.reserve(k)[n : n + k],
+            )
+            for g in (st.t, st.v, st.bad, st.sat):
+                g.resize(n + k)
 
     def finish(self) -> None:
         """No more samples: decide the last ones and extend the last hold to +inf."""
@@ -311,25 +450,34 @@ class CausalImu:
         self._extend_segments()
 
     def _extend_cuts(self, settled: float) -> None:
+        """Every channel's hold boundaries after the last cut and before ``settled``, merged
+        (sorted, distinct) onto the cuts."""
         last = float(self.cuts.view[-1]) if len(self.cuts) else -float("inf")
-        new = []
-        for st in self.states:
-            b = st.bounds.view
-            a = int(np.searchsorted(b, last, side="right"))
-            e = int(np.searchsorted(b, settled, side="left"))
-            if e > a:
-                new.append(b[a:e])
-        if new:
-            self.cuts.extend(np.unique(np.concatenate(new)))
+        parts = tuple(st.bounds.view for st in self.states)
+        lo = np.array([np.searchsorted(b, last, side="right") for b in parts], dtype=np.int64)
+        hi = np.array([np.searchsorted(b, settled, side="left") for b in parts], dtype=np.int64)
+        room = int(np.maximum(hi - lo, 0).sum())
+        if room == 0:
+            return
+        n = len(self.cuts)
+        got = merge_unique(parts, lo, hi, self.cuts.reserve(room)[n : n + room])
+        self.cuts.resize(n + got)
 
     def _values(self, probe: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Held inputs and noise densities at the probes, in the segment buffers' free room
+        (views: :meth:`_extend_segments` then takes them in)."""
         m = probe.shape[0]
-        u = np.empty((m, 6))
-        q = np.empty((m, 6))
-        for c, st in enumerate(self.states):
-            idx = np.searchsorted(st.bounds.view, probe, side="right")
-            u[:, c] = st.kept_v.view[idx]
-            q[:, c] = st.kept_q.view[idx]
+        n = len(self.seg_u)
+        u = self.seg_u.reserve(m)[n : n + m]
+        q = self.seg_q.reserve(m)[n : n + m]
+        held_values(
+            tuple(st.bounds.view for st in self.states),
+            tuple(st.kept_v.view for st in self.states),
+            tuple(st.kept_q.view for st in self.states),
+            np.ascontiguousarray(probe),
+            u,
+            q,
+        )
         return u, q
 
     def _lever_until(self) -> float:
@@ -398,8 +546,8 @@ class CausalImu:
                 np.cross(wd, self.r) + np.cross(om, np.cross(om, self.r)), dtype=float
             )
         self.seg_lo.extend(lower)
-        self.seg_u.extend(u)
-        self.seg_q.extend(q)
+        self.seg_u.resize(len(self.seg_u) + u.shape[0])  # u, q were written in place
+        self.seg_q.resize(len(self.seg_q) + q.shape[0])
         self.valid_until = float(upper[-1])
 
     # --- output --------------------------------------------------------------------------
@@ -418,7 +566,8 @@ class CausalImu:
         lo = self.seg_lo.view[first:]
         seg_t = np.concatenate([lo, [np.inf]])
         seg_t[0] = -np.inf
-        return ImuInputs(seg_t, self.seg_u.view[first:].copy(), self.seg_q.view[first:].copy())
+        # Views: appends write past the filled rows only, so these rows never change.
+        return ImuInputs(seg_t, self.seg_u.view[first:], self.seg_q.view[first:])
 
     def reports(self) -> dict[str, ChannelReport]:
         """What was found in every channel so far (as the batch builder reports it)."""

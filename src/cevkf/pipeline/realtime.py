@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from cevkf.aerodb import AeroDatabase, bind, load_database
@@ -249,6 +250,18 @@ def _flight(
     return FlightEstimate(out, cov)
 
 
+@numba.njit(cache=True)
+def count_skipped_taps(
+    first: np.ndarray, s_tap: np.ndarray, k_a: int, keep: np.ndarray, out: np.ndarray
+) -> None:
+    """Add to ``out[tap]`` the samples of every frame ``k_a + r`` with ``keep[r]`` False."""
+    for r in range(keep.shape[0]):
+        if keep[r]:
+            continue
+        for i in range(first[k_a + r], first[k_a + r + 1]):
+            out[s_tap[i]] += 1
+
+
 def _ewma(old: float, new: float, weight: float) -> float:
     """Exponential moving average with a weight (clipped to 1); the first value as it is."""
     return new if not np.isfinite(old) else old + min(1.0, weight) * (new - old)
@@ -347,6 +360,7 @@ class RealtimeEstimator:
         self.theta = np.zeros(0)
         self.theta_sigma = np.zeros(0)
         self._idx_lead: np.ndarray | None = None
+        self._cal_keys: list[tuple[str, str, str, str]] = []
         self._idx_diag: np.ndarray | None = None
 
     # --- the model ------------------------------------------------------------------------
@@ -413,12 +427,12 @@ class RealtimeEstimator:
         lay = self.model.state
         n, lead = lay.n, lay.lead
 
-        def packed(i: int, j: int) -> int:
-            i, j = min(i, j), max(i, j)
-            return i * n - i * (i - 1) // 2 + (j - i)
-
-        self._idx_lead = np.array([[packed(i, j) for j in range(lead)] for i in range(lead)])
-        self._idx_diag = np.array([packed(i, i) for i in range(n)])
+        # Index of (i, j) in the packed upper triangle, row by row (``pack_upper``).
+        r = np.arange(lead)
+        i, j = np.minimum.outer(r, r), np.maximum.outer(r, r)
+        self._idx_lead = i * n - i * (i - 1) // 2 + (j - i)
+        d = np.arange(n)
+        self._idx_diag = d * n - d * (d - 1) // 2
         self._choose_first_step()
 
     def _choose_first_step(self) -> None:
@@ -482,18 +496,14 @@ class RealtimeEstimator:
         x_sigma[:, 1:] = self.ab_sigma
         return stream, Prior(x_mean, x_sigma, self.g_mean, self.g_sigma), seg0
 
-    def _count_skipped(self, k_a: int, k_b: int, keep: np.ndarray) -> None:
+    def count_skipped(self, k_a: int, k_b: int, keep: np.ndarray) -> None:
+        """Count the samples of frames ``k_a .. k_b - 1`` not kept (``keep`` False) as skipped."""
         st = self.stream
-        skip = np.arange(k_a, k_b)[~keep]
-        if skip.size == 0:
+        n_skip = int(keep.shape[0] - np.count_nonzero(keep))
+        if n_skip == 0:
             return
-        first = st.first.view
-        a = first[skip]
-        counts = first[skip + 1] - a
-        starts = np.repeat(a - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-        taps = st.s_tap.view[starts + np.arange(int(counts.sum()))]
-        self.samples["skipped"] += np.bincount(taps, minlength=self.samples["skipped"].shape[0])
-        self.frames_skipped += int(skip.size)
+        count_skipped_taps(st.first.view, st.s_tap.view, k_a, keep, self.samples["skipped"])
+        self.frames_skipped += n_skip
 
     def _start(self, sel: np.ndarray) -> np.ndarray:
         """Start the filter at the first selected epoch that allows it; the epochs left."""
@@ -501,14 +511,16 @@ class RealtimeEstimator:
         while sel.size:
             win, prior, _ = self._window(sel[:1])
             try:
-                self.stepper = Stepper.start(self.model, win, prior, self.opt.method)
+                self.stepper = Stepper.start(
+                    self.model, win, prior, self.opt.method, reuse_outputs=True
+                )
                 return sel
             except CevkfError as exc:
                 # Fewer than 3 usable taps in that frame: start at the next one.
                 self.start_skipped += 1
                 if self.start_skipped <= 3:
                     self.warnings.append(str(exc))
-                self._count_skipped(int(sel[0]), int(sel[0]) + 1, np.zeros(1, dtype=bool))
+                self.count_skipped(int(sel[0]), int(sel[0]) + 1, np.zeros(1, dtype=bool))
                 sel = sel[1:]
         return sel
 
@@ -536,7 +548,7 @@ class RealtimeEstimator:
             frames = st.frames(k_a, k_b)
             keep = frames % self.step == 0
             self.step_frames[self.step] = self.step_frames.get(self.step, 0) + (k_b - k_a)
-            self._count_skipped(k_a, k_b, keep)
+            self.count_skipped(k_a, k_b, keep)
             sel = np.arange(k_a, k_b)[keep]
             first_block = self.stepper is None
             if first_block and sel.size:
@@ -688,7 +700,8 @@ class RealtimeEstimator:
             ("gated", STATUS_GATED),
             ("unusable", STATUS_UNUSABLE),
         ):
-            np.add.at(self.samples[key], taps[status == code], 1)
+            cnt = self.samples[key]
+            cnt += np.bincount(taps[status == code], minlength=cnt.shape[0])
         self._outputs(res, sel, frames, win, first_block)
 
     def _outputs(
@@ -749,30 +762,50 @@ class RealtimeEstimator:
         tap_ids = st.layout.tap_ids
         frame_no = frames[out]
         t_frame = st.frame_start(frame_no)
-        for i, r in enumerate(out):
+        # Python numbers a column at a time (tolist), not an element at a time.
+        keys = self._cal_keys
+        if len(keys) != len(tap_ids):
+            keys = self._cal_keys = [
+                (f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa", f"bias_{tap}_sigma_pa")
+                for tap in tap_ids
+            ]
+        c_t = t[out].tolist()
+        c_frame = frame_no.tolist()
+        c_tf = t_frame.tolist()
+        deg = np.degrees(est.x[:, 1:3]).tolist()
+        deg_sig = np.degrees(sig[:, 1:3]).tolist()
+        c_mach = est.x[:, 0].tolist()
+        c_msig = sig[:, 0].tolist()
+        c_m = res.epoch_m[out].tolist()
+        c_nis = res.epoch_nis[out].tolist()
+        c_ready = self.ready_wall.view[sel[out]].tolist()
+        c_cal = x[:, cal : cal + 2 * n].tolist()
+        c_gsig = gsig.tolist()
+        for i in range(out.shape[0]):
             now = self.clock()
-            k = int(sel[r])
             row: dict[str, Any] = {
-                "t_s": float(t[r]),
-                "frame": int(frame_no[i]),
-                "t_frame_s": float(t_frame[i]),
-                "mach": float(est.x[i, 0]),
-                "mach_sigma": float(sig[i, 0]),
-                "alpha_deg": float(np.degrees(est.x[i, 1])),
-                "alpha_sigma_deg": float(np.degrees(sig[i, 1])),
-                "beta_deg": float(np.degrees(est.x[i, 2])),
-                "beta_sigma_deg": float(np.degrees(sig[i, 2])),
-                "taps_used": int(res.epoch_m[r]),
-                "nis": float(res.epoch_nis[r]),
+                "t_s": c_t[i],
+                "frame": c_frame[i],
+                "t_frame_s": c_tf[i],
+                "mach": c_mach[i],
+                "mach_sigma": c_msig[i],
+                "alpha_deg": deg[i][0],
+                "alpha_sigma_deg": deg_sig[i][0],
+                "beta_deg": deg[i][1],
+                "beta_sigma_deg": deg_sig[i][1],
+                "taps_used": c_m[i],
+                "nis": c_nis[i],
                 "frame_step": self.step,
-                "latency_ms": 1e3 * (now - float(self.ready_wall.view[k])),
-                "age_ms": None if self.to_wall is None else 1e3 * (now - self.to_wall(float(t[r]))),
+                "latency_ms": 1e3 * (now - c_ready[i]),
+                "age_ms": None if self.to_wall is None else 1e3 * (now - self.to_wall(c_t[i])),
             }
-            for j, tap in enumerate(tap_ids):
-                row[f"scale_{tap}"] = float(x[i, cal + j])
-                row[f"scale_{tap}_sigma"] = float(gsig[i, j])
-                row[f"bias_{tap}_pa"] = float(x[i, cal + n + j])
-                row[f"bias_{tap}_sigma_pa"] = float(gsig[i, n + j])
+            gi = c_cal[i]
+            si = c_gsig[i]
+            for j, (k_s, k_ss, k_b, k_bs) in enumerate(keys):
+                row[k_s] = gi[j]
+                row[k_ss] = si[j]
+                row[k_b] = gi[n + j]
+                row[k_bs] = si[n + j]
             self.last_row = row
             self.rows_written += 1
             if self.emit is not None:
