@@ -3,11 +3,13 @@
 
     python tools/stream_consistency.py [--runs 50] [--duration 0.3] [--layout 9tap]
                                        [--truth table] [--method ekf] [--no-imu] [--jobs 2]
+                                       [--no-static-error] [--no-consider] [--record-start S]
 
-Each run simulates a shot with its own seed (sensor noise, transducer
-calibration, IMU errors) and launch conditions drawn around the defaults
-(total angle of attack, wind clock angle, roll and pitch rates, Mach), then
-filters and smooths it. Following Bar-Shalom, Li and Kirubarajan (2001,
+Each run simulates a default shot with its own seed (sensor noise, transducer
+calibration and static error, IMU errors, the launch tip-off), then runs the
+smoothing job on it (``cevkf smooth``: in-flight calibration of the FADS
+epsilon, consider covariance; ``--no-consider`` as on the command line).
+Following Bar-Shalom, Li and Kirubarajan (2001,
 s.5.4), at every epoch the NEES ``e^T P^-1 e`` of (M, alpha, beta) is averaged
 over the N runs; for a consistent estimator N times that average is
 chi-square with 3N degrees of freedom, so it lies within
@@ -29,71 +31,54 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from scipy import stats
 
-from cevkf.aerodb import bind, default_database
 from cevkf.estimators.batch import EstimationWarning
-from cevkf.estimators.sequential import flight_estimate, smooth
 from cevkf.layouts import load_layout
-from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import build_prior
 from cevkf.pipeline.metrics import calibration_nees, score_flight, truth_flight
-from cevkf.pipeline.smooth_job import DEFAULT_ITERATIONS, filter_model
-from cevkf.pipeline.stream_build import build_stream
+from cevkf.pipeline.model_error import ModelErrorOptions
+from cevkf.pipeline.smooth_job import SmoothRun, run_smooth
+from cevkf.pipeline.static_error import nominal_calibration
 from cevkf.sim.config import SimConfig
+from cevkf.sim.names import PRESSURE_TRUTHS
 from cevkf.sim.simulate import simulate_shot
 
 
-def launch_for(seed: int) -> SimConfig:
-    """The default configuration with launch conditions drawn from the run's own seed."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1000,)))
-    cfg = SimConfig()
-    la = cfg.launch
-    launch = dataclasses.replace(
-        la,
-        mach=float(la.mach + rng.uniform(-0.2, 0.2)),
-        # Around the trim (the CG offset trims the wind at clock 90 deg): far from it the
-        # model tumbles, past the BRIEF s.7 ranges and the gyros' range.
-        alpha_t_deg=float(rng.uniform(12.0, 22.0)),
-        wind_clock_deg=float(rng.uniform(70.0, 110.0)),
-        roll_rate_deg_s=float(rng.uniform(1000.0, 1400.0)),
-        pitch_rate_deg_s=float(rng.uniform(0.0, 600.0)),
-        yaw_rate_deg_s=float(rng.uniform(-500.0, 0.0)),
-    )
-    return dataclasses.replace(cfg, launch=launch)
+def filtered_calibration(run: SmoothRun) -> tuple[np.ndarray, np.ndarray]:
+    """The filter's last scales and biases against the transducers' own lines (as the job
+    reports the smoother's: :func:`cevkf.pipeline.static_error.nominal_calibration`)."""
+    cal = run.model.state.cal
+    g, cov = run.filtered.x[-1, cal:], run.filtered.calibration_covariance(-1)
+    if run.static_cov is None:
+        return g, cov
+    return nominal_calibration(g, cov, run.prior, run.static_cov, np.ones(g.shape[0], bool))
 
 
 def one_run(job: tuple[int, argparse.Namespace]) -> dict[str, np.ndarray | float]:
+    """One simulated shot through the smoothing job, scored against its truth."""
     seed, args = job
     warnings.simplefilter("ignore", EstimationWarning)
-    cfg = launch_for(seed)
+    cfg = SimConfig()  # the launch's tip-off is drawn from the seed (docs/simulator.md)
     tel = dataclasses.replace(cfg.telemetry, duration_s=args.duration,
-                              record_start_s=args.record_start)  # fmt: skip
+                              record_start_s=cfg.telemetry.record_start_s
+                              if args.record_start is None else args.record_start)  # fmt: skip
+    pc = dataclasses.replace(cfg.pressure, static_error=not args.no_static_error)
     layout = load_layout(args.layout)
-    shot = simulate_shot(layout, dataclasses.replace(cfg, telemetry=tel), seed,
+    shot = simulate_shot(layout, dataclasses.replace(cfg, telemetry=tel, pressure=pc), seed,
                          pressure_truth=args.truth).shot  # fmt: skip
-    atm = shot_atmosphere(shot)
-    sb = build_stream(shot, atm)
-    prior, _ = build_prior(shot, sb.instants, atm, {})
-    model = filter_model(bind(default_database(), layout), shot, sb, imu=not args.no_imu)
-    iters = DEFAULT_ITERATIONS[model.state.kind] if args.method == "ekf" else 1
-    filt, sm = smooth(model, sb.stream, prior, method=args.method, iterations=iters)
-    truth = truth_flight(shot, sb.stream.epoch_t_s)
-    fe = flight_estimate(model.state, sb.stream, filt.x, filt.lead_covariances())
-    se = flight_estimate(model.state, sb.stream, sm.x, sm.p_lead)
-    cal = model.state.cal
+    mopt = ModelErrorOptions(consider=not args.no_consider)
+    run = run_smooth(shot, method=args.method, imu=not args.no_imu, model_error=mopt)
+    truth = truth_flight(shot, run.build.stream.epoch_t_s)
+    fe, se = run.filtered_flight, run.smoothed_flight
     tt = shot.truth_taps
     assert tt is not None
+    filt = run.filtered
     m = filt.epoch_m.astype(float)
     return {
         "nees_filter": score_flight(fe.x, fe.cov, truth).nees,
         "nees_smoother": score_flight(se.x, se.cov, truth).nees,
         "nis": filt.epoch_nis,
         "nis_dof": m,
-        "cal_filter": calibration_nees(
-            filt.x[-1, cal:], filt.calibration_covariance(-1), tt.scale, tt.bias_pa
-        ),
-        "cal_smoother": calibration_nees(
-            sm.x[0, cal:], sm.p_first[cal:, cal:], tt.scale, tt.bias_pa
-        ),
+        "cal_filter": calibration_nees(*filtered_calibration(run), tt.scale, tt.bias_pa),
+        "cal_smoother": calibration_nees(*run.calibration(), tt.scale, tt.bias_pa),
         "n_cal": 2 * layout.n_taps,
     }
 
@@ -105,9 +90,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--duration", type=float, default=0.3, help="record length (s)")
-    ap.add_argument("--record-start", type=float, default=0.05)
+    ap.add_argument("--record-start", type=float, default=None, help="default: the simulator's")
     ap.add_argument("--layout", default="9tap")
-    ap.add_argument("--truth", default="table", choices=["table", "newtonian", "fads"])
+    ap.add_argument("--truth", default="table", choices=list(PRESSURE_TRUTHS))
+    ap.add_argument(
+        "--no-static-error",
+        action="store_true",
+        help="simulate without the transducers' static error curve",
+    )
+    ap.add_argument("--no-consider", action="store_true",
+                    help="the smoothing job's --no-consider (no consider covariance)")  # fmt: skip
     ap.add_argument("--method", default="ekf", choices=["ekf", "ukf"])
     ap.add_argument("--no-imu", action="store_true", help="pressure-only process model")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
