@@ -207,16 +207,24 @@ class FlightEstimate:
         return out
 
 
-def flight_estimate(
-    state: StateLayout, stream: SampleStream, x: FloatArray, p_lead: FloatArray
-) -> FlightEstimate:
-    """(M, alpha, beta) and covariance from lead-block means and covariances."""
+def flight_means(
+    state: StateLayout, stream: SampleStream, x: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """(M, alpha, beta) (K, 3) of states ``x`` (K, n) and their Jacobians (K, 3, lead)."""
     kk = x.shape[0]
     out = np.empty((kk, 3))
     jac = np.empty((kk, 3, state.lead))
     flight_batch(state.kind, np.ascontiguousarray(x[:, : state.lead]),
                  np.ascontiguousarray(stream.sound_speed_m_s[:kk], dtype=float),
                  state.imu_scales, out, jac)  # fmt: skip
+    return out, jac
+
+
+def flight_estimate(
+    state: StateLayout, stream: SampleStream, x: FloatArray, p_lead: FloatArray
+) -> FlightEstimate:
+    """(M, alpha, beta) and covariance from lead-block means and covariances."""
+    out, jac = flight_means(state, stream, x)
     cov = np.einsum("kil,klm,kjm->kij", jac, p_lead, jac, optimize=True)
     return FlightEstimate(out, cov)
 

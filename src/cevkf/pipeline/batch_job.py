@@ -418,9 +418,8 @@ def run_batch(
                     "(docs/batch.md)"
                 )
     # The estimators fit each tap's local line (scale and bias over this shot's pressures).
-    s_cov = static_error_covariance(
-        shot.meta.layout, shot.meta.calibration, instant_readings(data.y_pa, data.weight)
-    )
+    readings = instant_readings(data.y_pa, data.weight)
+    s_cov = static_error_covariance(shot.meta.layout, shot.meta.calibration, readings)
     nominal_sigma = prior.g_sigma
     prior = local_prior(prior, s_cov)
     db = load_database(database)
@@ -446,8 +445,7 @@ def run_batch(
     # The static error's curvature: the same solve's response to each tap's one-sigma
     # curvature (the module docstring of cevkf.pipeline.static_error).
     responses = []
-    terms = curvature_terms(shot.meta.layout, shot.meta.calibration,
-                            instant_readings(data.y_pa, data.weight))  # fmt: skip
+    terms = curvature_terms(shot.meta.layout, shot.meta.calibration, readings)
     # The linear response: two Gauss-Newton steps from the solution (a third moves it by
     # ~0.1 %), not a new solve from the prior, whose end in the flat directions (epsilon,
     # the common scale and Mach) is set by its stopping rule rather than by the data.

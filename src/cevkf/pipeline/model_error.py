@@ -34,7 +34,6 @@ from cevkf.estimators.sequential import (
     FilterModel,
     FilterResult,
     SmootherResult,
-    hold_parameters,
 )
 
 # Spacing of the in-flight FADS epsilon's Mach knots, and their margin beyond the shot's Mach.
@@ -251,19 +250,6 @@ def decide(
     cal = ModelCalibration(outcome, names, mach, estimate.copy(), sigma, prior_sigma, information,
                            observable, rep, chi2, dof, p_value)  # fmt: skip
     return _Decision(held, np.asarray(value, dtype=float), np.asarray(cov, dtype=float), cal)
-
-
-def resolve_model_error(
-    model: FilterModel,
-    filt: FilterResult,
-    sm: SmootherResult | None,
-    options: ModelErrorOptions,
-    extra: FloatArray | None = None,
-) -> tuple[FilterResult, SmootherResult | None, ModelCalibration]:
-    """:func:`model_error_hold` applied to the run: the held results and the report."""
-    hold, calibration = model_error_hold(model, filt, sm, options, extra)
-    filt2, sm2 = hold_parameters(filt, sm, hold)
-    return filt2, sm2, calibration
 
 
 def model_error_hold(

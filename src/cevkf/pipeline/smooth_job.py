@@ -36,10 +36,11 @@ from cevkf.estimators.sequential import (
     ProcessNoise,
     SmootherResult,
     flight_estimate,
+    flight_means,
     hold_parameters,
     smooth,
 )
-from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout, flight_batch
+from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout
 from cevkf.pipeline.ambient import shot_atmosphere
 from cevkf.pipeline.batch_job import (
     INSTANT_TIME,
@@ -287,12 +288,7 @@ def _static_consider(
     st = model.state
 
     def flight(x: FloatArray) -> FloatArray:
-        kk = x.shape[0]
-        out, jac = np.empty((kk, 3)), np.empty((kk, 3, st.lead))
-        flight_batch(st.kind, np.ascontiguousarray(x[:, : st.lead]),
-                     np.ascontiguousarray(build.stream.sound_speed_m_s[:kk], dtype=float),
-                     st.imu_scales, out, jac)  # fmt: skip
-        return out
+        return flight_means(st, build.stream, x)[0]
 
     f0, s0 = flight(filt_h.x), flight(sm_h.x)
     d_f, d_s, d_g = [], [], []

@@ -53,6 +53,16 @@ def instant_readings(y_pa: FloatArray, weight: FloatArray) -> list[FloatArray]:
     return [y_pa[weight[:, j] > 0, j] for j in range(y_pa.shape[1])]
 
 
+def _reading_quantiles(readings: FloatArray, minimum: int) -> FloatArray | None:
+    """:data:`N_QUANTILES` quantiles of a tap's finite readings; None below ``minimum``."""
+    r = np.asarray(readings, dtype=float)
+    r = r[np.isfinite(r)]
+    if r.shape[0] < minimum:
+        return None
+    out: FloatArray = np.quantile(r, np.linspace(0.0, 1.0, N_QUANTILES))
+    return out
+
+
 def static_error_covariance(
     layout: TapLayout, cal: Calibration, readings: Sequence[FloatArray]
 ) -> FloatArray:
@@ -72,11 +82,9 @@ def static_error_covariance(
     bounds = cal.static_error_bounds(layout.full_scale_pa)
     out = np.zeros((2 * n, 2 * n))
     for j in range(n):
-        r = np.asarray(readings[j], dtype=float)
-        r = r[np.isfinite(r)]
-        if r.shape[0] < 2:
+        q = _reading_quantiles(readings[j], 2)
+        if q is None:
             continue
-        q = np.quantile(r, np.linspace(0.0, 1.0, N_QUANTILES))
         c = local_line_covariance(q, float(bounds[j]), float(layout.full_scale_pa[j]))
         idx = np.array([j, n + j])
         out[np.ix_(idx, idx)] = c
@@ -141,7 +149,7 @@ def nominal_calibration(
         return g, cov
     if not np.all(np.isfinite(prior.g_sigma[keep])):
         # No prior on some: K = I, the shift's covariance simply adds.
-        return g, against_nominal(cov, static_cov, np.asarray(estimated, dtype=bool))
+        return g, against_nominal(cov, static_cov, est)
     s = static_cov[np.ix_(keep, keep)]
     gam = np.diag(g_var[keep])
     # K^T = (G + S)^-1 G by a Cholesky solve (G + S is a covariance).
@@ -193,11 +201,9 @@ def curvature_terms(
     bounds = cal.static_error_bounds(layout.full_scale_pa)
     out = []
     for j in range(layout.n_taps):
-        r = np.asarray(readings[j], dtype=float)
-        r = r[np.isfinite(r)]
-        if r.shape[0] < 3:
+        q = _reading_quantiles(readings[j], 3)
+        if q is None:
             continue
-        q = np.quantile(r, np.linspace(0.0, 1.0, N_QUANTILES))
         sig, mid, half = curvature_sigma(q, float(bounds[j]), float(layout.full_scale_pa[j]))
         if sig > 0.0:
             out.append(CurvatureTerm(j, mid, half, sig))
