@@ -186,13 +186,18 @@ def _regress(
     alpha: FloatArray,
     beta: FloatArray,
     motion: Motion,
+    cm: FloatArray,
     q_inf: FloatArray,
     speed: FloatArray,
     vehicle: Vehicle,
     bands: list[Band],
     band_of: np.ndarray,
 ) -> tuple[dict[str, FloatArray], dict[str, FloatArray], dict[str, Any]]:
-    """Band-wise estimates and sigmas of every derivative (no flight uncertainty)."""
+    """Band-wise estimates and sigmas of every derivative (no flight uncertainty).
+
+    ``cm`` (n, 3) are the moment coefficients of :func:`cevkf.core.aerocoef.moment_coefficients`
+    at these instants: they do not depend on the flow angles, so the draws share them.
+    """
     nb = len(bands)
     n = alpha.shape[0]
     at = total_angle_of_attack(alpha, beta)
@@ -215,15 +220,6 @@ def _regress(
     est["cn_alpha_per_rad"], sig["cn_alpha_per_rad"] = x[:nb], np.sqrt(infl * np.diag(cov)[:nb])
     extra["accel_lateral_bias_m_s2"] = [float(x[nb]), float(x[nb + 1])]
     # Moments: static derivative and damping per band.
-    cm = ac.moment_coefficients(
-        motion.omega,
-        motion.omega_dot,
-        q_inf,
-        vehicle.ix_kg_m2,
-        vehicle.it_kg_m2,
-        vehicle.area_m2,
-        vehicle.diameter_m,
-    )
     g = np.where(at > 1e-9, at / np.where(at > 1e-9, np.sin(at), 1.0), 1.0)
     sy, sz = g * np.sin(alpha) * np.cos(beta), -g * np.sin(beta)
     hd = vehicle.diameter_m / (2.0 * speed)
@@ -365,7 +361,7 @@ def aero_coefficients(
             del bands[max(k, j)]
             band_of = np.searchsorted([b.hi for b in bands], flight.mach[sel], side="right")
     motion_s = Motion(motion.f_cg[sel], motion.omega[sel], motion.omega_dot[sel])
-    args = (motion_s, q_inf[sel], speed[sel], vehicle, bands, band_of)
+    args = (motion_s, mom[sel], q_inf[sel], speed[sel], vehicle, bands, band_of)
     est, sig, extra = _regress(flight.alpha_rad[sel], flight.beta_rad[sel], *args)
     # The flight's own uncertainty, as a systematic offset per draw.
     rng = np.random.default_rng(seed)
