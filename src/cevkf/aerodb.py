@@ -62,7 +62,7 @@ def db_columns(form: str) -> tuple[str, ...]:
 # The database's uncertainty model: metadata keys and the values assumed without them.
 UNCERTAINTY_KEYS = {
     "uncertainty_epsilon_sigma": 0.05,
-    "uncertainty_stagnation_shift_sigma": 0.03,
+    "uncertainty_stagnation_shift_sigma": 0.05,
 }
 
 

@@ -193,7 +193,7 @@ def add_process_model(p: argparse.ArgumentParser) -> None:
 
 
 def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> None:
-    """``--no-model-cal``, ``--no-consider`` (and ``--stagnation-shift``): pressure-model error."""
+    """``--no-model-cal``, ``--no-consider`` (``--no-stagnation-shift``): pressure-model error."""
     p.add_argument(
         "--no-model-cal",
         dest="model_cal",
@@ -212,9 +212,13 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
     )
     if stagnation_shift:
         p.add_argument(
-            "--stagnation-shift",
-            action="store_true",
-            help="also estimate (or consider) a stagnation-point shift of the pressure model",
+            "--no-stagnation-shift",
+            dest="stagnation_shift",
+            action="store_false",
+            help="do not estimate the pressure model's stagnation-point shift (a scale of the "
+            "flow angles the table may lack; a priori the database's "
+            "uncertainty_stagnation_shift_sigma); by default it is estimated with the epsilon, "
+            "or considered where the shot cannot tell it (docs/model_error.md)",
         )
 
 

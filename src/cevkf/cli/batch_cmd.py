@@ -69,7 +69,7 @@ def register(sub: Any) -> None:
         metavar="K",
         help="reject residuals beyond K robust sigmas; 0 keeps every sample",
     )
-    add_model_error(p, stagnation_shift=False)
+    add_model_error(p, stagnation_shift=True)
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
@@ -111,7 +111,11 @@ def run(args: argparse.Namespace) -> int:
             database=args.database,
             options=opt,
             progress=task,
-            model_error=ModelErrorOptions(calibrate=args.model_cal, consider=args.consider),
+            model_error=ModelErrorOptions(
+                calibrate=args.model_cal,
+                consider=args.consider,
+                stagnation_shift=args.stagnation_shift,
+            ),
         )
     notes = result.notes
     for note in notes:

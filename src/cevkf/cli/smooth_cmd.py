@@ -58,7 +58,7 @@ def register(sub: Any) -> None:
         "--iterations",
         type=positive_int,
         metavar="N",
-        help="linearisations of the iterated EKF smoother (default: 1 IMU-aided, 5 "
+        help="most linearisations of the iterated EKF smoother (default: 6 IMU-aided, 5 "
         "pressure-only; the UKF smoother is not iterated)",
     )
     p.add_argument(

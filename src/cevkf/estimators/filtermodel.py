@@ -151,7 +151,7 @@ class FilterModel:
     ukf_kappa: float = 0.0
     eps_knots: tuple[float, ...] = ()
     eps_sigma: float = 0.05
-    kappa_sigma: float = 0.03
+    kappa_sigma: float = 0.05
 
     def __post_init__(self) -> None:
         if self.pressure.layout.n_taps != self.state.n_taps:

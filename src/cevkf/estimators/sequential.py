@@ -568,10 +568,7 @@ def smooth(
     converged = False
     done = 1
     for _ in range(iterations - 1):
-        filt = run_filter(
-            model, stream, prior, method=method, engine=engine, nominal=sm.x, start=start
-        )
-        new = run_smoother(model, stream, prior, filt)
+        filt, new = smooth_about(model, stream, prior, sm.x, start, engine=engine)
         done += 1
         sig_lead = np.sqrt(np.maximum(np.einsum("kii->ki", new.p_lead), 1e-300))
         sig_cal = np.sqrt(np.maximum(np.diag(new.p_first)[model.state.lead :], 1e-300))
@@ -586,6 +583,27 @@ def smooth(
     return filt, replace(
         sm, iterations=done, converged=converged, timing_s=time.perf_counter() - t0
     )
+
+
+def smooth_about(
+    model: FilterModel,
+    stream: SampleStream,
+    prior: Prior,
+    nominal: FloatArray,
+    start: tuple[FloatArray, FloatArray],
+    *,
+    engine: str = "compiled",
+) -> tuple[FilterResult, SmootherResult]:
+    """One EKF and RTS pass linearised about the trajectory ``nominal`` (K, n).
+
+    The step of the iterated smoother, and the linear map of the data it
+    solves: two passes about the same ``nominal`` and ``start`` (from
+    :func:`initial_prior`) on different data differ by exactly the linearised
+    problem's response to the difference (the consider runs rely on it).
+    """
+    filt = run_filter(model, stream, prior, method="ekf", engine=engine, nominal=nominal,
+                      start=start)  # fmt: skip
+    return filt, run_smoother(model, stream, prior, filt)
 
 
 @dataclass
@@ -690,4 +708,5 @@ __all__ = [
     "run_filter",
     "run_smoother",
     "smooth",
+    "smooth_about",
 ]

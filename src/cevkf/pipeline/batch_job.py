@@ -368,6 +368,7 @@ class BatchRun:
     t_frame_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     model_calibration: ModelCalibration | None = None
     local_calibration: tuple[FloatArray, FloatArray] | None = None
+    stagnation_shift_consider_sigma: float = 0.0
 
 
 def run_batch(
@@ -486,12 +487,33 @@ def run_batch(
         sol = dataclasses.replace(
             sol, x_cov=sol.x_cov + outer_sum(d_x), g_cov=sol.g_cov + outer_sum(d_g)
         )
+    kappa_sigma = 0.0
+    if mopt.consider and mopt.stagnation_shift:
+        kappa_sigma = db.uncertainty.stagnation_shift_sigma
+        sol = dataclasses.replace(sol, x_cov=sol.x_cov + shift_consider(sol.x, kappa_sigma))
     # The fit is of the local lines; report the transducers' own (their static error).
     est = sol.g_estimated if sol.g_estimated.size else np.full(s_cov.shape[0], opt.estimate_global)
     local = (sol.g, sol.g_cov)
     g, g_cov = nominal_calibration(sol.g, sol.g_cov, prior, s_cov, est, nominal_sigma)
     sol = dataclasses.replace(sol, g=g, g_cov=g_cov)
-    return BatchRun(sol, data, prior, source, model, notes, frame, t_frame, calibration, local)
+    return BatchRun(sol, data, prior, source, model, notes, frame, t_frame, calibration, local,
+                    kappa_sigma)  # fmt: skip
+
+
+def shift_consider(x: FloatArray, kappa_sigma: float) -> FloatArray:
+    """Consider covariance (N, 3, 3) of the flow angles from a stagnation-point shift.
+
+    The pressures depend on the flow angles only through ``(1 + kappa) (alpha,
+    beta)`` (:mod:`cevkf.core.modelerror`), so per-instant least squares cannot
+    tell ``kappa`` from them: a shift moves every instant's ``(alpha, beta)`` by
+    ``-kappa (alpha, beta)`` to first order and leaves the pressures, Mach and
+    the calibration as they are. With an a priori on the flow angles this is an
+    upper bound. Instants not estimated (NaN) get none.
+    """
+    d = np.zeros_like(x)
+    d[:, 1:] = -np.nan_to_num(x[:, 1:])
+    out: FloatArray = kappa_sigma**2 * d[:, :, None] * d[:, None, :]
+    return out
 
 
 def truth_at_estimates(estimates: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
@@ -609,6 +631,7 @@ def write_outputs(
         "instants_estimated": int(sol.valid.sum()),
         "outliers_rejected": sol.n_outliers,
         "model_error": None if mc is None else mc.summary(),
+        "stagnation_shift_consider_sigma": run.stagnation_shift_consider_sigma,
         "solve_time_s": sol.timing_s,
         "peak_rss_mb": peak_kb / 1024.0 if sys.platform != "darwin" else peak_kb / 2**20,
         "warnings": run.notes if warnings is None else warnings,

@@ -59,8 +59,9 @@ class ModelErrorOptions:
         Carry the uncertainty of parameters not estimated in the reported
         covariances (``--no-consider`` turns off).
     stagnation_shift : bool
-        Include the stagnation-point shift (off by default: it trades with the
-        flow angles and is weakly determined on one shot).
+        Include the stagnation-point shift (the smoothing job; on by default:
+        the IMU-aided kinematics tell it from the flow angles once the smoother
+        is iterated; the batch method has no shift).
     significance : float
         Test level for "the calibration found a correction".
     min_information : float
@@ -70,7 +71,7 @@ class ModelErrorOptions:
 
     calibrate: bool = True
     consider: bool = True
-    stagnation_shift: bool = False
+    stagnation_shift: bool = True
     significance: float = 0.01
     min_information: float = 0.5
 

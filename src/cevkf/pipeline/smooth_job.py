@@ -38,7 +38,9 @@ from cevkf.estimators.sequential import (
     flight_estimate,
     flight_means,
     hold_parameters,
+    initial_prior,
     smooth,
+    smooth_about,
 )
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout
 from cevkf.pipeline.ambient import shot_atmosphere
@@ -73,7 +75,11 @@ from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic
 
-DEFAULT_ITERATIONS = {KIND_IMU: 1, KIND_NCR: 5}
+DEFAULT_ITERATIONS = {KIND_IMU: 6, KIND_NCR: 5}
+# Settled when no smoothed state moves by more than this many of its sigmas. The
+# IMU-aided passes stall near 3e-3 sigma (samples crossing the NIS gate), far below
+# anything reported; the pressure-only model meets the batch method to 1e-3 sigma.
+ITERATION_TOL_SIGMA = {KIND_IMU: 1e-2, KIND_NCR: 1e-3}
 
 
 @dataclass(frozen=True)
@@ -236,18 +242,31 @@ def run_smooth(
                          prior_mach=prior_mach, uncertainty=db.uncertainty)  # fmt: skip
     t1 = time.perf_counter()
     iters = DEFAULT_ITERATIONS[model.state.kind] if iterations is None else iterations
-    filt, sm = smooth(model, build.stream, prior, method=method, engine=engine, iterations=iters)
+    tol = ITERATION_TOL_SIGMA[model.state.kind]
+    filt, sm = smooth(model, build.stream, prior, method=method, engine=engine, iterations=iters,
+                      tol_sigma=tol)  # fmt: skip
     raw = (filt, sm)
     # The static error's curvature: the same filter and smoother's response to each
     # tap's one-sigma curvature (the module docstring of cevkf.pipeline.static_error).
     terms = curvature_terms(shot.meta.layout, shot.meta.calibration, readings)
     responses = []
+    iterated = method == "ekf" and iters > 1
+    if iterated and terms and mopt.consider:
+        # Linear responses about the converged trajectory: each perturbed pass and an
+        # unperturbed one, linearised alike, differ by the linearised solution's move.
+        start = initial_prior(model, build.stream, prior)
+        base_f, base_s = smooth_about(model, build.stream, prior, sm.x, start, engine=engine)
     for term in terms if mopt.consider else []:
         st2 = dataclasses.replace(
             build.stream, p_pa=perturbed_readings(build.stream.p_pa, build.stream.tap, term)
         )
-        f2, s2 = smooth(model, st2, prior, method=method, engine=engine, iterations=iters)
-        responses.append((f2.x, s2.x))
+        if iterated:
+            f2, s2 = smooth_about(model, st2, prior, sm.x, start, engine=engine)
+            responses.append((filt.x + (f2.x - base_f.x), sm.x + (s2.x - base_s.x)))
+        else:
+            f2, s2 = smooth(model, st2, prior, method=method, engine=engine, iterations=iters,
+                            tol_sigma=tol)  # fmt: skip
+            responses.append((f2.x, s2.x))
     extra0 = outer_sum([s2x[0] - sm.x[0] for _, s2x in responses]) if responses else None
     hold, calibration = model_error_hold(model, filt, sm, mopt, extra0)
     filt_h, sm_held = hold_parameters(filt, sm, hold)
