@@ -39,6 +39,8 @@ from cevkf.cli import (
     live_cmd,
     pressure_cmd,
     replay_cmd,
+    report_cmd,
+    run_cmd,
     show_cmd,
     simulate_cmd,
     smooth_cmd,
@@ -47,6 +49,7 @@ from cevkf.cli._args import HelpFormatter
 from cevkf.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_USAGE, CevkfError, UsageError
 
 COMMANDS = (
+    run_cmd,
     batch_cmd,
     smooth_cmd,
     check_cmd,
@@ -60,6 +63,7 @@ COMMANDS = (
     layout_cmd,
     pressure_cmd,
     anchor_cmd,
+    report_cmd,
 )
 
 

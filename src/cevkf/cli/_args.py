@@ -267,3 +267,24 @@ def preprocessing_options(args: argparse.Namespace) -> Any:
         decimate=args.decimate,
         outlier_sigma=args.spike_sigma,
     )
+
+
+def add_report_flag(p: argparse.ArgumentParser) -> None:
+    """``--report``: also write ``OUT/report.html`` (``cevkf report``'s page of the result)."""
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="also write OUT/report.html, the self-contained HTML report of the result set "
+        "(docs/report.md)",
+    )
+
+
+def settings_of(args: argparse.Namespace, names: tuple[str, ...]) -> dict[str, Any]:
+    """The options ``names`` of a command as plain JSON values (recorded in summary.json)."""
+    out: dict[str, Any] = {}
+    for name in names:
+        value = getattr(args, name, None)
+        out[name] = (
+            value if isinstance(value, bool | int | float | str) or value is None else str(value)
+        )
+    return out

@@ -10,6 +10,7 @@ from cevkf.cli._args import (
     add_model_error,
     add_output,
     add_quiet,
+    add_report_flag,
     estimation_inputs,
     outlier_sigma,
     positive_float,
@@ -18,6 +19,20 @@ from cevkf.cli._args import (
 from cevkf.cli._args import subparser as _subparser
 
 RESULT_MARKER = "summary.json"
+# The options recorded in summary.json's "settings" (what the report shows).
+BATCH_SETTINGS = (
+    "method",
+    "no_scale_bias",
+    "prior",
+    "database",
+    "max_iter",
+    "tol",
+    "outlier_sigma",
+    "model_cal",
+    "consider",
+)
+# Their defaults, shared with ``cevkf run`` (which runs batch with them).
+BATCH_DEFAULTS = {"max_iter": 50, "tol": 1e-4, "outlier_sigma": 6.0, "no_scale_bias": False}
 
 
 def register(sub: Any) -> None:
@@ -53,41 +68,123 @@ def register(sub: Any) -> None:
     )
     add_estimation_inputs(p)
     p.add_argument(
-        "--max-iter", type=positive_int, default=50, metavar="N", help="Gauss-Newton iterations"
+        "--max-iter",
+        type=positive_int,
+        default=BATCH_DEFAULTS["max_iter"],
+        metavar="N",
+        help="Gauss-Newton iterations",
     )
     p.add_argument(
         "--tol",
         type=positive_float,
-        default=1e-4,
+        default=BATCH_DEFAULTS["tol"],
         metavar="T",
         help="convergence: every step below T times its sigma",
     )
     p.add_argument(
         "--outlier-sigma",
         type=outlier_sigma,
-        default=6.0,
+        default=BATCH_DEFAULTS["outlier_sigma"],
         metavar="K",
         help="reject residuals beyond K robust sigmas; 0 keeps every sample",
     )
     add_model_error(p, stagnation_shift=False)
+    add_report_flag(p)
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
+
+
+def estimate(args: argparse.Namespace, shot: Any) -> Any:
+    """Run the batch job the arguments ask for on a read shot (a ``BatchRun``)."""
+    from cevkf.estimators.batch import BatchOptions
+    from cevkf.pipeline.batch_job import run_batch
+    from cevkf.pipeline.model_error import ModelErrorOptions
+    from cevkf.progress import progress
+
+    opt = BatchOptions(max_iter=args.max_iter, tol=args.tol, outlier_sigma=args.outlier_sigma)
+    with progress(f"batch {args.method}", total=args.max_iter, quiet=args.quiet) as task:
+        return run_batch(
+            shot,
+            method=args.method,
+            scale_bias=not args.no_scale_bias,
+            prior_path=args.prior,
+            database=args.database,
+            options=opt,
+            progress=task,
+            model_error=ModelErrorOptions(calibrate=args.model_cal, consider=args.consider),
+        )
+
+
+def result_line(args: argparse.Namespace, result: Any) -> str:
+    """The closing line: instants, iterations, convergence, chi-square."""
+    sol = result.solution
+    return (
+        f"{args.method}: {int(sol.valid.sum())}/{result.data.n_instants} instants, "
+        f"{sol.iterations} iterations, converged={sol.converged} ({sol.criterion}), "
+        f"chi2/dof={sol.chi2 / max(sol.dof, 1):.3f}, {sol.timing_s:.2f} s"
+    )
+
+
+def not_converged_message(result: Any, output: str) -> str:
+    """What to say when the batch solve did not converge (nothing is written)."""
+    return (
+        f"the estimator did not converge ({result.solution.criterion}); nothing "
+        f"was written and {output} is as it was (more --max-iter, a prior file, or "
+        "--method minvar may help)"
+    )
+
+
+def write(
+    args: argparse.Namespace, result: Any, shot: Any, path: Any, timing: dict[str, float]
+) -> None:
+    """Write the result set into ``path`` (a staging directory)."""
+    from pathlib import Path
+
+    from cevkf import __version__
+    from cevkf.cli._args import settings_of
+    from cevkf.pipeline.batch_job import write_outputs
+
+    write_outputs(
+        result,
+        shot,
+        path,
+        {
+            "shot_dir": str(Path(args.shot)),
+            **timing,
+            "prior_file": args.prior,
+            "cevkf_version": __version__,
+            "settings": settings_of(args, BATCH_SETTINGS),
+        },
+        warnings=result.notes,
+    )
+
+
+def print_result(args: argparse.Namespace, result: Any, output: str) -> None:
+    """The closing summary lines on standard output."""
+    import numpy as np
+
+    sol = result.solution
+    sig = sol.x_sigma[sol.valid]
+    print(result_line(args, result))
+    mc = result.model_calibration
+    if mc is not None and mc.names:
+        test = "" if not mc.dof else f", correction chi2 {mc.chi2:.1f} for {mc.dof} dof"
+        print(f"pressure model: {mc.outcome}{test} (model.csv)")
+    if sig.size:
+        med = np.median(sig, axis=0)
+        print(
+            f"median sigma: Mach {med[0]:.4f}, alpha {np.degrees(med[1]):.3f} deg, beta "
+            f"{np.degrees(med[2]):.3f} deg; outputs in {output}"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
     """Check the output, read, estimate, write the result set as a whole."""
     import sys
     import time
-    from pathlib import Path
-
-    import numpy as np
 
     from cevkf.errors import EXIT_NOT_CONVERGED
-    from cevkf.estimators.batch import BatchOptions
     from cevkf.outputs import check_output, output_directory
-    from cevkf.pipeline.batch_job import run_batch, write_outputs
-    from cevkf.pipeline.model_error import ModelErrorOptions
-    from cevkf.progress import progress
     from cevkf.shot.io import read_shot
 
     inputs = estimation_inputs(args)
@@ -101,59 +198,24 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     shot = read_shot(args.shot)
     t_read = time.perf_counter() - t0
-    opt = BatchOptions(max_iter=args.max_iter, tol=args.tol, outlier_sigma=args.outlier_sigma)
-    with progress(f"batch {args.method}", total=args.max_iter, quiet=args.quiet) as task:
-        result = run_batch(
-            shot,
-            method=args.method,
-            scale_bias=not args.no_scale_bias,
-            prior_path=args.prior,
-            database=args.database,
-            options=opt,
-            progress=task,
-            model_error=ModelErrorOptions(calibrate=args.model_cal, consider=args.consider),
-        )
-    notes = result.notes
-    for note in notes:
+    result = estimate(args, shot)
+    for note in result.notes:
         print(f"cevkf batch: warning: {note}", file=sys.stderr)
-    sol = result.solution
-    line = (
-        f"{args.method}: {int(sol.valid.sum())}/{result.data.n_instants} instants, "
-        f"{sol.iterations} iterations, converged={sol.converged} ({sol.criterion}), "
-        f"chi2/dof={sol.chi2 / max(sol.dof, 1):.3f}, {sol.timing_s:.2f} s"
-    )
-    if not sol.converged:
-        print(line, file=sys.stderr)
+    if not result.solution.converged:
+        print(result_line(args, result), file=sys.stderr)
         print(
-            f"cevkf batch: error: the estimator did not converge ({sol.criterion}); nothing "
-            f"was written and {args.output} is as it was (more --max-iter, a prior file, or "
-            "--method minvar may help)",
+            f"cevkf batch: error: {not_converged_message(result, args.output)}",
             file=sys.stderr,
         )
         return EXIT_NOT_CONVERGED
     with output_directory(args.output, **out_rules) as out:
-        write_outputs(
-            result,
-            shot,
-            out.path,
-            {
-                "shot_dir": str(Path(args.shot)),
-                "read_time_s": t_read,
-                "total_time_s": time.perf_counter() - t0,
-                "prior_file": args.prior,
-            },
-            warnings=notes,
-        )
-    sig = sol.x_sigma[sol.valid]
-    print(line)
-    mc = result.model_calibration
-    if mc is not None and mc.names:
-        test = "" if not mc.dof else f", correction chi2 {mc.chi2:.1f} for {mc.dof} dof"
-        print(f"pressure model: {mc.outcome}{test} (model.csv)")
-    if sig.size:
-        med = np.median(sig, axis=0)
-        print(
-            f"median sigma: Mach {med[0]:.4f}, alpha {np.degrees(med[1]):.3f} deg, beta "
-            f"{np.degrees(med[2]):.3f} deg; outputs in {args.output}"
-        )
+        timing = {"read_time_s": t_read, "total_time_s": time.perf_counter() - t0}
+        write(args, result, shot, out.path, timing)
+        if args.report:
+            from cevkf.cli.report_cmd import write_report
+
+            write_report(out.path, out.path / "report.html", shot=shot, shown_as=args.output)
+    print_result(args, result, args.output)
+    if args.report:
+        print(f"report: {args.output}/report.html")
     return 0

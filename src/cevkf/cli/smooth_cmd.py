@@ -11,6 +11,7 @@ from cevkf.cli._args import (
     add_output,
     add_process_model,
     add_quiet,
+    add_report_flag,
     estimation_inputs,
     nonnegative_float,
     positive_int,
@@ -18,6 +19,26 @@ from cevkf.cli._args import (
 from cevkf.cli._args import subparser as _subparser
 
 RESULT_MARKER = "summary.json"
+# The options recorded in summary.json's "settings" (what the report shows).
+SMOOTH_SETTINGS = (
+    "filter",
+    "imu",
+    "engine",
+    "prior",
+    "database",
+    "iterations",
+    "gate",
+    "model_cal",
+    "consider",
+    "stagnation_shift",
+)
+# Defaults of the options ``cevkf run`` does not offer (it smooths with these).
+SMOOTH_DEFAULTS: dict[str, object] = {
+    "engine": "compiled",
+    "iterations": None,
+    "gate": 25.0,
+    "stagnation_shift": False,
+}
 
 
 def register(sub: Any) -> None:
@@ -50,7 +71,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--engine",
         choices=["compiled", "filterpy"],
-        default="compiled",
+        default=SMOOTH_DEFAULTS["engine"],
         help="the compiled engine, or filterpy's filters on the same model (a slow reference)",
     )
     add_estimation_inputs(p)
@@ -64,43 +85,25 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--gate",
         type=nonnegative_float,
-        default=25.0,
+        default=SMOOTH_DEFAULTS["gate"],
         metavar="NIS",
         help="reject a sample whose post-fit innovation squared exceeds NIS sigmas^2; 0 keeps "
         "every sample",
     )
     add_model_error(p, stagnation_shift=True)
+    add_report_flag(p)
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Check the output, read, filter and smooth, write the result set as a whole."""
-    import sys
-    import time
-    from pathlib import Path
-
-    import numpy as np
-
-    from cevkf.outputs import check_output, output_directory
+def estimate(args: argparse.Namespace, shot: Any) -> Any:
+    """Run the smoothing job the arguments ask for on a read shot (a ``SmoothRun``)."""
     from cevkf.pipeline.model_error import ModelErrorOptions
-    from cevkf.pipeline.smooth_job import run_smooth, write_smooth_outputs
+    from cevkf.pipeline.smooth_job import run_smooth
     from cevkf.progress import progress
-    from cevkf.shot.io import read_shot
 
-    inputs = estimation_inputs(args)
-    out_rules = {
-        "force": args.force,
-        "inputs": inputs,
-        "marker": RESULT_MARKER,
-        "what": "smoother result set",
-    }
-    check_output(args.output, **out_rules)  # before any work
-    t0 = time.perf_counter()
-    shot = read_shot(args.shot)
-    t_read = time.perf_counter() - t0
     with progress(f"smooth ({args.filter})", total=None, quiet=args.quiet):
-        result = run_smooth(
+        return run_smooth(
             shot,
             method=args.filter,
             imu=args.imu,
@@ -115,20 +118,39 @@ def run(args: argparse.Namespace) -> int:
                 stagnation_shift=args.stagnation_shift,
             ),
         )
-    for note in result.notes:
-        print(f"cevkf smooth: warning: {note}", file=sys.stderr)
-    with output_directory(args.output, **out_rules) as out:
-        summary = write_smooth_outputs(
-            result,
-            shot,
-            out.path,
-            {
-                "shot_dir": str(Path(args.shot)),
-                "prior_file": args.prior,
-                "read_time_s": t_read,
-                "total_time_s": time.perf_counter() - t0,
-            },
-        )
+
+
+def write(
+    args: argparse.Namespace, result: Any, shot: Any, path: Any, timing: dict[str, float]
+) -> dict[str, Any]:
+    """Write the result set into ``path`` (a staging directory); returns the summary."""
+    from pathlib import Path
+
+    from cevkf import __version__
+    from cevkf.cli._args import settings_of
+    from cevkf.pipeline.smooth_job import write_smooth_outputs
+
+    summary: dict[str, Any] = write_smooth_outputs(
+        result,
+        shot,
+        path,
+        {
+            "shot_dir": str(Path(args.shot)),
+            "prior_file": args.prior,
+            **timing,
+            "cevkf_version": __version__,
+            "settings": settings_of(args, SMOOTH_SETTINGS),
+        },
+    )
+    return summary
+
+
+def print_result(
+    args: argparse.Namespace, result: Any, summary: dict[str, Any], output: str
+) -> None:
+    """The closing summary lines on standard output."""
+    import numpy as np
+
     est = result.smoothed_flight
     med = np.median(est.sigma, axis=0)
     nis = summary["nis"]
@@ -144,6 +166,40 @@ def run(args: argparse.Namespace) -> int:
         print(f"pressure model: {mc.outcome}{test} (model.csv)")
     print(
         f"median smoothed sigma: Mach {med[0]:.4f}, alpha {np.degrees(med[1]):.3f} deg, beta "
-        f"{np.degrees(med[2]):.3f} deg; outputs in {args.output}"
+        f"{np.degrees(med[2]):.3f} deg; outputs in {output}"
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Check the output, read, filter and smooth, write the result set as a whole."""
+    import sys
+    import time
+
+    from cevkf.outputs import check_output, output_directory
+    from cevkf.shot.io import read_shot
+
+    inputs = estimation_inputs(args)
+    out_rules = {
+        "force": args.force,
+        "inputs": inputs,
+        "marker": RESULT_MARKER,
+        "what": "smoother result set",
+    }
+    check_output(args.output, **out_rules)  # before any work
+    t0 = time.perf_counter()
+    shot = read_shot(args.shot)
+    t_read = time.perf_counter() - t0
+    result = estimate(args, shot)
+    for note in result.notes:
+        print(f"cevkf smooth: warning: {note}", file=sys.stderr)
+    with output_directory(args.output, **out_rules) as out:
+        timing = {"read_time_s": t_read, "total_time_s": time.perf_counter() - t0}
+        summary = write(args, result, shot, out.path, timing)
+        if args.report:
+            from cevkf.cli.report_cmd import write_report
+
+            write_report(out.path, out.path / "report.html", shot=shot, shown_as=args.output)
+    print_result(args, result, summary, args.output)
+    if args.report:
+        print(f"report: {args.output}/report.html")
     return 0

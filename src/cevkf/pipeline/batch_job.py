@@ -524,6 +524,24 @@ def truth_at_estimates(estimates: pd.DataFrame, truth: pd.DataFrame) -> pd.DataF
     return pd.DataFrame({"t_s": t, **cols}, index=estimates.index)
 
 
+CORRELATION_COLUMNS = ("mach_alpha_corr", "mach_beta_corr", "alpha_beta_corr")
+
+
+def correlation_columns(cov: FloatArray) -> dict[str, FloatArray]:
+    """Correlation coefficients of (M, alpha, beta) from covariances (K, 3, 3).
+
+    Written beside the sigmas of ``estimates.csv`` so that the full 3 x 3
+    covariance of every instant can be rebuilt from the file (a NEES against
+    truth needs it). NaN where a variance is not positive.
+    """
+    var = np.einsum("kii->ki", cov)
+    sig = np.sqrt(np.where(var > 0, var, np.nan))
+    out: dict[str, FloatArray] = {}
+    for name, (i, j) in zip(CORRELATION_COLUMNS, ((0, 1), (0, 2), (1, 2)), strict=True):
+        out[name] = np.asarray(cov[:, i, j] / (sig[:, i] * sig[:, j]), dtype=float)
+    return out
+
+
 def write_outputs(
     run: BatchRun,
     shot: Shot,
@@ -555,6 +573,7 @@ def write_outputs(
             "valid": sol.valid,
             "frame": run.frame,
             "t_frame_s": run.t_frame_s,
+            **correlation_columns(sol.x_cov),
         }
     )
     write_csv_atomic(est, out_dir / "estimates.csv")

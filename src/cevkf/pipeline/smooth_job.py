@@ -46,6 +46,7 @@ from cevkf.pipeline.batch_job import (
     INSTANT_TIME,
     apply_transducer_prior,
     build_prior,
+    correlation_columns,
     instant_frames,
     read_prior_file,
 )
@@ -324,6 +325,7 @@ def _estimates_frame(
             "beta_sigma_deg": np.degrees(sig[:, 2]),
             "taps_used": used,
             "valid": np.isfinite(est.x).all(axis=1),
+            **correlation_columns(est.cov),
         }
     )
 
@@ -359,7 +361,13 @@ def nis_statistics(filt: FilterResult) -> dict[str, Any]:
 def write_smooth_outputs(
     run: SmoothRun, shot: Shot, out: str | Path, extra: dict[str, Any]
 ) -> dict[str, Any]:
-    """Write ``estimates.csv``, ``filtered.csv``, ``taps.csv``, ``imu.csv``, ``summary.json``.
+    """Write ``estimates.csv``, ``filtered.csv``, ``taps.csv``, ``residuals.csv``, ``nis.csv``,
+    ``imu.csv``, ``model.csv``, ``summary.json``.
+
+    ``residuals.csv`` has the columns of the batch job's (one row per instant, the
+    smoothed residual of every tap, empty where the sample was not used);
+    ``nis.csv`` the causal filter's normalised innovations squared per instant and
+    their degrees of freedom (the measurements used).
 
     ``out`` is written file by file (the command line hands in a staging
     directory that replaces a previous result set only as a whole).
@@ -405,6 +413,31 @@ def write_smooth_outputs(
         }
     )
     write_csv_atomic(taps, out_dir / "taps.csv")
+    frame = smoothed["frame"].to_numpy()
+    res = np.full((stream.n_epochs, n), np.nan)
+    use = status == STATUS_USED
+    res[stream.epoch_of_sample()[use], stream.tap[use]] = resid[use]
+    write_csv_atomic(
+        pd.DataFrame(
+            {
+                "t_s": stream.epoch_t_s,
+                "frame": frame,
+                **{f"{t}_residual_pa": res[:, j] for j, t in enumerate(layout.tap_ids)},
+            }
+        ),
+        out_dir / "residuals.csv",
+    )
+    write_csv_atomic(
+        pd.DataFrame(
+            {
+                "t_s": stream.epoch_t_s,
+                "frame": frame,
+                "nis": np.where(filt.epoch_m > 0, filt.epoch_nis, np.nan),
+                "nis_dof": filt.epoch_m,
+            }
+        ),
+        out_dir / "nis.csv",
+    )
     mc = run.model_calibration
     if mc is not None and mc.names:
         write_csv_atomic(mc.to_frame(), out_dir / "model.csv")

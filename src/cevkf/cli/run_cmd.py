@@ -1,0 +1,117 @@
+"""``cevkf run``: the whole job on one shot — batch, smoother, report — in one directory."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from cevkf.cli._args import (
+    add_estimation_inputs,
+    add_model_error,
+    add_output,
+    add_process_model,
+    add_quiet,
+    estimation_inputs,
+)
+from cevkf.cli._args import subparser as _subparser
+
+RUN_MARKER = "run.json"
+
+
+def register(sub: Any) -> None:
+    """Add the ``run`` sub-command."""
+    p = _subparser(
+        sub,
+        "run",
+        help="the whole job on a shot: batch estimation, filter and smoother, HTML report",
+        description="Runs cevkf batch into OUT/batch and cevkf smooth into OUT/smooth (each "
+        "with its defaults for the options not offered here), writes OUT/report.html (as "
+        "cevkf report OUT) and OUT/run.json, and prints the report's path. OUT is written as "
+        "a whole: it is replaced only by a complete run (docs/report.md, docs/cli.md).",
+    )
+    p.add_argument("shot", help="shot directory (read only: nothing is written into it)")
+    add_output(
+        p,
+        what="run directory",
+        help_extra="; a directory is replaced only if it holds a previous run.json",
+    )
+    p.add_argument(
+        "--method",
+        choices=["ls", "minvar"],
+        default="minvar",
+        help="batch method: ls (eq. 6.9) or minimum variance with a priori (eqs. 6.10-6.16)",
+    )
+    p.add_argument("--filter", choices=["ekf", "ukf"], default="ekf", help="the smoother's filter")
+    add_process_model(p)
+    add_estimation_inputs(p)
+    add_model_error(p, stagnation_shift=False)
+    add_quiet(p)
+    p.set_defaults(func=run, parser=p)
+
+
+def _job_args(args: argparse.Namespace, defaults: dict[str, Any]) -> argparse.Namespace:
+    merged = {**defaults, **vars(args)}
+    return argparse.Namespace(**merged)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Check the output, read, estimate twice, write results and report as a whole."""
+    import json
+    import sys
+    import time
+    from pathlib import Path
+
+    from cevkf import __version__
+    from cevkf.cli import batch_cmd, smooth_cmd
+    from cevkf.cli.report_cmd import REPORT_NAME, write_report
+    from cevkf.errors import EXIT_NOT_CONVERGED
+    from cevkf.outputs import check_output, output_directory
+    from cevkf.shot.io import read_shot
+    from cevkf.tables import atomic_path
+
+    out_rules = {
+        "force": args.force,
+        "inputs": estimation_inputs(args),
+        "marker": RUN_MARKER,
+        "what": "run directory",
+    }
+    check_output(args.output, **out_rules)  # before any work
+    t0 = time.perf_counter()
+    shot = read_shot(args.shot)
+    t_read = time.perf_counter() - t0
+    b_args = _job_args(args, {**batch_cmd.BATCH_DEFAULTS, "stagnation_shift": False})
+    s_args = _job_args(args, smooth_cmd.SMOOTH_DEFAULTS)
+    batch = batch_cmd.estimate(b_args, shot)
+    t_batch = time.perf_counter() - t0
+    for note in batch.notes:
+        print(f"cevkf run: warning: {note}", file=sys.stderr)
+    if not batch.solution.converged:
+        print(batch_cmd.result_line(b_args, batch), file=sys.stderr)
+        print(
+            f"cevkf run: error: batch: {batch_cmd.not_converged_message(batch, args.output)}",
+            file=sys.stderr,
+        )
+        return EXIT_NOT_CONVERGED
+    smooth = smooth_cmd.estimate(s_args, shot)
+    t_smooth = time.perf_counter() - t0 - t_batch
+    with output_directory(args.output, **out_rules) as out:
+        batch_cmd.write(b_args, batch, shot, out.path / "batch",
+                        {"read_time_s": t_read, "total_time_s": t_batch})  # fmt: skip
+        summary = smooth_cmd.write(s_args, smooth, shot, out.path / "smooth",
+                                   {"read_time_s": 0.0, "total_time_s": t_smooth})  # fmt: skip
+        write_report(out.path, out.path / REPORT_NAME, shot=shot, shown_as=args.output)
+        doc = {
+            "shot": shot.meta.shot_id,
+            "shot_dir": str(Path(args.shot).resolve()),
+            "batch": "batch",
+            "smooth": "smooth",
+            "report": REPORT_NAME,
+            "cevkf_version": __version__,
+            "total_time_s": time.perf_counter() - t0,
+        }
+        with atomic_path(out.path / RUN_MARKER) as tmp:
+            tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    batch_cmd.print_result(b_args, batch, str(Path(args.output) / "batch"))
+    smooth_cmd.print_result(s_args, smooth, summary, str(Path(args.output) / "smooth"))
+    print(f"report: {Path(args.output) / REPORT_NAME}")
+    return 0
