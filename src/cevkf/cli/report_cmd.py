@@ -52,6 +52,8 @@ def locate_shot(inputs: Any, explicit: str | None) -> tuple[Any, list[str]]:
         The shot given (or found) is not the one the results came from, or is malformed
         when given explicitly.
     """
+    import json
+
     from cevkf.errors import InputError
     from cevkf.shot.io import read_shot
 
@@ -60,6 +62,12 @@ def locate_shot(inputs: Any, explicit: str | None) -> tuple[Any, list[str]]:
         where = Path(explicit)
     else:
         recorded = [r.summary.get("shot_dir") for r in inputs.results]
+        run_doc = inputs.path / "run.json"  # cevkf run records the shot's absolute path
+        if run_doc.is_file():
+            try:
+                recorded.insert(0, json.loads(run_doc.read_text()).get("shot_dir"))
+            except (json.JSONDecodeError, AttributeError):
+                pass
         candidates = [Path(str(c)) for c in recorded if c]
         found = [c for c in candidates if (c / "shot.json").is_file()]
         if not found:
