@@ -276,3 +276,25 @@ def test_the_report_renders_in_a_headless_browser(run_dir) -> None:  # type: ign
     # Not blank: the dark title bar, the white figure panels and coloured lines are there.
     assert float(img[..., :3].std()) > 0.1
     assert float(img[:60, :, :3].mean()) < 0.35  # the heading bar at the top
+
+
+def test_the_pages_nees_is_the_estimators_own(run_dir, shot_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    """The NEES the report computes from estimates.csv (sigmas and correlations) equals the
+    one of the smoother's full covariances in memory (the metric the checks use)."""
+    from cevkf.pipeline.metrics import score_flight, truth_flight
+    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.report.stats import nees
+    from cevkf.shot.io import read_shot
+
+    shot = read_shot(shot_dir)
+    run = run_smooth(shot, database="default")  # what cevkf run did, with its defaults
+    t = run.build.stream.epoch_t_s
+    truth = pd.read_csv(shot_dir / "truth.csv")
+    for name, est in (
+        ("estimates.csv", run.smoothed_flight),
+        ("filtered.csv", run.filtered_flight),
+    ):
+        table = pd.read_csv(run_dir[0] / "smooth" / name)
+        np.testing.assert_array_equal(table["t_s"], t)
+        want = score_flight(est.x, est.cov, truth_flight(shot, t)).nees
+        np.testing.assert_allclose(nees(table, truth), want, rtol=1e-6)

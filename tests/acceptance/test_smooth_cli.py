@@ -47,7 +47,8 @@ def test_smooth_writes_the_result_set_and_beats_batch(shot_dir: Path, tmp_path: 
     res = _run("smooth", str(shot_dir), "-o", str(out))
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in out.iterdir()) == [
-        "estimates.csv", "filtered.csv", "imu.csv", "model.csv", "summary.json", "taps.csv",
+        "estimates.csv", "filtered.csv", "imu.csv", "model.csv", "nis.csv", "residuals.csv",
+        "summary.json", "taps.csv",
     ]  # fmt: skip
     est = pd.read_csv(out / "estimates.csv")
     truth = pd.read_csv(shot_dir / "truth.csv")

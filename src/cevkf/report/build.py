@@ -119,11 +119,15 @@ def error_table(series: Sequence[fg.Series], truth: pd.DataFrame) -> Table:
 
 def consistency_table(inputs: ReportInputs) -> Table:
     """The shot-level consistency numbers of the summaries."""
-    rows = []
+    rows: list[list[str]] = []
+    flagged: set[tuple[int, int]] = set()
     sm, ba = inputs.smoother, inputs.batch
     if sm is not None and isinstance(sm.summary.get("nis"), dict):
         nis = sm.summary["nis"]
         lo, hi = (nis.get("nis_per_dof_95_interval") or [math.nan, math.nan])[:2]
+        ratio = nis.get("nis_per_dof")
+        if isinstance(ratio, int | float) and math.isfinite(lo + hi) and not lo <= ratio <= hi:
+            flagged.add((len(rows), 1))
         rows.append([f"{sm.filter_label}: NIS / dof over the shot",
                      _num(nis.get("nis_per_dof"), ".4f"),
                      f"χ² 95 % interval [{_num(lo, '.4f')}, {_num(hi, '.4f')}]"])  # fmt: skip
@@ -133,7 +137,8 @@ def consistency_table(inputs: ReportInputs) -> Table:
     if ba is not None and "chi2_per_dof" in ba.summary:
         rows.append([f"{ba.label}: χ² / dof of the fit", _num(ba.summary["chi2_per_dof"], ".4f"),
                      f"{ba.summary.get('dof', '?')} degrees of freedom"])  # fmt: skip
-    return Table(["quantity", "value", "expected"], rows, "From summary.json.")
+    cap = "From summary.json; highlighted: outside its interval."
+    return Table(["quantity", "value", "expected"], rows, cap, frozenset(flagged))
 
 
 def settings_table(inputs: ReportInputs) -> Table:

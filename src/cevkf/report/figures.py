@@ -55,6 +55,12 @@ def _axis_label(name: str, unit: str) -> str:
     return f"{name} ({unit})" if unit else name
 
 
+def _median(values: pd.Series) -> float:
+    v = values.to_numpy(dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else 0.0
+
+
 def _robust_limits(values: Sequence[FloatArray], pad: float = 0.08) -> tuple[float, float] | None:
     """Limits holding 0.5-99.5 % of every array (a filter's first sigmas do not set them)."""
     lo, hi = [], []
@@ -79,23 +85,27 @@ def flight_figure(series: Sequence[Series], truth: pd.DataFrame | None) -> Any:
     fig, axes = plt.subplots(3, 1, figsize=(12, 8.4), sharex=True)
     for ax, (col, sig, name, unit) in zip(axes, QUANTITIES, strict=True):
         shown = []
-        for s in series:
+        # The widest band at the back, so that the narrower ones stay visible on top of it.
+        for z, s in enumerate(sorted(series, key=lambda s: -_median(s.table[sig]))):
             t = s.table["t_s"].to_numpy(dtype=float)
             v = s.table[col].to_numpy(dtype=float)
             e = 3.0 * s.table[sig].to_numpy(dtype=float)
-            ax.fill_between(t, v - e, v + e, color=s.color, alpha=0.18, lw=0,
+            ax.fill_between(t, v - e, v + e, color=s.color, alpha=0.22, lw=0, zorder=2 * z,
                             label=f"{s.label} ±3σ")  # fmt: skip
-            ax.plot(t, v, color=s.color, lw=0.9, label=s.label)
+            ax.plot(t, v, color=s.color, lw=0.9, label=s.label, zorder=2 * z + 1)
             shown.append(v)
         if truth is not None:
-            ax.plot(truth["t_s"], truth[col], label="truth", **TRUTH_STYLE)
+            ax.plot(truth["t_s"], truth[col], label="truth", zorder=100, **TRUTH_STYLE)
             shown.append(truth[col].to_numpy(dtype=float))
         lim = _robust_limits(shown)
         if lim is not None:
             ax.set_ylim(*lim)
         ax.set_ylabel(_axis_label(name, unit))
         ax.grid(alpha=0.3)
-    axes[0].legend(ncol=4, fontsize=8, loc="upper right")
+    handles = dict(zip(*reversed(axes[0].get_legend_handles_labels()), strict=True))
+    order = [x for s in series for x in (s.label, f"{s.label} ±3σ")] + ["truth"]
+    names = [n for n in order if n in handles]
+    axes[0].legend([handles[n] for n in names], names, ncol=4, fontsize=8, loc="upper right")
     axes[-1].set_xlabel(TIME_LABEL)
     fig.suptitle("Flight parameters with ±3σ bands")
     fig.tight_layout()
