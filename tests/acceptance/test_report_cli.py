@@ -298,3 +298,20 @@ def test_the_pages_nees_is_the_estimators_own(run_dir, shot_dir: Path) -> None: 
         np.testing.assert_array_equal(table["t_s"], t)
         want = score_flight(est.x, est.cov, truth_flight(shot, t)).nees
         np.testing.assert_allclose(nees(table, truth), want, rtol=1e-6)
+
+
+def test_the_readme_main_command_runs_the_whole_job(tmp_path: Path) -> None:
+    """README's first command, as written, on the bundled sample shot (in a scratch directory)."""
+    root = Path(__file__).resolve().parents[2]
+    readme = (root / "README.md").read_text()
+    line = next(ln for ln in readme.splitlines() if "pip install -q . &&" in ln)
+    command = line.split("&&")[-1].split()
+    assert command[:2] == ["cevkf", "run"], line
+    (tmp_path / "data").symlink_to(root / "data")
+    res = _run(*command[1:], "-q", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    out = tmp_path / command[command.index("-o") + 1]
+    assert res.stdout.strip().splitlines()[-1] == f"report: {out.relative_to(tmp_path)}/report.html"
+    page = (out / "report.html").read_text()
+    assert "sim-9tap-seed2026" in page and "Mach: nose tap and radar" in page
+    assert (out / "batch" / "estimates.csv").is_file() and (out / "smooth" / "nis.csv").is_file()

@@ -118,14 +118,19 @@ def angle_deg(limit: float) -> Any:
 
 
 def add_output(
-    p: argparse.ArgumentParser, *, what: str, required: bool = True, help_extra: str = ""
+    p: argparse.ArgumentParser,
+    *,
+    what: str,
+    required: bool = True,
+    help_extra: str = "",
+    metavar: str = "OUT",
 ) -> None:
     """``-o/--output`` and ``--force``, worded the same way by every command."""
     p.add_argument(
         "-o",
         "--output",
         required=required,
-        metavar="OUT",
+        metavar=metavar,
         help=f"{what} to write; refused if it exists (unless --force), is inside an input "
         f"or cannot be written{help_extra}",
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ def register(sub: Any) -> None:
         what="HTML file",
         required=False,
         help_extra=" (default: OUT/report.html)",
+        metavar="FILE",
     )
     p.add_argument(
         "--shot",
@@ -64,10 +66,8 @@ def locate_shot(inputs: Any, explicit: str | None) -> tuple[Any, list[str]]:
         recorded = [r.summary.get("shot_dir") for r in inputs.results]
         run_doc = inputs.path / "run.json"  # cevkf run records the shot's absolute path
         if run_doc.is_file():
-            try:
+            with contextlib.suppress(json.JSONDecodeError, AttributeError):
                 recorded.insert(0, json.loads(run_doc.read_text()).get("shot_dir"))
-            except (json.JSONDecodeError, AttributeError):
-                pass
         candidates = [Path(str(c)) for c in recorded if c]
         found = [c for c in candidates if (c / "shot.json").is_file()]
         if not found:
@@ -126,12 +126,20 @@ def run(args: argparse.Namespace) -> int:
     """Check the target, read, build, write."""
     import sys
 
+    from cevkf.errors import UsageError
     from cevkf.outputs import check_output, output_file
+    from cevkf.progress import progress
 
     target = args.output or str(Path(args.results) / REPORT_NAME)
+    if Path(target).suffix.lower() not in (".html", ".htm"):
+        # Never a result file of the set the page is made from (summary.json, ...).
+        raise UsageError(f"-o {target}: the report is an HTML file (name it .html)")
     rules = {"directory": False, "force": args.force, "inputs": [args.shot], "what": "report"}
     check_output(target, **rules)  # before any work
-    with output_file(target, force=args.force, inputs=[args.shot]) as out:
+    with (
+        output_file(target, force=args.force, inputs=[args.shot]) as out,
+        progress("report", total=None, quiet=args.quiet),
+    ):
         notes = write_report(args.results, out.path, explicit_shot=args.shot)
     for note in notes:
         print(f"cevkf report: warning: {note}", file=sys.stderr)

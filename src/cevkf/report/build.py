@@ -261,6 +261,20 @@ def report_warnings(inputs: ReportInputs, notes: Sequence[str] = ()) -> list[str
     return out + list(inputs.notes) + list(notes)
 
 
+def _versions() -> str:
+    """Python and the numerical libraries' versions, for the footer."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = [f"Python {platform.python_version()}"]
+    for name in ("numpy", "scipy", "numba", "pandas", "matplotlib"):
+        try:
+            out.append(f"{name} {version(name)}")
+        except PackageNotFoundError:  # pragma: no cover - a broken environment
+            out.append(f"{name} ?")
+    return ", ".join(out)
+
+
 def build_report(
     inputs: ReportInputs, shot: ShotTables | None, *, notes: Sequence[str] = ()
 ) -> str:
@@ -274,7 +288,7 @@ def build_report(
         subtitle=f"{kinds}; from {inputs.path}",
         headline=_headline(inputs, shot),
         warnings=report_warnings(inputs, notes),
-        footer=f"Made by cevkf {__version__} (cevkf report).",
+        footer=f"Made by cevkf {__version__} (cevkf report) with {_versions()}.",
     )
 
 
