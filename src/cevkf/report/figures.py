@@ -233,8 +233,10 @@ def consistency_figure(
         sum_v = running_mean(np.where(use, v, np.nan), w)
         sum_m = running_mean(np.where(use, m, np.nan), w)
         ax.plot(t, sum_v / sum_m, color="C1", lw=1.4, label=f"running mean over {w} instants")
-        rlo, rhi = chi2_interval(0.025, 0.975, np.nan_to_num(sum_m, nan=1.0) * w)
-        ax.fill_between(t, rlo / (sum_m * w), rhi / (sum_m * w), color="C1", alpha=0.2, lw=0,
+        # Degrees of freedom in each window (fewer instants at the record's ends).
+        dof_w = sum_m * np.convolve(use.astype(float), np.ones(w), mode="same")
+        rlo, rhi = chi2_interval(0.025, 0.975, np.nan_to_num(dof_w, nan=1.0))
+        ax.fill_between(t, rlo / dof_w, rhi / dof_w, color="C1", alpha=0.2, lw=0,
                         label=f"χ² 95 % bounds of the {w}-instant mean")  # fmt: skip
         ax.set_yscale("log")
         ax.set_ylabel("NIS / dof")
