@@ -118,14 +118,19 @@ def angle_deg(limit: float) -> Any:
 
 
 def add_output(
-    p: argparse.ArgumentParser, *, what: str, required: bool = True, help_extra: str = ""
+    p: argparse.ArgumentParser,
+    *,
+    what: str,
+    required: bool = True,
+    help_extra: str = "",
+    metavar: str = "OUT",
 ) -> None:
     """``-o/--output`` and ``--force``, worded the same way by every command."""
     p.add_argument(
         "-o",
         "--output",
         required=required,
-        metavar="OUT",
+        metavar=metavar,
         help=f"{what} to write; refused if it exists (unless --force), is inside an input "
         f"or cannot be written{help_extra}",
     )
@@ -271,3 +276,24 @@ def preprocessing_options(args: argparse.Namespace) -> Any:
         decimate=args.decimate,
         outlier_sigma=args.spike_sigma,
     )
+
+
+def add_report_flag(p: argparse.ArgumentParser) -> None:
+    """``--report``: also write ``OUT/report.html`` (``cevkf report``'s page of the result)."""
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="also write OUT/report.html, the self-contained HTML report of the result set "
+        "(docs/report.md)",
+    )
+
+
+def settings_of(args: argparse.Namespace, names: tuple[str, ...]) -> dict[str, Any]:
+    """The options ``names`` of a command as plain JSON values (recorded in summary.json)."""
+    out: dict[str, Any] = {}
+    for name in names:
+        value = getattr(args, name, None)
+        out[name] = (
+            value if isinstance(value, bool | int | float | str) or value is None else str(value)
+        )
+    return out
