@@ -2,7 +2,7 @@
 """Pressure-model error: batch and smoother with and without calibration and consider.
 
     python tools/model_error.py [--seeds 3] [--duration 1.0] [--truths table,newtonian,fads,shifted]
-                                [--database default] [--record-start S] [--workers 2]
+                                [--database default] [--record-start S] [--rate HZ] [--workers 2]
 
 For every pressure truth and seed, simulates a default full-rate 9-tap shot and
 runs ``cevkf batch`` (minvar) and ``cevkf smooth`` (EKF) through the same code
@@ -48,8 +48,8 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
     from cevkf.estimators.batch import EstimationWarning
     from cevkf.layouts import load_layout
     from cevkf.pipeline.batch_job import run_batch
-    from cevkf.pipeline.metrics import calibration_nees, score_flight, truth_flight
     from cevkf.pipeline.model_error import OUTCOME_CALIBRATED, ModelErrorOptions
+    from cevkf.pipeline.scoring import score_batch, score_smoother
     from cevkf.pipeline.smooth_job import run_smooth
     from cevkf.sim.config import SimConfig
     from cevkf.sim.simulate import simulate_shot
@@ -61,30 +61,22 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
         tel,
         duration_s=args.duration,
         record_start_s=tel.record_start_s if args.record_start is None else args.record_start,
+        frame_rate_hz=tel.frame_rate_hz if args.rate is None else args.rate,
     )
     pc = dataclasses.replace(cfg.pressure, static_error=not args.no_static_error)
     cfg = dataclasses.replace(cfg, telemetry=tel, pressure=pc)
     shot = simulate_shot(load_layout("9tap"), cfg, seed, pressure_truth=truth).shot
-    assert shot.truth_taps is not None
-    tt = shot.truth_taps
     rows = []
     for mode, (cal, cons) in MODES.items():
         opt = ModelErrorOptions(calibrate=cal, consider=cons)
         b = run_batch(shot, database=args.database, model_error=opt)
-        sol = b.solution
-        ok = sol.valid
-        tr = truth_flight(shot, b.data.t_s)[ok]
-        sc = score_flight(sol.x[ok], sol.x_cov[ok], tr)
-        rows.append(_row(truth, seed, "batch", mode, sc, calibration_nees(
-            sol.g, sol.g_cov, tt.scale, tt.bias_pa), b.model_calibration, OUTCOME_CALIBRATED,
-            fads_epsilon))  # fmt: skip
+        sc = score_batch(b, shot)
+        rows.append(_row(truth, seed, "batch", mode, sc.flight, sc.calibration_nees,
+                         b.model_calibration, OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
         s = run_smooth(shot, database=args.database, model_error=opt)
-        est = s.smoothed_flight
-        tr = truth_flight(shot, s.build.stream.epoch_t_s)
-        sc = score_flight(est.x, est.cov, tr)
-        nees = calibration_nees(*s.calibration(), tt.scale, tt.bias_pa)
-        rows.append(_row(truth, seed, "smoother", mode, sc, nees, s.model_calibration,
-                         OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
+        sc = score_smoother(s, shot)
+        rows.append(_row(truth, seed, "smoother", mode, sc.flight, sc.calibration_nees,
+                         s.model_calibration, OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
     return rows
 
 
@@ -94,7 +86,7 @@ def _row(truth, seed, est, mode, sc, cal_nees, mc, calibrated, fads_epsilon):  #
         "seed": seed,
         "estimator": est,
         "mode": mode,
-        "sq": sc.rms**2,  # mean squares, pooled over seeds below
+        "rms": sc.rms,  # pooled over seeds below
         "in3": sc.within_3sigma,
         "cal_nees": cal_nees,
         "chi2": np.nan if mc is None else mc.chi2,
@@ -113,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--record-start", type=float, default=None, help="default: the simulator's")
+    ap.add_argument("--rate", type=float, default=None,
+                    help="telemetry frame rate (Hz); default: the simulator's")  # fmt: skip
     ap.add_argument("--truths", default="table,newtonian,fads,shifted")
     ap.add_argument("--database", default="default")
     ap.add_argument("--workers", type=int, default=2)
@@ -120,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulate without the transducers' static error curve (white noise of "
                     "the layout's sigma, 1379 Pa)")  # fmt: skip
     args = ap.parse_args(argv)
-    from cevkf.pipeline.metrics import chi2_ppf
+    from cevkf.pipeline.metrics import chi2_ppf, pooled_rms
 
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = [(t, s) for t in args.truths.split(",") for s in seeds]
@@ -140,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         groups[(r["truth"], r["estimator"], r["mode"])].append(r)
     for (truth, est, mode), rs in groups.items():
-        rms = np.sqrt(np.mean([r["sq"] for r in rs], axis=0))
-        ref = np.sqrt(np.mean([r["sq"] for r in groups[(truth, est, "exact")]], axis=0))
+        rms = pooled_rms([r["rms"] for r in rs])
+        ref = pooled_rms([r["rms"] for r in groups[(truth, est, "exact")]])
         in3 = np.mean([r["in3"] for r in rs], axis=0)
         nees = np.mean([r["cal_nees"] for r in rs])
         chi2 = np.nanmean([r["chi2"] for r in rs]) if mode.startswith("cal") else np.nan

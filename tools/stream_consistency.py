@@ -4,6 +4,7 @@
     python tools/stream_consistency.py [--runs 50] [--duration 0.3] [--layout 9tap]
                                        [--truth table] [--method ekf] [--no-imu] [--jobs 2]
                                        [--no-static-error] [--no-consider] [--record-start S]
+                                       [--rate HZ]
 
 Each run simulates a default shot with its own seed (sensor noise, transducer
 calibration and static error, IMU errors, the launch tip-off), then runs the
@@ -29,27 +30,16 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-from scipy import stats
 
 from cevkf.estimators.batch import EstimationWarning
 from cevkf.layouts import load_layout
-from cevkf.pipeline.metrics import calibration_nees, score_flight, truth_flight
+from cevkf.pipeline.metrics import pooled_chi2
 from cevkf.pipeline.model_error import ModelErrorOptions
-from cevkf.pipeline.smooth_job import SmoothRun, run_smooth
-from cevkf.pipeline.static_error import nominal_calibration
+from cevkf.pipeline.scoring import score_filter, score_smoother
+from cevkf.pipeline.smooth_job import run_smooth
 from cevkf.sim.config import SimConfig
 from cevkf.sim.names import PRESSURE_TRUTHS
 from cevkf.sim.simulate import simulate_shot
-
-
-def filtered_calibration(run: SmoothRun) -> tuple[np.ndarray, np.ndarray]:
-    """The filter's last scales and biases against the transducers' own lines (as the job
-    reports the smoother's: :func:`cevkf.pipeline.static_error.nominal_calibration`)."""
-    cal = run.model.state.cal
-    g, cov = run.filtered.x[-1, cal:], run.filtered.calibration_covariance(-1)
-    if run.static_cov is None:
-        return g, cov
-    return nominal_calibration(g, cov, run.prior, run.static_cov, np.ones(g.shape[0], bool))
 
 
 def one_run(job: tuple[int, argparse.Namespace]) -> dict[str, np.ndarray | float]:
@@ -59,27 +49,25 @@ def one_run(job: tuple[int, argparse.Namespace]) -> dict[str, np.ndarray | float
     cfg = SimConfig()  # the launch's tip-off is drawn from the seed (docs/simulator.md)
     tel = dataclasses.replace(cfg.telemetry, duration_s=args.duration,
                               record_start_s=cfg.telemetry.record_start_s
-                              if args.record_start is None else args.record_start)  # fmt: skip
+                              if args.record_start is None else args.record_start,
+                              frame_rate_hz=cfg.telemetry.frame_rate_hz
+                              if args.rate is None else args.rate)  # fmt: skip
     pc = dataclasses.replace(cfg.pressure, static_error=not args.no_static_error)
     layout = load_layout(args.layout)
     shot = simulate_shot(layout, dataclasses.replace(cfg, telemetry=tel, pressure=pc), seed,
                          pressure_truth=args.truth).shot  # fmt: skip
     mopt = ModelErrorOptions(consider=not args.no_consider)
     run = run_smooth(shot, method=args.method, imu=not args.no_imu, model_error=mopt)
-    truth = truth_flight(shot, run.build.stream.epoch_t_s)
-    fe, se = run.filtered_flight, run.smoothed_flight
-    tt = shot.truth_taps
-    assert tt is not None
-    filt = run.filtered
-    m = filt.epoch_m.astype(float)
+    fs, ss = score_filter(run, shot), score_smoother(run, shot)
+    assert fs.nis is not None and fs.nis_dof is not None
     return {
-        "nees_filter": score_flight(fe.x, fe.cov, truth).nees,
-        "nees_smoother": score_flight(se.x, se.cov, truth).nees,
-        "nis": filt.epoch_nis,
-        "nis_dof": m,
-        "cal_filter": calibration_nees(*filtered_calibration(run), tt.scale, tt.bias_pa),
-        "cal_smoother": calibration_nees(*run.calibration(), tt.scale, tt.bias_pa),
-        "n_cal": 2 * layout.n_taps,
+        "nees_filter": fs.flight.nees,
+        "nees_smoother": ss.flight.nees,
+        "nis": fs.nis,
+        "nis_dof": fs.nis_dof,
+        "cal_filter": fs.calibration_nees,
+        "cal_smoother": ss.calibration_nees,
+        "n_cal": fs.calibration_dof,
     }
 
 
@@ -91,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--duration", type=float, default=0.3, help="record length (s)")
     ap.add_argument("--record-start", type=float, default=None, help="default: the simulator's")
+    ap.add_argument("--rate", type=float, default=None,
+                    help="telemetry frame rate (Hz); default: the simulator's")  # fmt: skip
     ap.add_argument("--layout", default="9tap")
     ap.add_argument("--truth", default="table", choices=list(PRESSURE_TRUTHS))
     ap.add_argument(
@@ -109,8 +99,6 @@ def main(argv: list[str] | None = None) -> int:
         runs = list(pool.map(one_run, jobs))
     n = len(runs)
     kk = min(r["nees_filter"].shape[0] for r in runs)  # type: ignore[union-attr]
-    lo3 = stats.chi2.ppf(0.025, 3 * n) / n
-    hi3 = stats.chi2.ppf(0.975, 3 * n) / n
     print(
         f"{n} runs, {args.layout}, truth {args.truth}, {args.method}, "
         f"{'pressure-only' if args.no_imu else 'IMU-aided'}, {args.duration:g} s records, "
@@ -118,32 +106,27 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"{'quantity':<28}{'mean':>8}{'expected':>10}{'95% band':>20}{'epochs in band':>16}")
     for label in ("filter", "smoother"):
-        avg = np.mean([r[f"nees_{label}"][:kk] for r in runs], axis=0)  # type: ignore[index]
-        inside = float(np.mean((avg >= lo3) & (avg <= hi3)))
+        # N times the run average of the NEES is chi-square with 3N dof (Bar-Shalom s.5.4).
+        pool = pooled_chi2([r[f"nees_{label}"][:kk] for r in runs], 3)  # type: ignore[index]
+        lo3, hi3 = 3 * float(pool.lo[0]), 3 * float(pool.hi[0])
         print(
-            f"{'NEES (M, a, b), ' + label:<28}{float(np.mean(avg)):>8.3f}{3:>10}"
-            f"{f'[{lo3:.3f}, {hi3:.3f}]':>20}{inside:>16.3f}"
+            f"{'NEES (M, a, b), ' + label:<28}{3 * pool.mean_ratio:>8.3f}{3:>10}"
+            f"{f'[{lo3:.3f}, {hi3:.3f}]':>20}{pool.inside:>16.3f}"
         )
     # NIS per epoch, normalised by its dof: sum over runs is chi-square(sum of dof).
-    nis = np.array([r["nis"][:kk] for r in runs])  # type: ignore[index]
-    dof = np.array([r["nis_dof"][:kk] for r in runs])  # type: ignore[index]
-    tot_dof = dof.sum(axis=0)
-    ok = tot_dof > 0
-    ratio = nis.sum(axis=0)[ok] / tot_dof[ok]
-    lo = stats.chi2.ppf(0.025, tot_dof[ok]) / tot_dof[ok]
-    hi = stats.chi2.ppf(0.975, tot_dof[ok]) / tot_dof[ok]
-    inside = float(np.mean((ratio >= lo) & (ratio <= hi)))
+    nis = pooled_chi2([r["nis"][:kk] for r in runs],  # type: ignore[index]
+                      [r["nis_dof"][:kk] for r in runs])  # type: ignore[index]  # fmt: skip
     print(
-        f"{'NIS / dof, filter':<28}{float(np.mean(ratio)):>8.3f}{1:>10}"
-        f"{f'[{np.median(lo):.3f}, {np.median(hi):.3f}]':>20}{inside:>16.3f}"
+        f"{'NIS / dof, filter':<28}{nis.mean_ratio:>8.3f}{1:>10}"
+        f"{f'[{np.median(nis.lo):.3f}, {np.median(nis.hi):.3f}]':>20}{nis.inside:>16.3f}"
     )
     n_cal = int(runs[0]["n_cal"])  # type: ignore[arg-type]
-    clo = stats.chi2.ppf(0.025, n_cal * n) / n
-    chi = stats.chi2.ppf(0.975, n_cal * n) / n
     for label in ("filter", "smoother"):
         cal = np.array([r[f"cal_{label}"] for r in runs], dtype=float)
+        pool = pooled_chi2(cal[:, None], n_cal)
+        clo, chi = n_cal * float(pool.lo[0]), n_cal * float(pool.hi[0])
         print(
-            f"{'calibration NEES, ' + label:<28}{float(np.mean(cal)):>8.2f}{n_cal:>10}"
+            f"{'calibration NEES, ' + label:<28}{n_cal * pool.mean_ratio:>8.2f}{n_cal:>10}"
             f"{f'[{clo:.2f}, {chi:.2f}]':>20}{'(runs ' + str(n) + ')':>16}"
         )
     return 0
