@@ -134,8 +134,11 @@ def run_campaign(
         for fut in as_completed(futures):
             index = int(str(fut.key).rsplit("-", 1)[1])
             if fut.status != "finished":
-                exc = fut.exception()
-                msg = f"{type(exc).__name__}: {exc}"
+                try:
+                    exc = fut.exception()
+                    msg = f"{type(exc).__name__}: {exc}"
+                except Exception as cancelled:  # a cancelled future has no exception
+                    msg = f"{fut.status}: {type(cancelled).__name__}"
                 outcome.failed.append((index, msg))
                 campaign.log("failed", session=session, run=index, error=msg)
             else:
