@@ -151,3 +151,28 @@ def test_usage_errors() -> None:
         res = subprocess.run(_cmd(Path("unused"), *extra), capture_output=True, text=True,
                              check=False)  # fmt: skip
         assert res.returncode == 2, (extra, res.stderr)
+
+
+def test_campaign_on_an_existing_scheduler(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    out = tmp_path / "campaign"
+    trace = tmp_path / "trace.txt"
+    env = {**os.environ, "CEVKF_CAMPAIGN_TRACE": str(trace), "CEVKF_NO_PROGRESS": "1"}
+    os.environ["CEVKF_CAMPAIGN_TRACE"] = str(trace)  # the in-process workers read it
+    try:
+        # In-process worker threads reached over TCP, like a remote scheduler's.
+        with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://",
+                          dashboard_address=None) as cluster:  # fmt: skip
+            cmd = [sys.executable, "-m", "cevkf", "montecarlo", "--runs", "3", "-o", str(out),
+                   "--duration", "0.05", "--rate", "1000", "--scheduler",
+                   cluster.scheduler_address, "--estimators", "smoother", "-q"]  # fmt: skip
+            res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    finally:
+        del os.environ["CEVKF_CAMPAIGN_TRACE"]
+    assert res.returncode == 0, res.stderr
+    assert "3 run now on 1 workers" in res.stdout
+    # The runs were executed by the scheduler's worker (this process), not by the client.
+    assert {line.split()[1] for line in trace.read_text().splitlines()} == {str(os.getpid())}
+    table = pd.read_csv(out / "results.csv")
+    assert list(table["run"]) == [0, 1, 2] and set(table["estimator"]) == {"smoother"}
