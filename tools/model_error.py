@@ -94,7 +94,15 @@ def _row(truth, seed, est, mode, sc, cal_nees, mc, calibrated, fads_epsilon):  #
         "eps": None,
     }
     if mc is not None and mc.names and mode == "cal+consider":
-        true = fads_epsilon(mc.mach)[0] if truth == "fads" else np.zeros_like(mc.mach)
+        from cevkf.pressure import SHIFTED_TRUTH_KAPPA
+
+        # The simulator's value of each parameter: epsilon at a knot, or the shift (NaN Mach).
+        knot = np.isfinite(mc.mach)
+        true = np.zeros_like(mc.estimate)
+        if truth == "fads":
+            true[knot] = fads_epsilon(mc.mach[knot])[0]
+        if truth == "shifted":
+            true[~knot] = SHIFTED_TRUTH_KAPPA
         out["eps"] = (mc.mach, mc.estimate, mc.sigma, true)
     return out
 
@@ -144,14 +152,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{truth:<10}{est:<10}{mode:<14}{rms[0]:8.4f}{np.degrees(rms[1]):8.3f}"
               f"{np.degrees(rms[2]):8.3f}{in3[0]:7.3f}{in3[1]:7.3f}{in3[2]:7.3f}{nees:9.1f}"
               f"{chi2:8.1f}{kept:>4}/{len(rs)}{gain[1]:6.1f}{gain[2]:6.1f}")  # fmt: skip
-    print("\nepsilon at the knots (cal+consider; estimate +- sigma, simulator's value, |z|):")
+    print("\nepsilon at the knots and the stagnation shift kappa (cal+consider; estimate +- sigma,"
+          " simulator's value, |z|):")  # fmt: skip
     for r in rows:
         if r["eps"] is None:
             continue
         mach, est, sig, true = r["eps"]
         z = np.abs(est - true) / sig
         cells = "  ".join(
-            f"M{m:.2f} {e:+.4f}+-{s:.4f} ({t:+.4f}, {q:.1f})"
+            f"{f'M{m:.2f}' if np.isfinite(m) else 'kappa'} {e:+.4f}+-{s:.4f} ({t:+.4f}, {q:.1f})"
             for m, e, s, t, q in zip(mach, est, sig, true, z, strict=True)
         )
         print(f"{r['truth']:<10}{r['estimator']:<10}seed {r['seed']}: {cells}")
