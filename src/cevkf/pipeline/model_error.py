@@ -8,7 +8,11 @@ database's uncertainty model. One run then serves every mode
 - **calibrated**: the estimates with the parameters estimated; parameters the
   shot does not inform (the smoother removed less than ``min_information`` of
   their a priori variance) are held at their a priori value, their a priori
-  uncertainty carried as consider covariance;
+  uncertainty carried as consider covariance; the stagnation-point shift is
+  also tested on its own and, if its correction alone is not significant,
+  held at zero with the uncertainty the shot leaves on it considered (a scale
+  of the flow angles: estimating a shift the shot cannot tell from zero costs
+  their accuracy for nothing);
 - **no significant correction**: the estimated correction is within what
   noise gives when the table is right (chi-square test of the estimate against
   its distribution under that hypothesis, at ``significance``): the estimates
@@ -191,6 +195,27 @@ class _Decision:
     calibration: ModelCalibration
 
 
+def _insignificant_shift(
+    names: tuple[str, ...],
+    estimate: FloatArray,
+    post: FloatArray,
+    prior: FloatArray,
+    extra: FloatArray,
+    observable: np.ndarray,
+    options: ModelErrorOptions,
+) -> int | None:
+    """Index of the stagnation-point shift when it is estimated but its own correction
+    is not significant (the test of :func:`_correction_test` on it alone), else None."""
+    if not options.consider or "stagnation_shift" not in names:
+        return None
+    k = names.index("stagnation_shift")
+    if not observable[k]:
+        return None  # held at its a priori already
+    one = np.ix_([k], [k])
+    _, dof, p_value = _correction_test(estimate[[k]], post[one], prior[one], extra[one])
+    return k if dof > 0 and p_value >= options.significance else None
+
+
 def decide(
     names: tuple[str, ...],
     mach: FloatArray,
@@ -242,6 +267,16 @@ def decide(
             reported = np.where(observable, estimate, 0.0)
             held = every if not options.consider else every[~observable]
             cov = prior[np.ix_(held, held)] if options.consider else np.zeros((held.size,) * 2)
+            shift = _insignificant_shift(names, estimate, post, prior, extra_m, observable,
+                                         options)  # fmt: skip
+            if shift is not None:
+                # The shift alone is within noise: held at zero, the uncertainty the shot
+                # leaves on it considered (it scales the flow angles: a free, weakly held
+                # shift costs their accuracy and tells nothing).
+                reported[shift] = 0.0
+                cov = np.block([[cov, np.zeros((held.size, 1))],
+                                [np.zeros((1, held.size)), post[shift, shift]]])  # fmt: skip
+                held = np.append(held, shift)
             value = reported[held]
         else:
             outcome = OUTCOME_NOT_SIGNIFICANT
