@@ -1,6 +1,6 @@
 """The campaign's summary figures (matplotlib, non-interactive backend).
 
-Each function returns a figure; :mod:`cevkf.campaign.html` embeds it.
+Each function returns a figure; :mod:`cevkf.campaign.report` embeds it in the page.
 
 - :func:`error_figure`: distribution over runs of each run's RMS error of M,
   alpha and beta, per pressure truth and estimator;

@@ -12,9 +12,9 @@ import numpy as np
 import pandas as pd
 
 from cevkf.campaign import figures
-from cevkf.campaign.html import Section, write_page
 from cevkf.campaign.store import Campaign
 from cevkf.campaign.summary import campaign_summary, results_table
+from cevkf.report.page import Figure, Section, Table, Text, figure_png, render_page
 from cevkf.tables import atomic_path, write_csv_atomic
 
 RESULTS = "results.csv"
@@ -45,6 +45,26 @@ def _clean(x: Any) -> Any:
     if isinstance(x, np.integer):
         return int(x)
     return x
+
+
+def _cell(value: Any, float_format: str) -> str:
+    """A table cell as ``DataFrame.to_html`` shows it: floats formatted, missing empty."""
+    if value is None or value is pd.NA:
+        return ""
+    if isinstance(value, float | np.floating):
+        return "" if math.isnan(value) else float_format.format(value)
+    return str(value)
+
+
+def _frame(df: pd.DataFrame, float_format: str = "{:.4g}") -> Table:
+    """A data frame as a page table (no index)."""
+    rows = [[_cell(v, float_format) for v in row] for row in df.itertuples(index=False)]
+    return Table([str(c) for c in df.columns], rows)
+
+
+def _figure(fig: Any, alt: str) -> Figure:
+    """A figure embedded without caption (the section's text says what it shows)."""
+    return Figure(figure_png(fig, dpi=90), "", alt)
 
 
 def write_products(
@@ -86,19 +106,38 @@ def write_products(
         "(cal_dof when consistent). time_s_median: estimator time per run (s)."
     )
     sections = [
-        Section("Campaign", intro),
-        Section("Summary by pressure truth and estimator", note, summary[_SHOWN]),
-        Section("Error distributions", "Each run's RMS error.", figure=figures.error_figure(table)),
-        Section("Coverage against the nominal", figure=figures.coverage_figure(summary)),
+        Section("Campaign", [Text(intro)]),
+        Section("Summary by pressure truth and estimator", [Text(note), _frame(summary[_SHOWN])]),
+        Section(
+            "Error distributions",
+            [
+                Text("Each run's RMS error."),
+                _figure(figures.error_figure(table), "Error distributions"),
+            ],
+        ),
+        Section(
+            "Coverage against the nominal",
+            [_figure(figures.coverage_figure(summary), "Coverage against the nominal")],
+        ),
         Section(
             "NEES and NIS against their bounds",
-            "Run-averaged statistics per epoch, cut to the shortest run; grey: the 95 % "
-            "band of the average of R consistent runs.",
-            figure=figures.consistency_figure(table, records),
+            [
+                Text(
+                    "Run-averaged statistics per epoch, cut to the shortest run; grey: the 95 % "
+                    "band of the average of R consistent runs."
+                ),
+                _figure(
+                    figures.consistency_figure(table, records), "NEES and NIS against their bounds"
+                ),
+            ],
         ),
-        Section("Calibration NEES", figure=figures.calibration_figure(table)),
+        Section(
+            "Calibration NEES", [_figure(figures.calibration_figure(table), "Calibration NEES")]
+        ),
     ]
-    write_page(Path(out) / REPORT, "cevkf Monte Carlo campaign", sections)
+    page = render_page("cevkf Monte Carlo campaign", sections, warnings=None)
+    with atomic_path(Path(out) / REPORT) as tmp:
+        tmp.write_text(page, encoding="utf-8")
     return table, summary
 
 

@@ -51,7 +51,7 @@ pre { background: #fff; border: 1px solid #dde3ea; padding: 8px; overflow-x: aut
 
 @dataclass(frozen=True)
 class Figure:
-    """An embedded figure: PNG bytes, a caption and an alternative text."""
+    """An embedded figure: PNG bytes, a caption (none when empty) and an alternative text."""
 
     png: bytes
     caption: str
@@ -109,9 +109,9 @@ def figure_png(fig: Any, *, dpi: int = 100) -> bytes:
 
 def _figure(f: Figure) -> str:
     data = base64.b64encode(f.png).decode("ascii")
+    cap = f"<figcaption>{html.escape(f.caption)}</figcaption>" if f.caption else ""
     return (
-        f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(f.alt)}">'
-        f"<figcaption>{html.escape(f.caption)}</figcaption></figure>"
+        f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(f.alt)}">{cap}</figure>'
     )
 
 
@@ -145,7 +145,7 @@ def render_page(
     *,
     subtitle: str = "",
     headline: Sequence[tuple[str, str]] = (),
-    warnings: Sequence[str] = (),
+    warnings: Sequence[str] | None = (),
     footer: str = "",
 ) -> str:
     """The HTML page.
@@ -158,8 +158,9 @@ def render_page(
         The body, in order; each gets an entry in the navigation bar.
     headline : sequence of (value, label)
         Key numbers shown first, in boxes under the heading.
-    warnings : sequence of str
-        Shown in a highlighted box above the sections ("no warnings" when empty).
+    warnings : sequence of str, optional
+        Shown in a highlighted box above the sections ("no warnings" when empty);
+        None: no box at all (a page that does not check for any).
     footer : str
         A last line (versions, when and how the page was made).
     """
@@ -167,7 +168,9 @@ def render_page(
     boxes = "".join(
         f"<div><b>{html.escape(v)}</b><span>{html.escape(k)}</span></div>" for v, k in headline
     )
-    if warnings:
+    if warnings is None:
+        warn = ""
+    elif warnings:
         items = "".join(f"<li>{html.escape(w)}</li>" for w in warnings)
         warn = f'<div class="warnings"><b>Warnings ({len(warnings)})</b><ul>{items}</ul></div>'
     else:

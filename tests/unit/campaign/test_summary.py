@@ -1,15 +1,20 @@
-"""The campaign's aggregates on hand-built run records, against values worked by hand."""
+"""The campaign's aggregates on hand-built run records, against values worked by hand,
+and the page written from them."""
 
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from cevkf.campaign.html import Section, render
+from cevkf.campaign.plan import CampaignSettings
+from cevkf.campaign.report import REPORT, write_products
+from cevkf.campaign.store import open_campaign
 from cevkf.campaign.summary import ALL_TRUTHS, campaign_summary, results_table
 from cevkf.pipeline.metrics import pooled_chi2, pooled_rms, score_flight
 
@@ -85,17 +90,27 @@ def test_pooled_rms_and_coverage_by_hand() -> None:
     assert sc.nees == pytest.approx([0.25, 2.25, 6.25, 12.25])
 
 
-def test_page_is_self_contained() -> None:
+def test_campaign_page_is_self_contained(tmp_path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import pandas as pd
-
-    fig, ax = plt.subplots()
-    ax.plot([0, 1], [0, 1])
-    page = render("t <x>", [Section("A & B", "one\n\ntwo", pd.DataFrame({"a": [1.5]}), fig)])
-    assert "t &lt;x&gt;" in page and "A &amp; B" in page
-    assert page.count("<p>") == 2 and "<table" in page
-    assert 'src="data:image/png;base64,iVBOR' in page  # PNG signature, base64
-    assert "http" not in page.replace("http-equiv", "")
+    records = [
+        _record(0, "table", 0.3, [1.0, 2.0, 3.0], 10.0),
+        _record(1, "table", 0.4, [5.0, 4.0, 3.0, 9.0], 20.0),
+        _record(2, "fads", 1.0, [30.0, 30.0, 30.0], 100.0),
+    ]
+    settings = CampaignSettings(truths=("table", "fads"), estimators=("smoother",))
+    campaign = open_campaign(tmp_path / "c", settings, len(records))
+    write_products(campaign, records, {})
+    page = (tmp_path / "c" / REPORT).read_text(encoding="utf-8")
+    assert "<title>cevkf Monte Carlo campaign</title>" in page
+    assert '<section id="summary-by-pressure-truth-and-estimator">' in page
+    # The summary table: floats to 4 significant digits, missing values empty.
+    assert "<td>table</td><td>smoother</td><td>2</td><td>0</td><td>0.01</td><td>0.3536</td>" in page
+    assert "<th>time_s_median</th>" in page
+    assert page.count('src="data:image/png;base64,iVBOR') == 4  # PNG signature, base64
+    assert "No warnings" not in page and 'class="warnings' not in page
+    # Nothing outside the page: every link and source is an anchor or a data: URI.
+    assert "http" not in page
+    refs = re.findall(r'(?:src|href)="([^"]*)"', page)
+    assert refs and all(r.startswith(("#", "data:")) for r in refs), refs

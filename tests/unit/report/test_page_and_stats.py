@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cevkf.report.page import Figure, Section, Table, Text, render_page
+from cevkf.report.page import Figure, Section, Table, Text, figure_png, render_page
 from cevkf.report.stats import chi2_interval, covariances, nees, residual_spectrum, running_mean
 
 
@@ -30,6 +30,21 @@ def test_page_escapes_text_and_embeds_figures() -> None:
     assert '<section id="flight-such">' in page
     assert "No warnings" not in page
     assert "No warnings" in render_page("t", [])
+
+
+def test_page_without_warnings_box_and_captionless_figure() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    page = render_page("t", [Section("A", [Figure(figure_png(fig), "", "a line")])], warnings=None)
+    assert 'class="warnings' not in page and "No warnings" not in page
+    assert 'src="data:image/png;base64,iVBOR' in page  # a real PNG, base64
+    assert "<figcaption>" not in page and 'alt="a line"' in page
+    assert "http" not in page
 
 
 def test_nees_rebuilds_the_covariance_from_sigmas_and_correlations() -> None:
