@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from _shots import simulate
 from cevkf.estimators.batch import EstimationWarning, Prior
 from cevkf.estimators.sequential import run_filter
 from cevkf.estimators.stream import SampleStream
@@ -54,20 +55,6 @@ from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
 from cevkf.pipeline.replay_job import replay, warm_up
 from cevkf.progress import track
 from cevkf.shot.io import read_shot
-
-
-def _simulate(directory: Path, duration: float | None) -> Path:
-    """The default shot of ``cevkf simulate`` (full-rate 9 taps with IMU, FADS truth)."""
-    out = directory / "shot"
-    extra = [] if duration is None else ["--duration", str(duration)]
-    res = subprocess.run(
-        [sys.executable, "-m", "cevkf", "simulate", "-o", str(out), "-q", *extra],
-        capture_output=True,
-        text=True,
-    )
-    if res.returncode != 0:
-        raise SystemExit(f"cevkf simulate failed: {res.stderr}")
-    return out
 
 
 def _asap(shot: Any, method: str, step: int) -> tuple[dict[str, Any], RealtimeEstimator]:
@@ -199,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     steps = [int(s) for s in args.steps.split(",")]
     with tempfile.TemporaryDirectory(prefix="cevkf-bench-replay-") as tmp:
         work = Path(tmp)
-        shot_dir = Path(args.shot) if args.shot else _simulate(work, args.duration)
+        shot_dir = Path(args.shot) if args.shot else simulate(work, args.duration)
         shot = read_shot(shot_dir)
         lo, hi = shot.time_span_s
         taps = shot.channels[shot.meta.layout.tap_ids[0]]

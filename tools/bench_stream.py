@@ -29,6 +29,7 @@ import time
 import warnings
 from pathlib import Path
 
+from _shots import simulate
 from cevkf.aerodb import bind, default_database
 from cevkf.estimators.batch import EstimationWarning
 from cevkf.estimators.sequential import initial_prior, run_filter
@@ -36,19 +37,7 @@ from cevkf.pipeline.ambient import shot_atmosphere
 from cevkf.pipeline.batch_job import build_prior
 from cevkf.pipeline.smooth_job import filter_model
 from cevkf.pipeline.stream_build import build_stream
-from cevkf.shot.io import read_shot, write_shot
-
-
-def _simulate(directory: Path, duration: float) -> Path:
-    from cevkf.layouts import load_layout
-    from cevkf.sim.config import SimConfig
-    from cevkf.sim.simulate import simulate_shot
-
-    cfg = SimConfig()
-    tel = dataclasses.replace(cfg.telemetry, duration_s=duration, record_start_s=0.05)
-    shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), 1,
-                         pressure_truth="table").shot  # fmt: skip
-    return write_shot(shot, directory / "shot")
+from cevkf.shot.io import read_shot
 
 
 def _command_times(shot_dir: Path, work: Path, repeat: int) -> list[tuple[str, float, float]]:
@@ -87,7 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("ignore", EstimationWarning)
     with tempfile.TemporaryDirectory(prefix="cevkf-bench-") as tmp:
         work = Path(tmp)
-        shot_dir = Path(args.shot) if args.shot else _simulate(work, args.duration)
+        shot_dir = (
+            Path(args.shot)
+            if args.shot
+            else simulate(
+                work, args.duration, "--seed", "1", "--start", "0.05", "--pressure-truth", "table"
+            )
+        )
         shot = read_shot(shot_dir)
         atm = shot_atmosphere(shot)
         sb = build_stream(shot, atm)

@@ -38,22 +38,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from _shots import simulate
 from cevkf.progress import progress
-
-
-def _simulate(directory: Path, duration: float | None) -> Path:
-    """The default shot of ``cevkf simulate`` (full-rate 9 taps with IMU, FADS truth)."""
-    out = directory / "shot"
-    extra = [] if duration is None else ["--duration", str(duration)]
-    res = subprocess.run(
-        [sys.executable, "-m", "cevkf", "simulate", "-o", str(out), "-q", *extra],
-        capture_output=True,
-        text=True,
-    )
-    if res.returncode != 0:
-        raise SystemExit(f"cevkf simulate failed: {res.stderr}")
-    return out
-
 
 ENV = {**os.environ, "CEVKF_NO_PROGRESS": "1"}
 
@@ -136,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="cevkf-loopback-") as tmp:
         work = Path(tmp)
         with progress("simulating", quiet=args.quiet):
-            shot_dir = Path(args.shot) if args.shot else _simulate(work, args.duration)
+            shot_dir = Path(args.shot) if args.shot else simulate(work, args.duration)
         out, est_path = work / "out", work / "live.jsonl"
         proc, port = _live(out, est_path, args.frame_step)
         fault_args = [a for k in faults for a in (f"--{k}", getattr(args, k))]
