@@ -175,6 +175,11 @@ def estimation_inputs(args: argparse.Namespace) -> list[str | None]:
     return [args.shot, args.prior, None if is_builtin(args.database) else args.database]
 
 
+def add_filter(p: argparse.ArgumentParser, *, help_text: str) -> None:
+    """``--filter ekf|ukf`` (default ekf); ``help_text`` says what the command runs it for."""
+    p.add_argument("--filter", choices=["ekf", "ukf"], default="ekf", help=help_text)
+
+
 def add_process_model(p: argparse.ArgumentParser) -> None:
     """``--imu`` / ``--no-imu``: the streaming estimators' process model."""
     imu = p.add_mutually_exclusive_group()

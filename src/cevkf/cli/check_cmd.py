@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from cevkf.cli._args import add_estimation_inputs, add_process_model, add_quiet, positive_int
+from cevkf.cli._args import (
+    add_estimation_inputs,
+    add_filter,
+    add_process_model,
+    add_quiet,
+    positive_int,
+)
 from cevkf.cli._args import subparser as _subparser
 
 
@@ -23,9 +29,7 @@ def register(sub: Any) -> None:
         "calibration. Prints a table; exit code 0 only if every check passes, 5 otherwise.",
     )
     p.add_argument("shot", help="shot directory (read only)")
-    p.add_argument(
-        "--filter", choices=["ekf", "ukf"], default="ekf", help="filter whose smoother is checked"
-    )
+    add_filter(p, help_text="filter whose smoother is checked")
     add_process_model(p)
     add_estimation_inputs(p)
     p.add_argument(

@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from cevkf.cli._args import (
+    add_filter,
     add_model_error,
     add_quiet,
     nonnegative_float,
@@ -152,9 +153,7 @@ def register(sub: Any) -> None:
         metavar="LIST",
         help="estimators scored (default: batch,filter,smoother)",
     )
-    p.add_argument(
-        "--filter", choices=["ekf", "ukf"], default="ekf", help="the filter and its RTS smoother"
-    )
+    add_filter(p, help_text="the filter and its RTS smoother")
     add_model_error(p, stagnation_shift=False)
     add_quiet(p)
     p.set_defaults(func=run, parser=p)

@@ -8,6 +8,7 @@ from typing import Any
 
 from cevkf.cli._args import (
     add_estimation_inputs,
+    add_filter,
     add_process_model,
     add_quiet,
     nonnegative_float,
@@ -37,12 +38,7 @@ def probability(text: str) -> float:
 
 def add_realtime_options(p: argparse.ArgumentParser, *, paced_default: str) -> None:
     """Options shared by ``replay`` and ``live``: filter, output stream, degraded mode."""
-    p.add_argument(
-        "--filter",
-        choices=["ekf", "ukf"],
-        default="ekf",
-        help="extended or unscented Kalman filter (causal: no smoother)",
-    )
+    add_filter(p, help_text="extended or unscented Kalman filter (causal: no smoother)")
     add_process_model(p)
     add_estimation_inputs(p)
     p.add_argument(

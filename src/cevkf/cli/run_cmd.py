@@ -7,6 +7,7 @@ from typing import Any
 
 from cevkf.cli._args import (
     add_estimation_inputs,
+    add_filter,
     add_model_error,
     add_output,
     add_process_model,
@@ -41,7 +42,7 @@ def register(sub: Any) -> None:
         default="minvar",
         help="batch method: ls (eq. 6.9) or minimum variance with a priori (eqs. 6.10-6.16)",
     )
-    p.add_argument("--filter", choices=["ekf", "ukf"], default="ekf", help="the smoother's filter")
+    add_filter(p, help_text="the smoother's filter")
     add_process_model(p)
     add_estimation_inputs(p)
     add_model_error(p, stagnation_shift=True)

@@ -7,6 +7,7 @@ from typing import Any
 
 from cevkf.cli._args import (
     add_estimation_inputs,
+    add_filter,
     add_model_error,
     add_output,
     add_process_model,
@@ -60,12 +61,7 @@ def register(sub: Any) -> None:
         what="output directory",
         help_extra="; a directory is replaced only if it holds a previous summary.json",
     )
-    p.add_argument(
-        "--filter",
-        choices=["ekf", "ukf"],
-        default="ekf",
-        help="extended or unscented Kalman filter (and its RTS smoother)",
-    )
+    add_filter(p, help_text="extended or unscented Kalman filter (and its RTS smoother)")
     add_process_model(p)
     p.add_argument(
         "--engine",
