@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,23 +12,18 @@ import pytest
 from scipy.stats import chi2
 
 from cevkf.core.flow import stagnation_pressure_ratio
-
-
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "cevkf", *args], capture_output=True, text=True, check=False
-    )
+from tests.helpers import run_cevkf
 
 
 def test_version_and_help() -> None:
-    out = _run("--version")
+    out = run_cevkf("--version")
     assert out.returncode == 0 and out.stdout.startswith("cevkf ")
-    out = _run("--help")
+    out = run_cevkf("--help")
     assert out.returncode == 0 and "pressure" in out.stdout
 
 
 def test_pressure_csv_nose_matches_pitot() -> None:
-    out = _run("pressure", "--mach", "2.0", "--p-inf-pa", "50000", "--model", "newtonian")
+    out = run_cevkf("pressure", "--mach", "2.0", "--p-inf-pa", "50000", "--model", "newtonian")
     assert out.returncode == 0, out.stderr
     df = pd.read_csv(io.StringIO(out.stdout))
     assert list(df.columns) == ["tap", "cone_deg", "clock_deg", "cp", "p_pa"]
@@ -40,7 +33,7 @@ def test_pressure_csv_nose_matches_pitot() -> None:
 
 
 def test_pressure_json_and_altitude() -> None:
-    out = _run(
+    out = run_cevkf(
         "pressure",
         "--mach",
         "0.8",
@@ -62,14 +55,14 @@ def test_pressure_json_and_altitude() -> None:
 
 
 def test_bad_input_exit_codes(tmp_path: Path) -> None:
-    out = _run("pressure", "--mach", "9")
+    out = run_cevkf("pressure", "--mach", "9")
     assert out.returncode == 3 and "--mach" in out.stderr
     bad = tmp_path / "lay.csv"
     bad.write_text("tap,cone_deg,clock_deg,full_scale_pa\nP0,0,0,1e6\n")
-    out = _run("pressure", "--mach", "2", "--layout", str(bad))
+    out = run_cevkf("pressure", "--mach", "2", "--layout", str(bad))
     assert out.returncode == 3
     assert str(bad) in out.stderr and "noise_sigma_pa" in out.stderr
-    out = _run("pressure")
+    out = run_cevkf("pressure")
     assert out.returncode == 2
 
 
@@ -83,14 +76,14 @@ def test_anchor_command(tmp_path: Path) -> None:
     wt.write_text("\n".join(rows) + "\n")
     # Points in the seven-term series' span: the anchored series passes through them.
     out_db = tmp_path / "anchored.csv"
-    out = _run("anchor", str(wt), "-o", str(out_db), "--database", "series")
+    out = run_cevkf("anchor", str(wt), "-o", str(out_db), "--database", "series")
     assert out.returncode == 0, out.stderr
     assert out_db.is_file()
     table = pd.read_csv(io.StringIO(out.stdout))
     assert float(table.rms_after.iloc[0]) < 1e-10
     # The default harmonic table: three clock angles cannot determine h9 (reported);
     # aT and aT^2 are not in its span, so a small residual is left.
-    out = _run("anchor", str(wt), "-o", str(tmp_path / "h.csv"))
+    out = run_cevkf("anchor", str(wt), "-o", str(tmp_path / "h.csv"))
     assert out.returncode == 0, out.stderr
     table = pd.read_csv(io.StringIO(out.stdout))
     assert table.uncorrected.iloc[0] == "h9" and "dh10" in table.columns
@@ -101,31 +94,31 @@ def test_anchor_command(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_simulate_is_deterministic_and_show_reads_it(tmp_path: Path) -> None:
     args = ["simulate", "--layout", "5tap", "--seed", "4", "--duration", "0.01", "-q"]
-    a = _run(*args, "-o", str(tmp_path / "a"))
+    a = run_cevkf(*args, "-o", str(tmp_path / "a"))
     assert a.returncode == 0, a.stderr
-    b = _run(*args, "-o", str(tmp_path / "b"), "--format", "parquet")
+    b = run_cevkf(*args, "-o", str(tmp_path / "b"), "--format", "parquet")
     assert b.returncode == 0, b.stderr
-    c = _run(*args, "-o", str(tmp_path / "c"))
+    c = run_cevkf(*args, "-o", str(tmp_path / "c"))
     assert c.returncode == 0, c.stderr
     assert (tmp_path / "a" / "telemetry.csv").read_bytes() == (
         tmp_path / "c" / "telemetry.csv"
     ).read_bytes()
-    show = _run("show", str(tmp_path / "b"), "-o", str(tmp_path / "fig.png"))
+    show = run_cevkf("show", str(tmp_path / "b"), "-o", str(tmp_path / "fig.png"))
     assert show.returncode == 0, show.stderr
     assert "P4" in show.stdout and "supercom" not in show.stderr
     assert (tmp_path / "fig.png").stat().st_size > 10000
-    again = _run(*args, "-o", str(tmp_path / "a"))
+    again = run_cevkf(*args, "-o", str(tmp_path / "a"))
     assert again.returncode == 3 and "not empty" in again.stderr
 
 
 @pytest.mark.slow
 def test_show_reports_damage_with_exit_code(tmp_path: Path) -> None:
-    out = _run(
+    out = run_cevkf(
         "simulate", "--layout", "5tap", "--duration", "0.01", "-q", "-o", str(tmp_path / "s")
     )
     assert out.returncode == 0
     (tmp_path / "s" / "telemetry.csv").write_text("")
-    out = _run("show", str(tmp_path / "s"), "--no-figure")
+    out = run_cevkf("show", str(tmp_path / "s"), "--no-figure")
     assert out.returncode == 3
     assert "telemetry.csv" in out.stderr and "empty" in out.stderr
 
@@ -141,7 +134,7 @@ def test_bundled_sample_shot_reads() -> None:
 def test_batch_on_the_sample_shot(tmp_path: Path) -> None:
     from cevkf.resources import data_path
 
-    out = _run("batch", str(data_path("sample_shot")), "-o", str(tmp_path / "out"))
+    out = run_cevkf("batch", str(data_path("sample_shot")), "-o", str(tmp_path / "out"))
     assert out.returncode == 0, out.stderr
     est = pd.read_csv(tmp_path / "out" / "estimates.csv")
     assert list(est.columns[:7]) == [
@@ -193,7 +186,7 @@ def test_batch_calibration_nees_without_flight_model_error(tmp_path: Path, truth
     # The sample shot's settings with true pressures from the estimator's table (no
     # model error) or exact Newtonian theory (the table's 1-5 % fit error only).
     shot = tmp_path / "shot"
-    sim = _run(
+    sim = run_cevkf(
         "simulate",
         "-o",
         str(shot),
@@ -206,7 +199,7 @@ def test_batch_calibration_nees_without_flight_model_error(tmp_path: Path, truth
         "-q",
     )
     assert sim.returncode == 0, sim.stderr
-    out = _run("batch", str(shot), "-o", str(tmp_path / "out"))
+    out = run_cevkf("batch", str(shot), "-o", str(tmp_path / "out"))
     assert out.returncode == 0, out.stderr
     assert _calibration_nees(tmp_path / "out", shot) < chi2.ppf(0.999, 18)
 
@@ -239,7 +232,7 @@ def test_batch_uncertainty_on_the_sample_shot(
     from cevkf.resources import data_path
 
     shot = data_path("sample_shot")
-    out = _run("batch", str(shot), "-o", str(tmp_path / "out"), *flags)
+    out = run_cevkf("batch", str(shot), "-o", str(tmp_path / "out"), *flags)
     assert out.returncode == 0, out.stderr
     nees = _calibration_nees(tmp_path / "out", shot)
     assert nees < chi2.ppf(0.999, 18), nees
@@ -252,13 +245,13 @@ def test_batch_bad_prior_file(tmp_path: Path) -> None:
 
     prior = tmp_path / "prior.json"
     prior.write_text('{"mach_sigma": -1}')
-    out = _run(
+    out = run_cevkf(
         "batch", str(data_path("sample_shot")), "-o", str(tmp_path / "o"), "--prior", str(prior)
     )
     assert out.returncode == 3
     assert "prior.json" in out.stderr and "mach_sigma" in out.stderr
     prior.write_text('{"taps": {"P0": {"scale_sigma": 0.02}, "P77": {"scale": 1}}}')
-    out = _run(
+    out = run_cevkf(
         "batch", str(data_path("sample_shot")), "-o", str(tmp_path / "o"), "--prior", str(prior)
     )
     assert out.returncode == 3 and "P77" in out.stderr
@@ -266,9 +259,11 @@ def test_batch_bad_prior_file(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_layout_study_command(tmp_path: Path) -> None:
-    out = _run("layout-study", "--sweep-cone-deg", "12:20:4", "--figure", str(tmp_path / "s.png"))
+    out = run_cevkf(
+        "layout-study", "--sweep-cone-deg", "12:20:4", "--figure", str(tmp_path / "s.png")
+    )
     assert out.returncode == 0, out.stderr
     assert "9tap" in out.stdout and "5tap" in out.stdout
     assert (tmp_path / "s.png").is_file()
-    out = _run("layout-study", "--sweep-layout", "5tap", "--sweep-ring", "2")
+    out = run_cevkf("layout-study", "--sweep-layout", "5tap", "--sweep-ring", "2")
     assert out.returncode == 3 and "no ring 2" in out.stderr

@@ -8,10 +8,8 @@ behind or lost.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,22 +18,9 @@ import pandas as pd
 import pytest
 
 from cevkf.resources import data_path
+from tests.helpers import cevkf_command, run_cevkf
 
 SAMPLE = data_path("sample_shot")
-
-
-def _run(
-    *args: object, cwd: Path | None = None, env: dict[str, str] | None = None
-) -> subprocess.CompletedProcess[str]:
-    full_env = {**os.environ, **(env or {})}
-    return subprocess.run(
-        [sys.executable, "-m", "cevkf", *map(str, args)],
-        capture_output=True,
-        text=True,
-        check=False,
-        cwd=cwd,
-        env=full_env,
-    )
 
 
 def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
@@ -82,7 +67,7 @@ def test_usage_errors_exit_2_before_any_work(
     tmp_path: Path, args: list[object], expect: str
 ) -> None:
     t0 = time.perf_counter()
-    out = _run(*args, cwd=tmp_path)
+    out = run_cevkf(*args, cwd=tmp_path)
     assert out.returncode == 2, out.stderr
     assert expect in out.stderr
     assert "Traceback" not in out.stderr and out.stdout == ""
@@ -100,28 +85,28 @@ def test_batch_refuses_clobbering_and_replaces_only_as_a_whole(tmp_path: Path) -
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     (out_dir / "notes.txt").write_text("mine")
-    r = _run("batch", shot, "-o", out_dir)
+    r = run_cevkf("batch", shot, "-o", out_dir)
     assert r.returncode == 3 and str(out_dir) in r.stderr and "--force" in r.stderr
-    r = _run("batch", shot, "-o", out_dir, "--force")
+    r = run_cevkf("batch", shot, "-o", out_dir, "--force")
     assert r.returncode == 3 and "not a batch result set" in r.stderr
     assert (out_dir / "notes.txt").read_text() == "mine"
     shutil.rmtree(out_dir)
-    r = _run("batch", shot, "-o", out_dir)
+    r = run_cevkf("batch", shot, "-o", out_dir)
     assert r.returncode == 0, r.stderr
     first = _snapshot(out_dir)
     summary = (out_dir / "summary.json").read_text()
     # A run that does not converge (exit 4) leaves the earlier set exactly as it was.
-    r = _run("batch", shot, "-o", out_dir, "--force", "--max-iter", "1")
+    r = run_cevkf("batch", shot, "-o", out_dir, "--force", "--max-iter", "1")
     assert r.returncode == 4, r.stderr
     assert "nothing was written" in r.stderr
     assert _snapshot(out_dir) == first and (out_dir / "summary.json").read_text() == summary
     # A successful --force run replaces the whole set.
-    r = _run("batch", shot, "-o", out_dir, "--force", "--method", "ls", "--no-scale-bias")
+    r = run_cevkf("batch", shot, "-o", out_dir, "--force", "--method", "ls", "--no-scale-bias")
     assert r.returncode == 0, r.stderr
     assert json.loads((out_dir / "summary.json").read_text())["method"] == "ls"
     # Never into the shot, nor over it.
     for target in (shot / "results", shot):
-        r = _run("batch", shot, "-o", target, "--force")
+        r = run_cevkf("batch", shot, "-o", target, "--force")
         assert r.returncode == 3 and str(shot) in r.stderr
     assert _snapshot(shot) == shot_before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "shot"]  # no staging left
@@ -132,13 +117,13 @@ def test_interrupted_batch_keeps_earlier_results(tmp_path: Path) -> None:
     # A full-rate 2-s shot takes about 3 s to read and solve (1 s for the imports and
     # reading alone): terminated after 1.2 s, it is mid-run on any machine this fast or slower.
     shot = tmp_path / "long"
-    r = _run("simulate", "-o", shot, "--duration", "2.0", "-q")
+    r = run_cevkf("simulate", "-o", shot, "--duration", "2.0", "-q")
     assert r.returncode == 0, r.stderr
     out_dir = tmp_path / "out"
-    assert _run("batch", SAMPLE, "-o", out_dir).returncode == 0
+    assert run_cevkf("batch", SAMPLE, "-o", out_dir).returncode == 0
     before = _snapshot(out_dir)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cevkf", "batch", str(shot), "-o", str(out_dir), "--force"],
+        cevkf_command("batch", shot, "-o", out_dir, "--force"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -161,18 +146,18 @@ def test_show_writes_its_figure_outside_the_shot(tmp_path: Path) -> None:
     before = _snapshot(shot)
     work = tmp_path / "work"
     work.mkdir()
-    r = _run("show", shot, cwd=work)
+    r = run_cevkf("show", shot, cwd=work)
     assert r.returncode == 0, r.stderr
     assert (work / "shot-overview.png").stat().st_size > 10000
     assert _snapshot(shot) == before
-    r = _run("show", shot, cwd=work)  # the default figure exists now
+    r = run_cevkf("show", shot, cwd=work)  # the default figure exists now
     assert r.returncode == 3 and "--force" in r.stderr and r.stdout == ""
-    assert _run("show", shot, "--force", cwd=work).returncode == 0
-    r = _run("show", shot, "-o", shot / "fig.png")
+    assert run_cevkf("show", shot, "--force", cwd=work).returncode == 0
+    r = run_cevkf("show", shot, "-o", shot / "fig.png")
     assert r.returncode == 3 and "inside the input" in r.stderr
-    r = _run("show", shot, cwd=shot)  # the default would land inside the shot
+    r = run_cevkf("show", shot, cwd=shot)  # the default would land inside the shot
     assert r.returncode == 3
-    assert _run("show", shot, "--no-figure", cwd=shot).returncode == 0
+    assert run_cevkf("show", shot, "--no-figure", cwd=shot).returncode == 0
     assert _snapshot(shot) == before
 
 
@@ -199,7 +184,7 @@ def test_unwritable_outputs_exit_3_naming_the_path(tmp_path: Path) -> None:
         (["simulate", "-o", "/sys/cevkf-sim", "--duration", "0.01"], "/sys/cevkf-sim", "write"),
     ]
     for args, path, expect in cases:
-        r = _run(*args, cwd=tmp_path)
+        r = run_cevkf(*args, cwd=tmp_path)
         assert r.returncode == 3, (args, r.stderr)
         assert str(path) in r.stderr and expect in r.stderr, r.stderr
         assert "internal error" not in r.stderr and "Traceback" not in r.stderr
@@ -210,14 +195,14 @@ def test_unwritable_outputs_exit_3_naming_the_path(tmp_path: Path) -> None:
 def test_altitude_outside_the_atmosphere_and_a_flight_that_ends_early(tmp_path: Path) -> None:
     cfg = tmp_path / "alt.toml"
     cfg.write_text("[launch]\naltitude_m = 90000\n")
-    r = _run("simulate", "-o", tmp_path / "s", "--config", cfg, "--duration", "0.01")
+    r = run_cevkf("simulate", "-o", tmp_path / "s", "--config", cfg, "--duration", "0.01")
     assert r.returncode == 3 and "launch.altitude_m" in r.stderr
     shot = _shot_copy(tmp_path)
     _meta(shot, lambda d: d["launch"].update(altitude_m=90000))
-    r = _run("batch", shot, "-o", tmp_path / "o")
+    r = run_cevkf("batch", shot, "-o", tmp_path / "o")
     assert r.returncode == 3 and "launch.altitude_m" in r.stderr and "atmosphere" in r.stderr
     t0 = time.perf_counter()
-    r = _run("simulate", "-o", tmp_path / "long", "--duration", "100", "--rate", "100")
+    r = run_cevkf("simulate", "-o", tmp_path / "long", "--duration", "100", "--rate", "100")
     assert r.returncode == 3 and "telemetry.duration_s" in r.stderr and "ground" in r.stderr
     assert time.perf_counter() - t0 < 10.0  # refused before integrating a 100 s flight
     assert sorted(p.name for p in tmp_path.iterdir()) == ["alt.toml", "shot"]
@@ -230,22 +215,22 @@ def test_altitude_outside_the_atmosphere_and_a_flight_that_ends_early(tmp_path: 
 def test_arguments_are_checked_before_anything_is_printed_or_flown(tmp_path: Path) -> None:
     existing = _shot_copy(tmp_path, "existing")
     t0 = time.perf_counter()
-    r = _run("simulate", "-o", existing, "--duration", "0.2")
+    r = run_cevkf("simulate", "-o", existing, "--duration", "0.2")
     assert r.returncode == 3 and "not empty" in r.stderr
     assert time.perf_counter() - t0 < 5.0
-    r = _run("layout-study", "--sweep-layout", "5tap", "--sweep-ring", "2")
+    r = run_cevkf("layout-study", "--sweep-layout", "5tap", "--sweep-ring", "2")
     assert r.returncode == 3 and "no ring 2" in r.stderr and r.stdout == ""
-    r = _run("layout-study", "--layout", tmp_path / "nolayout.csv")
+    r = run_cevkf("layout-study", "--layout", tmp_path / "nolayout.csv")
     assert r.returncode == 3 and "nolayout.csv" in r.stderr and r.stdout == ""
     fig = tmp_path / "fig.png"
     fig.write_bytes(b"old")
-    r = _run("layout-study", "--figure", fig)
+    r = run_cevkf("layout-study", "--figure", fig)
     assert r.returncode == 3 and "file exists" in r.stderr and r.stdout == ""
-    r = _run("show", existing, "-o", fig)
+    r = run_cevkf("show", existing, "-o", fig)
     assert r.returncode == 3 and r.stdout == ""
     anchored = tmp_path / "anchored.csv"
     anchored.write_text("old")
-    r = _run("anchor", tmp_path / "points.csv", "-o", anchored)
+    r = run_cevkf("anchor", tmp_path / "points.csv", "-o", anchored)
     assert r.returncode == 3 and "file exists" in r.stderr and r.stdout == ""
     assert fig.read_bytes() == b"old" and anchored.read_text() == "old"
 
@@ -256,22 +241,22 @@ def test_arguments_are_checked_before_anything_is_printed_or_flown(tmp_path: Pat
 @pytest.mark.slow
 def test_impossible_values_are_refused(tmp_path: Path) -> None:
     # The seven-term series far outside its fit range goes below vacuum at the nose.
-    r = _run("pressure", "--mach", "2", "--alpha-deg", "90", "--p-inf-pa", "1e5",
-             "--database", "series")  # fmt: skip
+    r = run_cevkf("pressure", "--mach", "2", "--alpha-deg", "90", "--p-inf-pa", "1e5",
+                  "--database", "series")  # fmt: skip
     assert r.returncode == 3 and r.stdout == ""
     assert "non-positive absolute pressure" in r.stderr and "P0" in r.stderr
-    r = _run("pressure", "--mach", "2", "--alpha-deg", "90", "--model", "newtonian")
+    r = run_cevkf("pressure", "--mach", "2", "--alpha-deg", "90", "--model", "newtonian")
     assert r.returncode == 0
     assert pd.read_csv(__import__("io").StringIO(r.stdout)).p_pa.min() > 0
     hot = tmp_path / "hot.toml"
     hot.write_text("[atmosphere]\ndelta_t_k = 500\n")
-    r = _run("simulate", "-o", tmp_path / "s", "--config", hot, "--duration", "0.01")
+    r = run_cevkf("simulate", "-o", tmp_path / "s", "--config", hot, "--duration", "0.01")
     assert r.returncode == 3 and "atmosphere.delta_t_k" in r.stderr and "hot.toml" in r.stderr
     for field, value in (("atmosphere", {"delta_t_k": 500}), ("vehicle", {"mass_kg": "1.3 kg"})):
         shot = tmp_path / f"shot-{field}"
         shutil.copytree(SAMPLE, shot)
         _meta(shot, lambda d, f=field, v=value: d[f].update(v))
-        r = _run("show", shot, "--no-figure")
+        r = run_cevkf("show", shot, "--no-figure")
         key = next(iter(value))
         assert r.returncode == 3 and f"{field}.{key}" in r.stderr and "shot.json" in r.stderr
 
@@ -281,7 +266,7 @@ def test_messages_print_plain_numbers(tmp_path: Path) -> None:
     df = pd.read_csv(shot / "telemetry.csv")
     df.loc[[5, 6], "t_P3_s"] = df.loc[[6, 5], "t_P3_s"].to_numpy()
     df.to_csv(shot / "telemetry.csv", index=False, float_format="%.17g")
-    r = _run("show", shot, "--no-figure")
+    r = run_cevkf("show", shot, "--no-figure")
     assert r.returncode == 3 and "row 7" in r.stderr and "t_P3_s" in r.stderr
     assert "np.float64" not in r.stderr and "np.int64" not in r.stderr
 
@@ -291,7 +276,9 @@ def test_dead_tap_is_named_and_no_numpy_warning_leaks(tmp_path: Path) -> None:
     df = pd.read_csv(shot / "telemetry.csv")
     df["P3_pa"] = 0.0  # at the low rail throughout
     df.to_csv(shot / "telemetry.csv", index=False, float_format="%.17g")
-    r = _run("batch", shot, "-o", tmp_path / "o", env={"PYTHONWARNINGS": "error::RuntimeWarning"})
+    r = run_cevkf(
+        "batch", shot, "-o", tmp_path / "o", env={"PYTHONWARNINGS": "error::RuntimeWarning"}
+    )
     assert r.returncode == 0, r.stderr
     assert "tap P3 has no usable sample" in r.stderr and "channel P3" in r.stderr
     assert "Warning" not in r.stderr.replace("warning:", "") and "All-NaN" not in r.stderr
@@ -309,16 +296,16 @@ def test_truncated_table_is_an_error_or_a_warning(tmp_path: Path) -> None:
     raw = (cut / "telemetry.csv").read_bytes()
     (cut / "telemetry.csv").write_bytes(raw[: len(raw) // 2 + 7])
     for cmd in (["show", cut, "--no-figure"], ["batch", cut, "-o", tmp_path / "o1"]):
-        r = _run(*cmd)
+        r = run_cevkf(*cmd)
         assert r.returncode == 3, r.stderr
         assert "telemetry.csv" in r.stderr and "row " in r.stderr and "truncated" in r.stderr
     # Cut at a line end the file is valid CSV, but shot.json says the record is twice as long.
     half = _shot_copy(tmp_path, "half")
     lines = (half / "telemetry.csv").read_text().splitlines(keepends=True)
     (half / "telemetry.csv").write_text("".join(lines[: len(lines) // 2]))
-    r = _run("show", half, "--no-figure")
+    r = run_cevkf("show", half, "--no-figure")
     assert r.returncode == 0 and "table 'telemetry' ends at" in r.stderr and "50 %" in r.stderr
-    r = _run("batch", half, "-o", tmp_path / "o2")
+    r = run_cevkf("batch", half, "-o", tmp_path / "o2")
     assert r.returncode == 0, r.stderr
     assert "table 'telemetry' ends at" in r.stderr
     summary = json.loads((tmp_path / "o2" / "summary.json").read_text())
@@ -331,14 +318,14 @@ def test_out_of_range_samples_are_bad_data_not_saturation(tmp_path: Path) -> Non
     df.loc[100, "P3_pa"] = 1e300
     df.loc[[200, 201], "P5_pa"] = -5e6
     df.to_csv(shot / "telemetry.csv", index=False, float_format="%.17g")
-    r = _run("show", shot, "--no-figure")
+    r = run_cevkf("show", shot, "--no-figure")
     assert r.returncode == 0, r.stderr
     assert "channel P3: 1 sample beyond" in r.stderr and "channel P5: 2 samples beyond" in r.stderr
     table = r.stdout.splitlines()
     header = next(line for line in table if line.split()[:1] == ["channel"]).split()
     row = next(line for line in table if line.split()[:1] == ["P5"]).split()
     assert row[header.index("out_of_range")] == "2" and row[header.index("saturated")] == "0"
-    r = _run("batch", shot, "-o", tmp_path / "o")
+    r = run_cevkf("batch", shot, "-o", tmp_path / "o")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert any("channel P5: 2 samples beyond" in w for w in summary["warnings"])
@@ -352,7 +339,7 @@ def test_a_table_in_kpa_labelled_pa_is_called_implausible(tmp_path: Path) -> Non
     for c in [c for c in df.columns if c.endswith("_pa") and not c.startswith("t_")]:
         df[c] = df[c] / 1000.0
     df.to_csv(shot / "telemetry.csv", index=False, float_format="%.17g")
-    r = _run("show", shot, "--no-figure")
+    r = run_cevkf("show", shot, "--no-figure")
     assert r.returncode == 0
     assert "channel P0: median level" in r.stderr and "implausible for unit Pa" in r.stderr
     assert "kPa" in r.stderr
@@ -365,12 +352,12 @@ def test_a_table_in_kpa_labelled_pa_is_called_implausible(tmp_path: Path) -> Non
 def test_nose_mach_prior_is_refused_and_no_prior_is_honest(tmp_path: Path) -> None:
     prior = tmp_path / "nose.json"
     prior.write_text('{"mach_source": "nose"}')
-    r = _run("batch", SAMPLE, "-o", tmp_path / "o", "--prior", prior)
+    r = run_cevkf("batch", SAMPLE, "-o", tmp_path / "o", "--prior", prior)
     assert r.returncode == 3 and "mach_source" in r.stderr and "nose.json" in r.stderr
     assert not (tmp_path / "o").exists()
     # Without a Mach prior the nose tap is only the starting point: the result is honest.
     prior.write_text('{"mach_source": "none"}')
-    r = _run("batch", SAMPLE, "-o", tmp_path / "o", "--prior", prior)
+    r = run_cevkf("batch", SAMPLE, "-o", tmp_path / "o", "--prior", prior)
     assert r.returncode == 0, r.stderr
     est = pd.read_csv(tmp_path / "o" / "estimates.csv")
     truth = pd.read_csv(SAMPLE / "truth.csv")
@@ -383,7 +370,7 @@ def test_nose_mach_prior_is_refused_and_no_prior_is_honest(tmp_path: Path) -> No
 
 
 def test_no_scale_bias_writes_the_prior_sigma(tmp_path: Path) -> None:
-    r = _run("batch", SAMPLE, "-o", tmp_path / "o", "--no-scale-bias")
+    r = run_cevkf("batch", SAMPLE, "-o", tmp_path / "o", "--no-scale-bias")
     assert r.returncode == 0, r.stderr
     taps = pd.read_csv(tmp_path / "o" / "taps.csv")
     meta = pd.DataFrame(json.loads((SAMPLE / "shot.json").read_text())["layout"]["taps"])
@@ -401,7 +388,7 @@ def test_no_scale_bias_writes_the_prior_sigma(tmp_path: Path) -> None:
 def test_estimates_say_which_instant_and_join_truth(tmp_path: Path) -> None:
     from cevkf.pipeline.batch_job import truth_at_estimates
 
-    r = _run("batch", SAMPLE, "-o", tmp_path / "o")
+    r = run_cevkf("batch", SAMPLE, "-o", tmp_path / "o")
     assert r.returncode == 0, r.stderr
     est = pd.read_csv(tmp_path / "o" / "estimates.csv")
     truth = pd.read_csv(SAMPLE / "truth.csv")

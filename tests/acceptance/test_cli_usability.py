@@ -14,6 +14,7 @@ import pytest
 
 from cevkf.cli import build_parser
 from cevkf.resources import data_path
+from tests.helpers import run_cevkf
 
 ROOT = Path(__file__).resolve().parents[2]
 HEAVY = ("numpy", "pandas", "scipy", "numba", "matplotlib", "pyarrow", "rich", "ambiance")
@@ -137,13 +138,7 @@ def test_progress_is_shown_on_a_terminal_and_only_there(tmp_path: Path) -> None:
     assert "sampled" in shown or "integrating" in shown  # the bar's stage descriptions
     code, quiet = _on_a_terminal([*args, "-o", "b", "-q"], tmp_path)
     assert code == 0 and "sampled" not in quiet and "integrating" not in quiet
-    piped = subprocess.run(
-        [sys.executable, "-m", "cevkf", *args, "-o", "c"],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        check=True,
-    )
+    piped = run_cevkf(*args, "-o", "c", cwd=tmp_path, check=True)
     assert "sampled" not in piped.stderr and "\x1b[" not in piped.stderr + piped.stdout
     code, batch = _on_a_terminal(["batch", str(data_path("sample_shot")), "-o", "out"], tmp_path)
     assert code == 0 and "Gauss-Newton" in batch

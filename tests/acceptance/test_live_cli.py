@@ -16,18 +16,20 @@ import re
 import select
 import signal
 import subprocess
-import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from tests.helpers import cevkf_command, run_cevkf
 from tests.white_shot import white_sample_shot
 
 pytestmark = pytest.mark.slow
-ENV = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
+WARN_ENV = {"PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
+ENV = {**os.environ, **WARN_ENV}
 FAULTS = [
     "--loss",
     "0.05",
@@ -46,21 +48,13 @@ FAULTS = [
 ]
 
 
-def _cevkf(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "cevkf", *args],
-        capture_output=True,
-        text=True,
-        check=False,
-        env=ENV,
-        timeout=timeout,
-    )
+_cevkf = partial(run_cevkf, env=WARN_ENV, timeout=120.0)
 
 
 def _start_live(*args: str) -> tuple[subprocess.Popen[str], int]:
     """Start ``cevkf live`` on an ephemeral port; its port once it listens."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cevkf", "live", "--listen", "udp://127.0.0.1:0", *args],
+        cevkf_command("live", "--listen", "udp://127.0.0.1:0", *args),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -210,17 +204,14 @@ def test_the_recorded_shot_reads_back(received, tmp_path: Path) -> None:  # type
 def test_sigterm_stops_the_receiver_cleanly(tmp_path: Path) -> None:
     proc, port = _start_live("-o", str(tmp_path / "out"), "--estimates", str(tmp_path / "e.csv"))
     sender = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "cevkf",
+        cevkf_command(
             "replay",
             white_sample_shot(),
             "--send",
             f"udp://127.0.0.1:{port}",
             "--speed",
             "0.25",
-        ],
+        ),
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,

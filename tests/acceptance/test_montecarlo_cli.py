@@ -15,12 +15,13 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
+
+from tests.helpers import cevkf_command, reap_group, run_cevkf
 
 pytestmark = pytest.mark.slow
 
@@ -29,40 +30,13 @@ TINY = ["--duration", "0.05", "--rate", "1000", "--workers", "2", "-q"]
 
 
 def _cmd(out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "cevkf", "montecarlo", "--runs", str(RUNS), "-o", str(out),
-            *TINY, *extra]  # fmt: skip
+    """The arguments of ``cevkf`` for a tiny campaign into ``out``."""
+    return ["montecarlo", "--runs", str(RUNS), "-o", str(out), *TINY, *extra]
 
 
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
-def _reap_group(pgid: int, wait_s: float) -> bool:
-    """Wait for the process group to empty; kill what is left. True if it emptied alone."""
-    t_end = time.monotonic() + wait_s
-    while time.monotonic() < t_end:
-        if not _group_alive(pgid):
-            return True
-        time.sleep(0.2)
-    if _group_alive(pgid):
-        os.killpg(pgid, signal.SIGKILL)
-        while _group_alive(pgid):
-            time.sleep(0.1)
-    return False
-
-
-def _run(cmd: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, start_new_session=True)  # fmt: skip
-    try:
-        out, err = p.communicate(timeout=400)
-    finally:
-        _reap_group(p.pid, 10.0)  # the LocalCluster's processes, should any outlive it
-    return subprocess.CompletedProcess(cmd, p.returncode, out, err)
+def _run(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    # The LocalCluster's processes, should any outlive the client, are reaped after it.
+    return run_cevkf(*args, env=env, timeout=400, new_session=True)
 
 
 def _trace_seeds(path: Path) -> list[int]:
@@ -75,7 +49,7 @@ def test_killed_campaign_restarts_without_losing_or_redoing_runs(tmp_path: Path)
     out = tmp_path / "campaign"
     trace = tmp_path / "trace.txt"
     env = {**os.environ, "CEVKF_CAMPAIGN_TRACE": str(trace), "CEVKF_NO_PROGRESS": "1"}
-    proc = subprocess.Popen(_cmd(out), env=env, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen(cevkf_command(*_cmd(out)), env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
     runs_dir = out / "runs"
     t_end = time.monotonic() + 300
@@ -87,7 +61,7 @@ def test_killed_campaign_restarts_without_losing_or_redoing_runs(tmp_path: Path)
         os.kill(proc.pid, signal.SIGKILL)  # the client only
         proc.wait()
     finally:
-        _reap_group(proc.pid, 20.0)  # then wait for (or clean up) its workers
+        reap_group(proc.pid, 20.0)  # then wait for (or clean up) its workers
     before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in runs_dir.glob("run-*.json")}
     assert 1 <= len(before) < RUNS, f"the kill came too late or too early: {len(before)} runs"
     seeds_before = _trace_seeds(trace)
@@ -130,7 +104,7 @@ def test_killed_campaign_restarts_without_losing_or_redoing_runs(tmp_path: Path)
     res = _run([*_cmd(out), "--seed", "5"], env)
     assert res.returncode == 3
     assert "first_seed was 1" in res.stderr and "--force" in res.stderr
-    res = _run([*_cmd(out)[:5], "3", *_cmd(out)[6:]], env)  # --runs 3 < 12
+    res = _run([*_cmd(out)[:2], "3", *_cmd(out)[3:]], env)  # --runs 3 < 12
     assert res.returncode == 3 and "would drop" in res.stderr
     assert len(_trace_seeds(trace)) == n_trace
 
@@ -140,7 +114,7 @@ def test_a_directory_that_is_not_a_campaign_is_never_used(tmp_path: Path) -> Non
     d.mkdir()
     (d / "keep.txt").write_text("mine")
     for extra in ([], ["--force"]):
-        res = subprocess.run(_cmd(d, *extra), capture_output=True, text=True, check=False)
+        res = run_cevkf(*_cmd(d, *extra))
         assert res.returncode == 3, res.stderr
         assert "not a campaign" in res.stderr
     assert (d / "keep.txt").read_text() == "mine" and len(list(d.iterdir())) == 1
@@ -148,8 +122,7 @@ def test_a_directory_that_is_not_a_campaign_is_never_used(tmp_path: Path) -> Non
 
 def test_usage_errors() -> None:
     for extra in (["--truths", "exact"], ["--vary", "mach=3:2"], ["--vary", "mass=1:2"]):
-        res = subprocess.run(_cmd(Path("unused"), *extra), capture_output=True, text=True,
-                             check=False)  # fmt: skip
+        res = run_cevkf(*_cmd(Path("unused"), *extra))
         assert res.returncode == 2, (extra, res.stderr)
 
 
@@ -164,10 +137,9 @@ def test_campaign_on_an_existing_scheduler(tmp_path: Path) -> None:
         # In-process worker threads reached over TCP, like a remote scheduler's.
         with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://",
                           dashboard_address=None) as cluster:  # fmt: skip
-            cmd = [sys.executable, "-m", "cevkf", "montecarlo", "--runs", "3", "-o", str(out),
-                   "--duration", "0.05", "--rate", "1000", "--scheduler",
-                   cluster.scheduler_address, "--estimators", "smoother", "-q"]  # fmt: skip
-            res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+            res = run_cevkf("montecarlo", "--runs", "3", "-o", out, "--duration", "0.05",
+                            "--rate", "1000", "--scheduler", cluster.scheduler_address,
+                            "--estimators", "smoother", "-q", env=env)  # fmt: skip
     finally:
         del os.environ["CEVKF_CAMPAIGN_TRACE"]
     assert res.returncode == 0, res.stderr

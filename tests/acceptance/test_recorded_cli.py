@@ -3,27 +3,25 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+import os
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from tests.helpers import run_cevkf
+
 pytestmark = pytest.mark.slow
 
 SAMPLE = Path(__file__).resolve().parents[2] / "data" / "sample_shot"
 
 
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "cevkf", *args],
-        capture_output=True,
-        text=True,
-        check=False,
-        env={"PYTHONWARNINGS": "error::RuntimeWarning", **__import__("os").environ},
-    )
+# PYTHONWARNINGS from the environment, if set, wins over this default.
+_run = partial(
+    run_cevkf, env={"PYTHONWARNINGS": os.environ.get("PYTHONWARNINGS", "error::RuntimeWarning")}
+)
 
 
 def test_angles_writes_its_result_set_and_tracks_truth(tmp_path: Path) -> None:

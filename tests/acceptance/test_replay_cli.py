@@ -10,28 +10,22 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from tests.helpers import cevkf_command, run_cevkf
 from tests.white_shot import white_sample_shot
 
-ENV = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
+WARN_ENV = {"PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
+ENV = {**os.environ, **WARN_ENV}
 
 
-def _run(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "cevkf", *args],
-        capture_output=True,
-        text=True,
-        check=False,
-        env=ENV,
-        timeout=timeout,
-    )
+_run = partial(run_cevkf, env=WARN_ENV, timeout=120.0)
 
 
 @pytest.fixture(scope="module")
@@ -205,17 +199,14 @@ def test_a_bad_shot_is_bad_input(tmp_path: Path) -> None:
 def test_an_interrupted_replay_keeps_complete_lines_and_reports(tmp_path: Path) -> None:
     out = tmp_path / "e.jsonl"
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "cevkf",
+        cevkf_command(
             "replay",
             white_sample_shot(),
             "--speed",
             "0.25",
             "-o",
             str(out),
-        ],
+        ),
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,

@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import html
 import json
-import os
 import re
 import shutil
 import subprocess
-import sys
+from functools import partial
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -24,16 +23,14 @@ import pandas as pd
 import pytest
 
 from tests.browser import chromium_path, render
+from tests.helpers import run_cevkf
 
 pytestmark = pytest.mark.slow
 
 SCREEN = (1280, 900)
 
 
-def _run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning"}
-    return subprocess.run([sys.executable, "-m", "cevkf", *args], capture_output=True,
-                          text=True, check=False, env=env, cwd=cwd)  # fmt: skip
+_run = partial(run_cevkf, env={"PYTHONWARNINGS": "error::RuntimeWarning"})
 
 
 @pytest.fixture(scope="module")

@@ -11,21 +11,15 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from tests.helpers import run_cevkf
+
 pytestmark = pytest.mark.slow
-
-
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "cevkf", *args], capture_output=True, text=True, check=False
-    )
 
 
 @pytest.fixture(scope="module")
@@ -36,15 +30,15 @@ def shot_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     cfg = base / "white.toml"
     cfg.write_text("[pressure]\nstatic_error = false\n")
     d = base / "shot"
-    out = _run("simulate", "-o", str(d), "--seed", "31", "--duration", "0.15", "--start", "0.1",
-               "--pressure-truth", "table", "--config", str(cfg), "-q")  # fmt: skip
+    out = run_cevkf("simulate", "-o", str(d), "--seed", "31", "--duration", "0.15", "--start",
+                    "0.1", "--pressure-truth", "table", "--config", str(cfg), "-q")  # fmt: skip
     assert out.returncode == 0, out.stderr
     return d
 
 
 def test_smooth_writes_the_result_set_and_beats_batch(shot_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "smooth"
-    res = _run("smooth", str(shot_dir), "-o", str(out))
+    res = run_cevkf("smooth", str(shot_dir), "-o", str(out))
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in out.iterdir()) == [
         "estimates.csv", "filtered.csv", "imu.csv", "model.csv", "nis.csv", "residuals.csv",
@@ -54,7 +48,7 @@ def test_smooth_writes_the_result_set_and_beats_batch(shot_dir: Path, tmp_path: 
     truth = pd.read_csv(shot_dir / "truth.csv")
     # Same instants as batch, row for row.
     bat = tmp_path / "batch"
-    assert _run("batch", str(shot_dir), "-o", str(bat)).returncode == 0
+    assert run_cevkf("batch", str(shot_dir), "-o", str(bat)).returncode == 0
     best = pd.read_csv(bat / "estimates.csv")
     np.testing.assert_array_equal(est["t_s"], best["t_s"])
     np.testing.assert_array_equal(est["frame"], best["frame"])
@@ -85,19 +79,19 @@ def test_smooth_refuses_to_clobber_and_replaces_as_a_whole(shot_dir: Path, tmp_p
     out = tmp_path / "o"
     out.mkdir()
     (out / "mine.txt").write_text("keep")
-    res = _run("smooth", str(shot_dir), "-o", str(out), "--no-imu", "-q")
+    res = run_cevkf("smooth", str(shot_dir), "-o", str(out), "--no-imu", "-q")
     assert res.returncode == 3 and "not empty" in res.stderr
     assert (out / "mine.txt").read_text() == "keep"
     inside = shot_dir / "results"
-    res = _run("smooth", str(shot_dir), "-o", str(inside), "-q")
+    res = run_cevkf("smooth", str(shot_dir), "-o", str(inside), "-q")
     assert res.returncode == 3 and not inside.exists()
     first = tmp_path / "first"
-    assert _run("smooth", str(shot_dir), "-o", str(first), "--no-imu", "-q").returncode == 0
+    assert run_cevkf("smooth", str(shot_dir), "-o", str(first), "--no-imu", "-q").returncode == 0
     before = (first / "estimates.csv").read_text()
     assert not (first / "imu.csv").exists()  # pressure-only: no IMU states
-    assert _run("smooth", str(shot_dir), "-o", str(first), "-q").returncode == 3
+    assert run_cevkf("smooth", str(shot_dir), "-o", str(first), "-q").returncode == 3
     assert (first / "estimates.csv").read_text() == before
-    assert _run("smooth", str(shot_dir), "-o", str(first), "--force", "-q").returncode == 0
+    assert run_cevkf("smooth", str(shot_dir), "-o", str(first), "--force", "-q").returncode == 0
     # Replaced as a whole: the IMU-aided set, with its imu.csv, and nothing left over.
     assert json.loads((first / "summary.json").read_text())["process_model"] == "imu"
     assert (first / "imu.csv").exists()
@@ -111,9 +105,9 @@ def test_smooth_needs_an_imu_for_imu(shot_dir: Path, tmp_path: Path) -> None:
     meta = json.loads((bare / "shot.json").read_text())
     meta["channels"] = [c for c in meta["channels"] if c["kind"] not in ("gyro", "accel")]
     (bare / "shot.json").write_text(json.dumps(meta))
-    res = _run("smooth", str(bare), "-o", str(tmp_path / "x"), "--imu", "-q")
+    res = run_cevkf("smooth", str(bare), "-o", str(tmp_path / "x"), "--imu", "-q")
     assert res.returncode == 3 and "gyro" in res.stderr
-    res = _run("smooth", str(bare), "-o", str(tmp_path / "y"), "-q")
+    res = run_cevkf("smooth", str(bare), "-o", str(tmp_path / "y"), "-q")
     assert res.returncode == 0, res.stderr
     assert json.loads((tmp_path / "y" / "summary.json").read_text())["process_model"] == "ncr"
 
@@ -121,7 +115,7 @@ def test_smooth_needs_an_imu_for_imu(shot_dir: Path, tmp_path: Path) -> None:
 def test_check_passes_on_a_consistent_shot_and_fails_a_wrong_noise_model(
     shot_dir: Path, tmp_path: Path
 ) -> None:
-    res = _run("check", str(shot_dir), "--epochs", "400", "--json", "-q")
+    res = run_cevkf("check", str(shot_dir), "--epochs", "400", "--json", "-q")
     assert res.returncode == 0, res.stdout + res.stderr
     doc = json.loads(res.stdout)
     assert doc["passed"] and len(doc["checks"]) >= 10
@@ -132,7 +126,7 @@ def test_check_passes_on_a_consistent_shot_and_fails_a_wrong_noise_model(
     for tap in meta["layout"]["taps"]:
         tap["noise_sigma_pa"] /= 3.0
     (wrong / "shot.json").write_text(json.dumps(meta))
-    res = _run("check", str(wrong), "--epochs", "200", "-q")
+    res = run_cevkf("check", str(wrong), "--epochs", "200", "-q")
     assert res.returncode == 5
     failed = [ln for ln in res.stdout.splitlines() if ln.endswith("FAIL")]
     assert any("NIS" in ln for ln in failed), res.stdout
