@@ -156,17 +156,25 @@ def static_nis_excess(run: SmoothRun, shot: Shot) -> float:
     return float(np.sum(n * share) / max(float(np.sum(n)), 1.0))
 
 
+def nis_allowed_interval(run: SmoothRun, shot: Shot) -> tuple[float, float, float]:
+    """The interval the shot's NIS / dof may lie in, and the static error's share in it.
+
+    The chi-square 95 % interval, widened by +-2 % (the taps' noise sigma is a
+    transducer specification, known to about 1 %) and at the top by the
+    transducers' static-error curvature, which is not in the filter's noise and
+    can only raise the NIS, by up to its expected share of the innovation variance.
+    """
+    nis = nis_statistics(run.filtered)
+    lo, hi = nis["nis_per_dof_95_interval"]
+    lo, hi = lo * (1.0 - NOISE_TOLERANCE), hi * (1.0 + NOISE_TOLERANCE)
+    excess = static_nis_excess(run, shot)
+    return float(lo), float(hi * (1.0 + excess)), float(excess)
+
+
 def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
     """(d): NIS against its chi-square bounds; with truth, NEES of flight and calibration."""
     nis = nis_statistics(run.filtered)
-    lo, hi = nis["nis_per_dof_95_interval"]
-    # The taps' noise sigma is a transducer specification, known to about 1 %: the
-    # shot's NIS / dof must lie in its chi-square interval widened by +-2 %.
-    lo, hi = lo * (1.0 - NOISE_TOLERANCE), hi * (1.0 + NOISE_TOLERANCE)
-    # The transducers' static-error curvature is not in the filter's noise: it can only
-    # raise the NIS, by up to its expected share of the innovation variance.
-    excess = static_nis_excess(run, shot)
-    hi *= 1.0 + excess
+    lo, hi, excess = nis_allowed_interval(run, shot)
     frac = nis["fraction_of_epochs_in_95_bounds"]
     ratio = nis["nis_per_dof"]
     out = [

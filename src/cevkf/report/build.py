@@ -125,12 +125,19 @@ def consistency_table(inputs: ReportInputs) -> Table:
     if sm is not None and isinstance(sm.summary.get("nis"), dict):
         nis = sm.summary["nis"]
         lo, hi = (nis.get("nis_per_dof_95_interval") or [math.nan, math.nan])[:2]
+        expected = f"χ² 95 % interval [{_num(lo, '.4f')}, {_num(hi, '.4f')}]"
+        allowed = sm.summary.get("nis_allowed")
+        if isinstance(allowed, dict) and allowed.get("nis_per_dof_interval"):
+            # The interval cevkf check accepts (noise tolerance, static error's share).
+            lo, hi = allowed["nis_per_dof_interval"][:2]
+            share = float(allowed.get("static_error_share") or 0.0)
+            expected = (f"in [{_num(lo, '.4f')}, {_num(hi, '.4f')}]: χ² 95 % ±2 % for the "
+                        f"noise figure, +{share:.1%} for the static error")  # fmt: skip
         ratio = nis.get("nis_per_dof")
         if isinstance(ratio, int | float) and math.isfinite(lo + hi) and not lo <= ratio <= hi:
             flagged.add((len(rows), 1))
         rows.append([f"{sm.filter_label}: NIS / dof over the shot",
-                     _num(nis.get("nis_per_dof"), ".4f"),
-                     f"χ² 95 % interval [{_num(lo, '.4f')}, {_num(hi, '.4f')}]"])  # fmt: skip
+                     _num(nis.get("nis_per_dof"), ".4f"), expected])  # fmt: skip
         rows.append([f"{sm.filter_label}: instants with NIS in 95 % bounds",
                      _num(nis.get("fraction_of_epochs_in_95_bounds"), ".3f"),
                      "about 0.95"])  # fmt: skip
