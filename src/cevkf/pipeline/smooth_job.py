@@ -202,6 +202,22 @@ def filter_model(
     )
 
 
+# A smoothed stagnation-point shift beyond this many a priori sigmas has run away.
+RUNAWAY_SHIFT_SIGMAS = 5.0
+
+
+def runaway_shift(model: FilterModel, sm: SmootherResult) -> float | None:
+    """The smoothed stagnation-point shift if it lies beyond :data:`RUNAWAY_SHIFT_SIGMAS`
+    of its a priori (none estimated, or within: None)."""
+    st = model.state
+    if not st.kappa:
+        return None
+    kappa = float(sm.x[0, st.lead + st.n_eps])
+    if np.isfinite(kappa) and abs(kappa) <= RUNAWAY_SHIFT_SIGMAS * model.kappa_sigma:
+        return None
+    return kappa
+
+
 def run_smooth(
     shot: Shot,
     *,
@@ -246,6 +262,19 @@ def run_smooth(
     tol = ITERATION_TOL_SIGMA[model.state.kind]
     filt, sm = smooth(model, build.stream, prior, method=method, engine=engine, iterations=iters,
                       tol_sigma=tol)  # fmt: skip
+    runaway = []
+    kappa = runaway_shift(model, sm)
+    if kappa is not None:
+        # Far outside its a priori the shift is soaking up an error of another form (a
+        # table's own fit error, say), not telling a flow-angle scale: leave it out.
+        runaway.append(f"the stagnation-point shift ran away (kappa = {kappa:.3g}, a priori "
+                       f"sigma {model.kappa_sigma:g}): this shot cannot tell it; smoothed "
+                       "again without it (as with --no-stagnation-shift)")  # fmt: skip
+        model = filter_model(pressure, shot, build, imu=imu, gate_nis=gate_nis,
+                             model_cal=mopt.model_states, stagnation_shift=False,
+                             prior_mach=prior_mach, uncertainty=db.uncertainty)  # fmt: skip
+        filt, sm = smooth(model, build.stream, prior, method=method, engine=engine,
+                          iterations=iters, tol_sigma=tol)  # fmt: skip
     raw = (filt, sm)
     # The static error's curvature: the same filter and smoother's response to each
     # tap's one-sigma curvature (the module docstring of cevkf.pipeline.static_error).
@@ -278,7 +307,7 @@ def run_smooth(
     estimated = None if sm_held is sm else raw
     filt, sm = filt_h, sm_held
     t2 = time.perf_counter()
-    notes = [*check_shot(shot), *build.notes]
+    notes = [*check_shot(shot), *build.notes, *runaway]
     if method == "ekf" and iters > 1 and not sm.converged:
         notes.append(f"the iterated smoother did not settle within {iters} linearisations")
     timings = {"prepare_s": t1 - t0, "filter_and_smoother_s": t2 - t1, "filter_s": filt.timing_s}
