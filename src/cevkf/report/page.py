@@ -46,6 +46,7 @@ td:first-child, th:first-child { text-align: left; }
 td.bad { background: #fde2e2; }
 .caption { font-size: 0.9em; color: #333; margin-bottom: 10px; }
 pre { background: #fff; border: 1px solid #dde3ea; padding: 8px; overflow-x: auto; }
+.scroll { overflow-x: auto; max-width: 100%; }
 """
 
 
@@ -126,7 +127,9 @@ def _table(t: Table) -> str:
         )  # fmt: skip
         body.append(f"<tr>{cells}</tr>")
     cap = f'<p class="caption">{html.escape(t.caption)}</p>' if t.caption else ""
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>{cap}"
+    # A wide table scrolls inside its own box instead of widening the page.
+    table = f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    return f'<div class="scroll">{table}</div>{cap}'
 
 
 def _block(b: Block) -> str:
