@@ -135,10 +135,14 @@ def test_progress_is_shown_on_a_terminal_and_only_there(tmp_path: Path) -> None:
     args = ["simulate", "--layout", "5tap", "--duration", "0.05"]
     code, shown = _on_a_terminal([*args, "-o", "a"], tmp_path)
     assert code == 0, shown
-    assert "sampled" in shown or "integrating" in shown  # the bar's stage descriptions
+    # The bar's descriptions: "simulating", then its stages; a short record may finish
+    # before the bar redraws with a stage, so any of them shows the bar.
+    stages = ("simulating", "integrating", "sampled")
+    assert any(s in shown for s in stages), shown
     code, quiet = _on_a_terminal([*args, "-o", "b", "-q"], tmp_path)
-    assert code == 0 and "sampled" not in quiet and "integrating" not in quiet
+    assert code == 0 and not any(s in quiet for s in stages)
     piped = run_cevkf(*args, "-o", "c", cwd=tmp_path, check=True)
-    assert "sampled" not in piped.stderr and "\x1b[" not in piped.stderr + piped.stdout
+    assert not any(s in piped.stderr for s in stages)
+    assert "\x1b[" not in piped.stderr + piped.stdout
     code, batch = _on_a_terminal(["batch", str(data_path("sample_shot")), "-o", "out"], tmp_path)
     assert code == 0 and "Gauss-Newton" in batch
