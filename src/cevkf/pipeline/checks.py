@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -156,15 +157,18 @@ def static_nis_excess(run: SmoothRun, shot: Shot) -> float:
     return float(np.sum(n * share) / max(float(np.sum(n)), 1.0))
 
 
-def nis_allowed_interval(run: SmoothRun, shot: Shot) -> tuple[float, float, float]:
+def nis_allowed_interval(
+    run: SmoothRun, shot: Shot, nis: dict[str, Any] | None = None
+) -> tuple[float, float, float]:
     """The interval the shot's NIS / dof may lie in, and the static error's share in it.
 
     The chi-square 95 % interval, widened by +-2 % (the taps' noise sigma is a
     transducer specification, known to about 1 %) and at the top by the
     transducers' static-error curvature, which is not in the filter's noise and
     can only raise the NIS, by up to its expected share of the innovation variance.
+    ``nis``: the filter's :func:`nis_statistics`, when already computed.
     """
-    nis = nis_statistics(run.filtered)
+    nis = nis_statistics(run.filtered) if nis is None else nis
     lo, hi = nis["nis_per_dof_95_interval"]
     lo, hi = lo * (1.0 - NOISE_TOLERANCE), hi * (1.0 + NOISE_TOLERANCE)
     excess = static_nis_excess(run, shot)
@@ -174,7 +178,7 @@ def nis_allowed_interval(run: SmoothRun, shot: Shot) -> tuple[float, float, floa
 def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
     """(d): NIS against its chi-square bounds; with truth, NEES of flight and calibration."""
     nis = nis_statistics(run.filtered)
-    lo, hi, excess = nis_allowed_interval(run, shot)
+    lo, hi, excess = nis_allowed_interval(run, shot, nis)
     frac = nis["fraction_of_epochs_in_95_bounds"]
     ratio = nis["nis_per_dof"]
     out = [

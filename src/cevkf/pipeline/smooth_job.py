@@ -270,9 +270,7 @@ def run_smooth(
         runaway.append(f"the stagnation-point shift ran away (kappa = {kappa:.3g}, a priori "
                        f"sigma {model.kappa_sigma:g}): this shot cannot tell it; smoothed "
                        "again without it (as with --no-stagnation-shift)")  # fmt: skip
-        model = filter_model(pressure, shot, build, imu=imu, gate_nis=gate_nis,
-                             model_cal=mopt.model_states, stagnation_shift=False,
-                             prior_mach=prior_mach, uncertainty=db.uncertainty)  # fmt: skip
+        model = dataclasses.replace(model, state=dataclasses.replace(model.state, kappa=False))
         filt, sm = smooth(model, build.stream, prior, method=method, engine=engine,
                           iterations=iters, tol_sigma=tol)  # fmt: skip
     raw = (filt, sm)
