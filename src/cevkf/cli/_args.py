@@ -217,7 +217,8 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
         action="store_false",
         help="report sigmas as if the pressure model and the transducers were exact; by "
         "default the uncertainty of model parameters not estimated (the database's own) and "
-        "the transducers' static-error curvature (one extra estimator run per tap) are "
+        "the shape of the transducers' static error beyond a line (one extra estimator run per "
+        "shape component, about two per tap) are "
         "carried as consider covariance (docs/model_error.md)",
     )
     if stagnation_shift:

@@ -14,6 +14,14 @@ error within ``±E``) and correlation length ``full_scale / 8`` (a curve that
 turns a few times over the calibrated range). ``(d_s, d_b)`` is the
 least-squares line through ``e`` at the pressures the shot reads, a linear map
 ``L`` of ``e``, so ``Cov = L K L^T`` exactly.
+
+What the line leaves, the curve's *shape* over the pressures read, is expanded in
+Legendre polynomials of degrees 2 to :data:`SHAPE_MAX_DEGREE` of the reading
+scaled to [-1, 1]; the covariance of those coefficients is again exact (the same
+least-squares map), and its eigenvectors are independent *shape components*,
+each a one-sigma curve (:func:`shape_components`). The first is nearly the
+quadratic of :func:`curvature_basis`; on a wide reading range the cubic one
+carries a few per cent of the variance, which a shot's many samples resolve.
 """
 
 from __future__ import annotations
@@ -102,3 +110,76 @@ def curvature_sigma(
     row = np.linalg.solve(r, q.T)[2]
     var = float(row @ static_error_kernel(p, bound_pa, full_scale_pa) @ row)
     return float(np.sqrt(max(var, 0.0))), float(mid), float(half)
+
+
+# Legendre degrees of the shape beyond the line: 2 .. SHAPE_MAX_DEGREE.
+SHAPE_MAX_DEGREE = 6
+# Shape components are kept, largest first, until they carry this share of the shape's
+# variance (the rest is below a per-mille of it), at most SHAPE_MAX_TERMS of them.
+SHAPE_SHARE = 0.999
+SHAPE_MAX_TERMS = 3
+
+
+def shape_basis(
+    p_pa: FloatArray, mid_pa: float, half_pa: float, coefficients: FloatArray
+) -> FloatArray:
+    """``sum_d c_d P_d(u)`` over Legendre degrees ``d = 2 ..``, ``u = (p - mid) / half``.
+
+    ``coefficients[i]`` multiplies the Legendre polynomial of degree ``i + 2``.
+    """
+    u = (np.asarray(p_pa, dtype=float) - mid_pa) / half_pa
+    c = np.concatenate([[0.0, 0.0], np.asarray(coefficients, dtype=float)])
+    out: FloatArray = np.asarray(np.polynomial.legendre.legval(u, c), dtype=float)
+    return out
+
+
+def shape_components(
+    p_pa: FloatArray,
+    bound_pa: float,
+    full_scale_pa: float,
+    *,
+    max_degree: int = SHAPE_MAX_DEGREE,
+    share: float = SHAPE_SHARE,
+    max_terms: int = SHAPE_MAX_TERMS,
+) -> tuple[float, float, FloatArray]:
+    """Independent one-sigma shapes of the static error beyond its line, largest first.
+
+    The coefficients ``c`` of Legendre degrees 2 .. ``max_degree`` (of ``u``, the
+    reading scaled to [-1, 1] over ``p_pa``) in the least-squares fit of a line
+    plus those polynomials to the static error at ``p_pa`` are a linear map ``R``
+    of the curve, so ``Cov(c) = R K R^T`` exactly. Its eigenvectors scaled by the
+    square roots of their eigenvalues are independent one-sigma shapes; those that
+    carry ``share`` of the trace are returned (at most ``max_terms``).
+
+    Returns
+    -------
+    mid_pa, half_pa : float
+        Centre and half-width of the readings (Pa): ``u = (p - mid) / half``.
+    components : ndarray (k, max_degree - 1)
+        Row ``i``: Legendre coefficients (Pa) of degrees 2 .. ``max_degree`` of
+        component ``i`` (see :func:`shape_basis`); ``k = 0`` without a bound or a
+        range.
+    """
+    p = np.asarray(p_pa, dtype=float)
+    nd = max_degree - 1
+    if p.shape[0] < max_degree + 1 or np.ptp(p) <= 0.0:
+        mid = float(np.mean(p)) if p.size else 0.0
+        return mid, 1.0, np.zeros((0, nd))
+    mid, half = 0.5 * (p.max() + p.min()), 0.5 * np.ptp(p)
+    if bound_pa <= 0.0:
+        return float(mid), float(half), np.zeros((0, nd))
+    u = (p - mid) / half
+    a = np.polynomial.legendre.legvander(u, max_degree)
+    q, r = np.linalg.qr(a)
+    rows = np.linalg.solve(r, q.T)[2:]
+    cov = rows @ static_error_kernel(p, bound_pa, full_scale_pa) @ rows.T
+    w, v = np.linalg.eigh(0.5 * (cov + cov.T))
+    order = np.argsort(w)[::-1]
+    w, v = np.clip(w[order], 0.0, None), v[:, order]
+    total = float(np.sum(w))
+    if total <= 0.0:
+        return float(mid), float(half), np.zeros((0, nd))
+    k = int(np.searchsorted(np.cumsum(w) / total, share) + 1)
+    k = min(k, max_terms, nd)
+    comps: FloatArray = (v[:, :k] * np.sqrt(w[:k])).T
+    return float(mid), float(half), comps

@@ -52,13 +52,13 @@ from cevkf.pipeline.model_error import (
     off_calibration,
 )
 from cevkf.pipeline.static_error import (
-    curvature_terms,
     instant_readings,
     local_line_columns,
     local_prior,
     nominal_calibration,
     outer_sum,
     perturbed_readings,
+    shape_terms,
     static_error_covariance,
 )
 from cevkf.pressure import PressureModel
@@ -443,10 +443,10 @@ def run_batch(
         except np.linalg.LinAlgError as exc:
             raise NotConvergedError(str(exc)) from None
     notes += [str(w.message) for w in caught if issubclass(w.category, EstimationWarning)]
-    # The static error's curvature: the same solve's response to each tap's one-sigma
-    # curvature (the module docstring of cevkf.pipeline.static_error).
+    # The static error's shape: the same solve's response to each one-sigma shape
+    # component (the module docstring of cevkf.pipeline.static_error).
     responses = []
-    terms = curvature_terms(shot.meta.layout, shot.meta.calibration, readings)
+    terms = shape_terms(shot.meta.layout, shot.meta.calibration, readings)
     # The linear response: two Gauss-Newton steps from the solution (a third moves it by
     # ~0.1 %), not a new solve from the prior, whose end in the flat directions (epsilon,
     # the common scale and Mach) is set by its stopping rule rather than by the data.

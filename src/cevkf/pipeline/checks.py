@@ -25,14 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from cevkf.core.staticerror import curvature_basis
 from cevkf.estimators.batch import BatchOptions, PressureData, Prior, solve_batch
 from cevkf.estimators.sequential import run_filter, run_smoother, smooth
 from cevkf.estimators.statespace import KIND_RESET, StateLayout
 from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.metrics import calibration_nees, chi2_ppf, score_flight, truth_flight
 from cevkf.pipeline.smooth_job import SmoothRun, nis_statistics
-from cevkf.pipeline.static_error import curvature_terms, instant_readings
+from cevkf.pipeline.static_error import instant_readings, shape_terms
 from cevkf.shot.model import Shot
 
 # Relative tolerance on the shot's overall NIS / dof for a tap noise sigma known to 1 %.
@@ -137,23 +136,24 @@ def check_smoother_covariance(run: SmoothRun) -> list[CheckResult]:
 
 
 def static_nis_excess(run: SmoothRun, shot: Shot) -> float:
-    """Expected relative rise of NIS / dof from the taps' static-error curvature.
+    """Expected relative rise of NIS / dof from the taps' static-error shape.
 
-    Each tap's curvature term (:mod:`cevkf.pipeline.static_error`) adds
-    ``sigma_c^2 <phi^2>`` over its readings to the variance of its innovations
-    beyond the white noise the filter assumes; weighted by the samples of each tap.
+    Each tap's shape components (:mod:`cevkf.pipeline.static_error`; independent,
+    one sigma each) add ``<phi^2>`` over its readings to the variance of its
+    innovations beyond the white noise the filter assumes; weighted by the samples
+    of each tap.
     """
     data = run.build.instants
     readings = instant_readings(data.y_pa, data.weight)
     layout = shot.meta.layout
-    terms = curvature_terms(layout, shot.meta.calibration, readings)
+    terms = shape_terms(layout, shot.meta.calibration, readings)
     if not terms:
         return 0.0
     n = np.array([r.shape[0] for r in readings], dtype=float)
     share = np.zeros(layout.n_taps)
     for t in terms:
-        phi = curvature_basis(readings[t.tap], t.mid_pa, t.half_pa)
-        share[t.tap] = t.sigma_pa**2 * float(np.mean(phi * phi)) / layout.noise_sigma_pa[t.tap] ** 2
+        phi = t(readings[t.tap])
+        share[t.tap] += float(np.mean(phi * phi)) / layout.noise_sigma_pa[t.tap] ** 2
     return float(np.sum(n * share) / max(float(np.sum(n)), 1.0))
 
 
@@ -164,7 +164,7 @@ def nis_allowed_interval(
 
     The chi-square 95 % interval, widened by +-2 % (the taps' noise sigma is a
     transducer specification, known to about 1 %) and at the top by the
-    transducers' static-error curvature, which is not in the filter's noise and
+    transducers' static-error shape, which is not in the filter's noise and
     can only raise the NIS, by up to its expected share of the innovation variance.
     ``nis``: the filter's :func:`nis_statistics`, when already computed.
     """

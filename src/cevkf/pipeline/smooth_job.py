@@ -61,13 +61,13 @@ from cevkf.pipeline.model_error import (
     model_error_hold,
 )
 from cevkf.pipeline.static_error import (
-    curvature_terms,
     instant_readings,
     local_line_columns,
     local_prior,
     nominal_calibration,
     outer_sum,
     perturbed_readings,
+    shape_terms,
     static_error_covariance,
 )
 from cevkf.pipeline.stream_build import StreamBuild, build_stream
@@ -85,7 +85,7 @@ ITERATION_TOL_SIGMA = {KIND_IMU: 1e-2, KIND_NCR: 1e-3}
 
 @dataclass(frozen=True)
 class StaticConsider:
-    """Consider covariances of the taps' static-error curvature (``n_terms`` taps).
+    """Consider covariances of the taps' static-error shape (``n_terms`` components).
 
     ``filtered`` and ``smoothed`` (K, 3, 3) for (M, alpha, beta) at every epoch,
     ``calibration`` (2n, 2n) for the taps' scales and biases.
@@ -115,7 +115,7 @@ class SmoothRun:
     estimated: tuple[FilterResult, SmootherResult] | None = None
     # Covariance of the taps' local lines against their own (static error; zeros if none).
     static_cov: FloatArray | None = None
-    # Consider covariances of the static error's curvature (None: not considered).
+    # Consider covariances of the static error's shape (None: not considered).
     static_consider: StaticConsider | None = None
 
     def local_calibration(self) -> tuple[FloatArray, FloatArray]:
@@ -274,9 +274,9 @@ def run_smooth(
         filt, sm = smooth(model, build.stream, prior, method=method, engine=engine,
                           iterations=iters, tol_sigma=tol)  # fmt: skip
     raw = (filt, sm)
-    # The static error's curvature: the same filter and smoother's response to each
-    # tap's one-sigma curvature (the module docstring of cevkf.pipeline.static_error).
-    terms = curvature_terms(shot.meta.layout, shot.meta.calibration, readings)
+    # The static error's shape: the same filter and smoother's response to each
+    # one-sigma shape component (the module docstring of cevkf.pipeline.static_error).
+    terms = shape_terms(shot.meta.layout, shot.meta.calibration, readings)
     responses = []
     iterated = method == "ekf" and iters > 1
     if iterated and terms and mopt.consider:
@@ -327,7 +327,7 @@ def _static_consider(
     hold: Hold,
     responses: list[tuple[FloatArray, FloatArray]],
 ) -> StaticConsider:
-    """Consider covariances of the outputs from the responses to each curvature term.
+    """Consider covariances of the outputs from the responses to each shape term.
 
     The responses are held like the run itself, with the run's covariances (the
     linearised map), so they are what the reported estimates would have moved.

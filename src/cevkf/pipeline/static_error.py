@@ -8,13 +8,14 @@ transducer's calibration, so their covariance gets that shift's covariance
 added; the flight parameters are unaffected (the local line is what the
 pressures obey).
 
-What is left beyond the local line, the curve's curvature over the shot's
+What is left beyond the local line, the curve's shape over the shot's
 pressures, is an error correlated over the whole shot that more samples do not
-average away. It is carried as consider covariance: each tap's curvature
-coefficient (:func:`cevkf.core.staticerror.curvature_sigma`) is a parameter the
-estimators do not estimate, and its effect on every output is the estimators'
-own linear response to it, measured by running them once more on the readings
-with that tap's one-sigma curvature added (:func:`curvature_terms`,
+average away. It is carried as consider covariance: each tap's independent
+shape components (:func:`cevkf.core.staticerror.shape_components`: nearly the
+quadratic, then the cubic) are parameters the estimators do not estimate, and
+their effect on every output is the estimators' own linear response to them,
+measured by running them once more on the readings with one component's
+one-sigma curve added to its tap (:func:`shape_terms`,
 :func:`perturbed_readings`, :func:`outer_sum`).
 """
 
@@ -27,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from cevkf.core.staticerror import curvature_basis, curvature_sigma, local_line_covariance
+from cevkf.core.staticerror import local_line_covariance, shape_basis, shape_components
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import Prior
 from cevkf.layouts import TapLayout
@@ -35,13 +36,21 @@ from cevkf.shot.model import Calibration
 
 
 @dataclass(frozen=True)
-class CurvatureTerm:
-    """One tap's static-error curvature: ``sigma_pa * (u^2 - 1/3)``, ``u = (p - mid) / half``."""
+class ShapeTerm:
+    """One one-sigma shape component of a tap's static error beyond its local line.
+
+    ``e(p) = sum_d c_d P_d(u)`` over Legendre degrees ``d = 2 ..``,
+    ``u = (p - mid) / half`` (:func:`cevkf.core.staticerror.shape_basis`).
+    """
 
     tap: int
     mid_pa: float
     half_pa: float
-    sigma_pa: float
+    coefficients_pa: FloatArray
+
+    def __call__(self, p_pa: FloatArray) -> FloatArray:
+        """The component's error (Pa) at readings ``p_pa`` (Pa)."""
+        return shape_basis(p_pa, self.mid_pa, self.half_pa, self.coefficients_pa)
 
 
 # Quantiles of a tap's readings that stand for its samples in the line fit.
@@ -194,27 +203,26 @@ def local_line_columns(
     }
 
 
-def curvature_terms(
+def shape_terms(
     layout: TapLayout, cal: Calibration, readings: Sequence[FloatArray]
-) -> list[CurvatureTerm]:
-    """The taps' static-error curvature terms (taps without a static error have none)."""
+) -> list[ShapeTerm]:
+    """Every tap's static-error shape components (taps without a static error have none)."""
     bounds = cal.static_error_bounds(layout.full_scale_pa)
     out = []
     for j in range(layout.n_taps):
         q = _reading_quantiles(readings[j], 3)
         if q is None:
             continue
-        sig, mid, half = curvature_sigma(q, float(bounds[j]), float(layout.full_scale_pa[j]))
-        if sig > 0.0:
-            out.append(CurvatureTerm(j, mid, half, sig))
+        mid, half, comps = shape_components(q, float(bounds[j]), float(layout.full_scale_pa[j]))
+        out += [ShapeTerm(j, mid, half, c) for c in comps]
     return out
 
 
-def perturbed_readings(values: FloatArray, tap: np.ndarray, term: CurvatureTerm) -> FloatArray:
-    """``values`` with ``term``'s one-sigma curvature added to its tap's samples."""
+def perturbed_readings(values: FloatArray, tap: np.ndarray, term: ShapeTerm) -> FloatArray:
+    """``values`` with ``term``'s one-sigma shape added to its tap's samples."""
     out = np.array(values, dtype=float)
     mine = tap == term.tap
-    out[mine] += term.sigma_pa * curvature_basis(out[mine], term.mid_pa, term.half_pa)
+    out[mine] += term(out[mine])
     return out
 
 

@@ -9,6 +9,8 @@ from cevkf.core.staticerror import (
     curvature_basis,
     curvature_sigma,
     local_line_covariance,
+    shape_basis,
+    shape_components,
     static_error_kernel,
 )
 
@@ -63,3 +65,47 @@ def test_line_covariance_scales_with_the_bound_squared() -> None:
     p = np.linspace(1e5, 3e5, 17)
     one = local_line_covariance(p, BOUND, FS)
     assert np.allclose(local_line_covariance(p, 2 * BOUND, FS), 4 * one)
+
+
+@pytest.mark.parametrize("lo, hi", [(110e3, 285e3), (20e3, 300e3)])
+def test_shape_components_carry_the_covariance_of_legendre_fits_of_drawn_curves(
+    lo: float, hi: float
+) -> None:
+    p = np.linspace(lo, hi, 41)
+    e = _draws(p, 20000, 5)
+    mid, half, comps = shape_components(p, BOUND, FS, max_degree=5, share=1.0, max_terms=4)
+    assert comps.shape == (4, 4)
+    u = (p - mid) / half
+    # numpy's own Legendre fit of every drawn curve, degrees 0..5; the shape is 2..5.
+    coef = np.polynomial.legendre.legfit(u, e.T, 5)[2:]
+    mc = np.cov(coef)
+    cov = comps.T @ comps
+    sd_mc, sd = np.sqrt(np.diag(mc)), np.sqrt(np.diag(cov))
+    assert np.allclose(sd, sd_mc, rtol=0.03)
+    # Independent components: orthogonal coefficient vectors, largest first.
+    gram = comps @ comps.T
+    assert np.allclose(gram - np.diag(np.diag(gram)), 0.0, atol=1e-9 * gram.max())
+    assert np.all(np.diff(np.diag(gram)) <= 0.0)
+
+
+def test_shape_components_keep_the_share_asked_and_the_first_is_nearly_the_quadratic() -> None:
+    p = np.linspace(110e3, 285e3, 65)
+    mid, half, comps = shape_components(p, BOUND, FS, share=0.999)
+    _, _, every = shape_components(p, BOUND, FS, share=1.0, max_terms=99)
+    total = float(np.sum(every**2))
+    kept = float(np.sum(comps**2))
+    assert kept / total >= 0.999 and comps.shape[0] < every.shape[0]
+    # The largest component is mostly Legendre P2, and its sigma is the curvature's.
+    first = comps[0]
+    assert first[0] ** 2 / float(np.sum(first**2)) > 0.95
+    sig, _, _ = curvature_sigma(p, BOUND, FS)
+    # u^2 - 1/3 = (2/3) P2: the P2 coefficient is 2/3 of the curvature coefficient.
+    assert abs(first[0]) == pytest.approx(2.0 / 3.0 * sig, rel=0.05)
+    u = (p - mid) / half
+    assert np.allclose(shape_basis(p, mid, half, np.array([1.0])), (3 * u**2 - 1) / 2)
+
+
+def test_no_bound_gives_no_shape() -> None:
+    p = np.linspace(1e5, 2e5, 65)
+    assert shape_components(p, 0.0, FS)[2].shape[0] == 0
+    assert shape_components(np.full(65, 1e5), BOUND, FS)[2].shape[0] == 0

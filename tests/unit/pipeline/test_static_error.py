@@ -6,7 +6,7 @@ import numpy as np
 
 from cevkf.estimators.batch import Prior
 from cevkf.pipeline.static_error import (
-    CurvatureTerm,
+    ShapeTerm,
     nominal_calibration,
     outer_sum,
     perturbed_readings,
@@ -60,9 +60,11 @@ def test_parameters_held_at_the_prior_keep_the_transducers_own_variance() -> Non
 def test_perturbation_touches_only_its_tap_and_outer_sum_adds_outer_products() -> None:
     values = np.linspace(1e5, 3e5, 12)
     tap = np.arange(12) % 3
-    term = CurvatureTerm(1, 2e5, 1e5, 50.0)
+    term = ShapeTerm(1, 2e5, 1e5, np.array([30.0, -8.0]))
     out = perturbed_readings(values, tap, term)
     u = (values - 2e5) / 1e5
-    assert np.allclose(out - values, np.where(tap == 1, 50.0 * (u * u - 1.0 / 3.0), 0.0))
+    # Legendre P2 = (3u^2 - 1)/2 and P3 = (5u^3 - 3u)/2, written out.
+    shape = 30.0 * (3 * u**2 - 1) / 2 - 8.0 * (5 * u**3 - 3 * u) / 2
+    assert np.allclose(out - values, np.where(tap == 1, shape, 0.0))
     d = [np.array([[1.0, 2.0]]), np.array([[0.0, -1.0]])]
     assert np.allclose(outer_sum(d)[0], np.array([[1.0, 2.0], [2.0, 5.0]]))
