@@ -50,6 +50,8 @@ from cevkf.pipeline.model_error import (
     epsilon_knots,
     hold_batch,
     off_calibration,
+    quantisation_factor,
+    tap_steps,
 )
 from cevkf.pipeline.static_error import (
     instant_readings,
@@ -468,7 +470,8 @@ def run_batch(
     if mp is not None:
         names = tuple(f"fads_epsilon_{b}" for b in range(mp.knots.shape[0]))
         extra = outer_sum([r.theta - sol.theta for r in responses]) if responses else None
-        d = decide(names, mp.knots, sol.theta, sol.theta_cov, mp.sigma, mopt, extra)
+        d = decide(names, mp.knots, sol.theta, sol.theta_cov, mp.sigma, mopt, extra,
+                   _quantisation(shot, data, sol.residual_pa))  # fmt: skip
 
         def held(x: FloatArray, g: FloatArray, theta: FloatArray) -> tuple[FloatArray, ...]:
             return hold_batch(x, sol.x_cov, sol.x_theta_cov, g, sol.g_cov, sol.g_theta_cov,
@@ -498,6 +501,21 @@ def run_batch(
     sol = dataclasses.replace(sol, g=g, g_cov=g_cov)
     return BatchRun(sol, data, prior, source, model, notes, frame, t_frame, calibration, local,
                     kappa_sigma)  # fmt: skip
+
+
+def _quantisation(shot: Shot, data: PressureData, residual_pa: FloatArray) -> float:
+    """:func:`~cevkf.pipeline.model_error.quantisation_factor` of the solution's fit."""
+    n = data.n_taps
+    usable = (data.weight > 0) & np.isfinite(residual_pa)
+    return quantisation_factor(
+        tap_steps(shot),
+        np.asarray(shot.meta.layout.noise_sigma_pa, dtype=float),
+        np.repeat(data.t_s, n),
+        np.tile(np.arange(n), data.n_instants),
+        data.y_pa.ravel(),
+        (data.y_pa - np.where(usable, residual_pa, 0.0)).ravel(),
+        usable.ravel(),
+    )
 
 
 def shift_consider(x: FloatArray, kappa_sigma: float) -> FloatArray:

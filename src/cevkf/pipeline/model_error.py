@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from cevkf.core.quantisation import low_frequency_excess
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import PressureData, initial_mach
 from cevkf.estimators.consider import Hold, condition
@@ -39,6 +40,7 @@ from cevkf.estimators.sequential import (
     FilterResult,
     SmootherResult,
 )
+from cevkf.shot.model import Shot
 
 # Spacing of the in-flight FADS epsilon's Mach knots, and their margin beyond the shot's Mach.
 EPS_KNOT_SPACING = 0.3
@@ -104,6 +106,8 @@ class ModelCalibration:
     chi2: float = float("nan")
     dof: int = 0
     p_value: float = float("nan")
+    # The noise's low-frequency excess over white that the test allowed (quantisation).
+    noise_factor: float = 1.0
 
     def to_frame(self) -> pd.DataFrame:
         """``model.csv``: one row per parameter."""
@@ -124,6 +128,7 @@ class ModelCalibration:
         """The ``model_error`` entry of ``summary.json``."""
         return {
             "outcome": self.outcome,
+            "noise_factor": self.noise_factor,
             "parameters": len(self.names),
             "observable": int(np.sum(self.observable)),
             "not_observable": [
@@ -155,7 +160,11 @@ def epsilon_knots(data: PressureData, prior_mach: FloatArray | None = None) -> t
 
 
 def _correction_test(
-    est: FloatArray, post: FloatArray, prior: FloatArray, extra: FloatArray | None = None
+    est: FloatArray,
+    post: FloatArray,
+    prior: FloatArray,
+    extra: FloatArray | None = None,
+    noise_factor: float = 1.0,
 ) -> tuple[float, int, float]:
     """Chi-square of an estimated correction against its spread when the table is right.
 
@@ -165,13 +174,16 @@ def _correction_test(
     distributed ``N(0, P I P) = N(0, P - P P0^-1 P)``. Directions the data do
     not inform (eigenvalues below 1e-9 of the largest) are left out of the test.
     ``extra`` is the estimate's consider covariance from errors outside the
-    model (the transducers' static error), added to that spread.
+    model (the transducers' static error), added to that spread;
+    ``noise_factor`` scales the noise's part, ``P I P``, for noise whose
+    low-frequency level exceeds the white one the estimators assume
+    (:func:`quantisation_factor`).
     """
     if est.shape[0] == 0:
         return float("nan"), 0, float("nan")
     from scipy.special import chdtrc
 
-    cov = post - post @ np.linalg.solve(prior, post)
+    cov = noise_factor * (post - post @ np.linalg.solve(prior, post))
     if extra is not None:
         cov = cov + extra
     d = 0.5 * (cov + cov.T)
@@ -203,6 +215,7 @@ def _insignificant_shift(
     extra: FloatArray,
     observable: np.ndarray,
     options: ModelErrorOptions,
+    noise_factor: float = 1.0,
 ) -> int | None:
     """Index of the stagnation-point shift when it is estimated but its own correction
     is not significant (the test of :func:`_correction_test` on it alone), else None."""
@@ -212,7 +225,8 @@ def _insignificant_shift(
     if not observable[k]:
         return None  # held at its a priori already
     one = np.ix_([k], [k])
-    _, dof, p_value = _correction_test(estimate[[k]], post[one], prior[one], extra[one])
+    _, dof, p_value = _correction_test(estimate[[k]], post[one], prior[one], extra[one],
+                                       noise_factor)  # fmt: skip
     return k if dof > 0 and p_value >= options.significance else None
 
 
@@ -224,6 +238,7 @@ def decide(
     prior_sigma: FloatArray,
     options: ModelErrorOptions,
     extra: FloatArray | None = None,
+    noise_factor: float = 1.0,
 ) -> _Decision:
     """The decision of the module docstring from the estimated parameters' posterior.
 
@@ -241,6 +256,9 @@ def decide(
         Consider covariance of the estimate from the transducers' static error
         (:mod:`cevkf.pipeline.static_error`): in the significance test and the
         reported sigma.
+    noise_factor : float
+        The noise's low-frequency excess (:func:`quantisation_factor`), which
+        widens the test's spread from noise.
     """
     m = estimate.shape[0]
     extra_m = np.zeros((m, m)) if extra is None else extra
@@ -258,7 +276,7 @@ def decide(
         obs = np.flatnonzero(observable)
         chi2, dof, p_value = _correction_test(
             estimate[obs], post[np.ix_(obs, obs)], prior[np.ix_(obs, obs)],
-            extra_m[np.ix_(obs, obs)],
+            extra_m[np.ix_(obs, obs)], noise_factor,
         )  # fmt: skip
         if dof > 0 and p_value < options.significance:
             outcome = OUTCOME_CALIBRATED
@@ -268,7 +286,7 @@ def decide(
             held = every if not options.consider else every[~observable]
             cov = prior[np.ix_(held, held)] if options.consider else np.zeros((held.size,) * 2)
             shift = _insignificant_shift(names, estimate, post, prior, extra_m, observable,
-                                         options)  # fmt: skip
+                                         options, noise_factor)  # fmt: skip
             if shift is not None:
                 # The shift alone is within noise: held at zero, the uncertainty the shot
                 # leaves on it considered (it scales the flow angles: a free, weakly held
@@ -284,7 +302,7 @@ def decide(
             cov = post if options.consider else 0.0 * post
     rep = np.asarray(reported, dtype=float)
     cal = ModelCalibration(outcome, names, mach, estimate.copy(), sigma, prior_sigma, information,
-                           observable, rep, chi2, dof, p_value)  # fmt: skip
+                           observable, rep, chi2, dof, p_value, noise_factor)  # fmt: skip
     return _Decision(held, np.asarray(value, dtype=float), np.asarray(cov, dtype=float), cal)
 
 
@@ -294,6 +312,7 @@ def model_error_hold(
     sm: SmootherResult | None,
     options: ModelErrorOptions,
     extra: FloatArray | None = None,
+    noise_factor: float = 1.0,
 ) -> tuple[Hold, ModelCalibration]:
     """Decide what to report about the model parameters and hold them accordingly.
 
@@ -307,6 +326,8 @@ def model_error_hold(
     options : ModelErrorOptions
     extra : ndarray (n, n), optional
         Consider covariance of the first epoch's state from the static error.
+    noise_factor : float
+        The noise's low-frequency excess (:func:`quantisation_factor`).
 
     Returns
     -------
@@ -328,7 +349,8 @@ def model_error_hold(
     else:
         x_theta, p_full = filt.x[-1, idx], filt.covariance(filt.x.shape[0] - 1)
     ex = None if extra is None else extra[np.ix_(idx, idx)]
-    d = decide(names, mach, x_theta, p_full[np.ix_(idx, idx)], prior_sigma, options, ex)
+    d = decide(names, mach, x_theta, p_full[np.ix_(idx, idx)], prior_sigma, options, ex,
+               noise_factor)  # fmt: skip
     return Hold(idx[d.held], d.value, d.cov), d.calibration
 
 
@@ -383,3 +405,57 @@ def hold_batch(
     gp[0, n2:, n2:] = theta_cov
     gc, gpc = condition(gj, gp, Hold(n2 + decision.held, decision.value, decision.cov))
     return x_out, cov_out, gc[0, :n2], gpc[0, :n2, :n2]
+
+
+# Blocks of this length (s) measure the quantisation error's low-frequency level: a few
+# cycles of the pitching motion and far shorter than a Mach band of the epsilon knots.
+QUANTISATION_BLOCK_S = 0.05
+
+
+def quantisation_factor(
+    step_pa: FloatArray,
+    noise_sigma_pa: FloatArray,
+    t_s: FloatArray,
+    tap: np.ndarray,
+    values_pa: FloatArray,
+    predicted_pa: FloatArray,
+    usable: np.ndarray,
+) -> float:
+    """How much more noise slow parameters see than white noise, from the quantisation.
+
+    Every tap's :func:`cevkf.core.quantisation.low_frequency_excess` over blocks
+    of :data:`QUANTISATION_BLOCK_S`, weighted by its usable samples; at least 1
+    (a quantisation error that averages out faster than white noise is not
+    taken as extra information).
+
+    Parameters
+    ----------
+    step_pa, noise_sigma_pa : ndarray (n_taps,)
+        Each tap's quantisation step (NaN: unknown) and noise per sample (Pa).
+    t_s, tap, values_pa, predicted_pa, usable : ndarray (Ns,)
+        The samples (time order within each tap), their taps, readings, an
+        estimator's prediction of them, and which were usable.
+    """
+    num = den = 0.0
+    for j in range(step_pa.shape[0]):
+        m = (tap == j) & usable & np.isfinite(predicted_pa)
+        n = int(np.count_nonzero(m))
+        if n < 2 or not np.isfinite(step_pa[j]):
+            continue
+        span = float(t_s[m][-1] - t_s[m][0])
+        block = max(round(QUANTISATION_BLOCK_S * (n - 1) / span) if span > 0 else 0, 2)
+        f = low_frequency_excess(values_pa[m], predicted_pa[m], float(step_pa[j]),
+                                 float(noise_sigma_pa[j]), block)  # fmt: skip
+        num += n * max(f, 1.0)
+        den += n
+    return num / den if den > 0 else 1.0
+
+
+def tap_steps(shot: Shot) -> FloatArray:
+    """Each tap's quantisation step (Pa) from its channel's ``resolution``; NaN if unknown."""
+    layout = shot.meta.layout
+    out = np.full(layout.n_taps, np.nan)
+    for ch in shot.channels_of("pressure"):
+        if ch.tap is not None and ch.tap in layout.tap_ids:
+            out[layout.index(ch.tap)] = ch.resolution
+    return out

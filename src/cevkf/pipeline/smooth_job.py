@@ -43,6 +43,7 @@ from cevkf.estimators.sequential import (
     smooth_about,
 )
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout
+from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.ambient import shot_atmosphere
 from cevkf.pipeline.batch_job import (
     INSTANT_TIME,
@@ -59,6 +60,8 @@ from cevkf.pipeline.model_error import (
     ModelErrorOptions,
     epsilon_knots,
     model_error_hold,
+    quantisation_factor,
+    tap_steps,
 )
 from cevkf.pipeline.static_error import (
     instant_readings,
@@ -296,7 +299,12 @@ def run_smooth(
                             tol_sigma=tol)  # fmt: skip
             responses.append((f2.x, s2.x))
     extra0 = outer_sum([s2x[0] - sm.x[0] for _, s2x in responses]) if responses else None
-    hold, calibration = model_error_hold(model, filt, sm, mopt, extra0)
+    stream = build.stream
+    predicted = stream.p_pa - sample_residuals_at(model, stream, prior, sm.x)
+    noise = quantisation_factor(tap_steps(shot), np.asarray(model.noise_sigma_pa, dtype=float),
+                                stream.t_s, stream.tap, stream.p_pa, predicted,
+                                stream.ok)  # fmt: skip
+    hold, calibration = model_error_hold(model, filt, sm, mopt, extra0, noise)
     filt_h, sm_held = hold_parameters(filt, sm, hold)
     assert sm_held is not None
     consider = None
@@ -541,13 +549,20 @@ def write_smooth_outputs(
 
 def _smoothed_residuals(run: SmoothRun) -> FloatArray:
     """Every sample's reading minus its prediction from the smoothed state (Pa)."""
+    return sample_residuals_at(run.model, run.build.stream, run.prior, run.smoothed.x)
+
+
+def sample_residuals_at(
+    model: FilterModel, stream: SampleStream, prior: Prior, x: FloatArray
+) -> FloatArray:
+    """Every sample's reading minus its prediction from the states ``x`` (K, n) (Pa)."""
     from cevkf.estimators.ekf import sample_residuals
     from cevkf.estimators.filtermodel import kernel_inputs, measurement_tuple
 
-    ki = kernel_inputs(run.model, run.build.stream, run.prior)
-    out = np.empty(run.build.stream.n_samples)
+    ki = kernel_inputs(model, stream, prior)
+    out = np.empty(stream.n_samples)
     sample_residuals(ki.kind, ki.lead, ki.n_taps, ki.scales, measurement_tuple(ki), ki.ep_first,
-                     ki.seg_t, ki.seg_u, np.ascontiguousarray(run.smoothed.x), out)  # fmt: skip
+                     ki.seg_t, ki.seg_u, np.ascontiguousarray(x), out)  # fmt: skip
     return out
 
 

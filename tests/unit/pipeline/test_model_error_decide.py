@@ -67,3 +67,39 @@ def test_nothing_significant_holds_everything_at_the_table() -> None:
     assert d.calibration.outcome == OUTCOME_NOT_SIGNIFICANT
     assert list(d.held) == [0, 1, 2]
     np.testing.assert_allclose(d.cov, POST)
+
+
+def test_a_noise_factor_scales_the_spread_from_noise_but_not_the_static_errors() -> None:
+    est = np.array([0.012, -0.009, 0.03])
+    extra = np.diag([0.002, 0.001, 0.0]) ** 2
+    f = 4.0
+    cal = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions(), extra, f).calibration
+    expected = sum(est[k] ** 2 / (f * _spread(k) + extra[k, k]) for k in range(3))
+    assert cal.chi2 == pytest.approx(expected, rel=1e-9)
+    assert cal.noise_factor == f
+    # The same estimate is significant with white noise and not with the factor.
+    white = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions(), extra).calibration
+    assert white.outcome == OUTCOME_CALIBRATED and cal.outcome == OUTCOME_NOT_SIGNIFICANT
+
+
+def test_quantisation_factor_weights_the_taps_by_their_samples_and_never_goes_below_one() -> None:
+    from cevkf.pipeline.model_error import quantisation_factor
+
+    rng = np.random.default_rng(7)
+    step = 300.0
+    n = 4000
+    t = np.arange(n) / 10000.0
+    # Tap 0 pitches slowly over a few steps (a coloured error), tap 1 sweeps fast (whiter).
+    p0 = 2e5 + 900.0 * np.sin(2 * np.pi * 7.0 * t)
+    p1 = 1e5 + 4e6 * t + 5000.0 * np.sin(2 * np.pi * 300.0 * t)
+    vals = np.concatenate([np.round(p0 / step) * step, np.round(p1 / step) * step])
+    pred = np.concatenate([p0, p1]) + rng.normal(0.0, 2.0, 2 * n)
+    tap = np.repeat([0, 1], n)
+    ts = np.concatenate([t, t])
+    ok = np.ones(2 * n, dtype=bool)
+    sig = np.full(2, step / np.sqrt(12.0))
+    f = quantisation_factor(np.full(2, step), sig, ts, tap, vals, pred, ok)
+    f0 = quantisation_factor(np.array([step, np.nan]), sig, ts, tap, vals, pred, ok)
+    assert f0 > 2.0  # the slow tap alone: its error repeats for many samples
+    assert f == pytest.approx((f0 + 1.0) / 2.0, rel=0.05)  # the fast one counts as white
+    assert quantisation_factor(np.full(2, np.nan), sig, ts, tap, vals, pred, ok) == 1.0
