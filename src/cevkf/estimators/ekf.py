@@ -174,15 +174,19 @@ def predict_covariance_inplace(
             nm += 1
     if nm > 0:
         a = np.empty((nm, n))
+        # Row t of A as a sum of rows of P (contiguous, vectorised); every element sums
+        # the same terms in the same order as a dot product per element would.
         for t in range(nm):
             r = moved[t]
+            ar = a[t]
             for c in range(n):
-                acc = 0.0
-                for k in range(lead):
-                    f = phi[r, k]
-                    if f != 0.0:
-                        acc += f * p[k, c]
-                a[t, c] = acc
+                ar[c] = 0.0
+            for k in range(lead):
+                f = phi[r, k]
+                if f != 0.0:
+                    pk = p[k]
+                    for c in range(n):
+                        ar[c] += f * pk[c]
         for t in range(nm):
             r = moved[t]
             for c in range(n):
@@ -240,8 +244,9 @@ def scalar_update(
     """Joseph-form scalar update; returns (accepted, NIS). Rejects when NIS > gate > 0.
 
     ``P' = (I - K h) P (I - K h)^T + K r K^T``, which for a scalar is
-    ``P - K u^T - u K^T + S K K^T`` with ``u = P h``, ``S = h u + r``, written on
-    the upper triangle and mirrored. ``h`` is sparse (the lead block and one
+    ``P - K u^T - u K^T + S K K^T`` with ``u = P h``, ``S = h u + r``, on whole
+    rows in an order that keeps ``P`` exactly symmetric (``P`` must be symmetric on
+    entry). ``h`` is sparse (the lead block and one
     tap's scale and bias): only its non-zero entries are visited.
     """
     n = x.shape[0]
@@ -252,16 +257,17 @@ def scalar_update(
             nz[nnz] = j
             nnz += 1
     s0 = 0.0
-    # u = P h a column of P at a time: every u[i] sums the same terms in the same order
-    # as a dot product per row, but the n sums are independent (no chain of dependent
-    # additions, which made this product half the cost of the update).
+    # u = P h as a sum of rows of P (P is symmetric: row j is column j): every u[i] sums
+    # the same terms in the same order as a dot product per row, but the n sums are
+    # independent and each step reads a contiguous row (vectorised).
     for i in range(n):
         u[i] = 0.0
     for t in range(nnz):
         j = nz[t]
         hj = h[j]
+        row = p[j]
         for i in range(n):
-            u[i] += p[i, j] * hj
+            u[i] += row[i] * hj
     for t in range(nnz):
         s0 += h[nz[t]] * u[nz[t]]
     s = s0 + r
@@ -271,15 +277,15 @@ def scalar_update(
     for i in range(n):
         kg[i] = u[i] / s
         x[i] += kg[i] * nu
+    # Whole contiguous rows (vectorised) instead of the upper triangle mirrored by strided
+    # stores: p_ij - (k_i u_j + u_i k_j) + s (k_i k_j) is the same number for (j, i), every
+    # product and sum being commutative, so a symmetric P stays symmetric bit for bit.
     for i in range(n):
         ki = kg[i]
         ui = u[i]
-        ski = s * ki - ui
-        for j in range(i, n):
-            # p - ki u_j - ui k_j + s ki k_j, grouped: p - ki u_j + (s ki - ui) k_j
-            v = p[i, j] - ki * u[j] + ski * kg[j]
-            p[i, j] = v
-            p[j, i] = v
+        row = p[i]
+        for j in range(n):
+            row[j] = row[j] - (ki * u[j] + ui * kg[j]) + s * (ki * kg[j])
     return True, nis
 
 
@@ -564,6 +570,11 @@ def ekf_run(
     p_pred = np.empty((n, n))
     hint = state[0]
     ko = state[3]  # epoch of the first output row (a block of a live stream)
+    # The updates keep P exactly symmetric only if it is on entry (a prior built by matrix
+    # products need not be): take its upper triangle.
+    for i in range(n):
+        for j in range(i + 1, n):
+            p[j, i] = p[i, j]
     for k in range(k0, k1):
         if k > 0:
             lin = nominal[k - 1] if use_nominal else x
