@@ -39,7 +39,7 @@ from cevkf.estimators.statespace import (
     imu_propagate,
     ncr_transition,
     segment_index,
-    tap_measurement,
+    tap_measurement_into,
 )
 
 CHECK_EVERY = 64
@@ -309,11 +309,22 @@ def sample_reading(
     u6: FloatArray,
     h: FloatArray,
     want_jac: bool,
+    jac: FloatArray,
+    d_eps: FloatArray,
 ) -> float:
-    """Predicted reading of sample ``i`` of epoch ``k`` at state ``x``; gradient in ``h``."""
+    """Predicted reading of sample ``i`` of epoch ``k`` at state ``x``; gradient in ``h``.
+
+    ``jac`` (3, lead) and ``d_eps`` (n_eps,) are scratch (:func:`scratch`)."""
     ep_t, ep_pinf, ep_a, s_t, s_tap, _, _, _, pm, cal = meas
-    return tap_measurement(kind, x, lead, cal, n_taps, s_tap[i], s_t[i] - ep_t[k], u6, ep_a[k],
-                           ep_pinf[k], scales, pm, h, want_jac)  # fmt: skip
+    return tap_measurement_into(kind, x, lead, cal, n_taps, s_tap[i], s_t[i] - ep_t[k], u6,
+                                ep_a[k], ep_pinf[k], scales, pm, h, want_jac, jac,
+                                d_eps)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def scratch(lead: int, meas: _Meas) -> tuple[FloatArray, FloatArray]:
+    """Scratch of :func:`sample_reading`: ``jac`` (3, lead) and ``d_eps`` (n_eps,)."""
+    return np.empty((3, lead)), np.empty(meas[8][7].shape[0])
 
 
 # Samples whose post-fit residual variance is below this fraction of their noise
@@ -357,6 +368,7 @@ def exclude_worst(
     """
     s_tap, s_val, s_ok, r_var = meas[4], meas[5], meas[6], meas[7]
     n = x.shape[0]
+    sj, se = scratch(lead, meas)
     worst = -1
     wval = gate
     n_used = 0
@@ -370,10 +382,10 @@ def exclude_worst(
             continue
         n_used += 1
         if have_h:
-            hv = sample_reading(kind, k, i, x, lead, n_taps, scales, meas, u6, h, False)
+            hv = sample_reading(kind, k, i, x, lead, n_taps, scales, meas, u6, h, False, sj, se)
             hr = hbuf[c]
         else:
-            hv = sample_reading(kind, k, i, x, lead, n_taps, scales, meas, u6, h, True)
+            hv = sample_reading(kind, k, i, x, lead, n_taps, scales, meas, u6, h, True, sj, se)
             hr = h
         lev = 0.0
         for r in range(n):
@@ -447,6 +459,7 @@ def _ekf_epoch(
     """
     s_val, s_ok, r_var, s_tap = meas[5], meas[6], meas[7], meas[4]
     n = x.shape[0]
+    sj, se = scratch(lead, meas)
     nis_sum = 0.0
     m = 0
     for c in range(excluded.shape[0]):
@@ -454,7 +467,7 @@ def _ekf_epoch(
         if not s_ok[i] or excluded[c]:
             continue
         xlin = nominal[k] if use_nominal else x
-        hv = sample_reading(kind, k, i, xlin, lead, n_taps, scales, meas, u6, h, True)
+        hv = sample_reading(kind, k, i, xlin, lead, n_taps, scales, meas, u6, h, True, sj, se)
         if use_nominal:
             for q in range(n):
                 hv += h[q] * (x[q] - xlin[q])
@@ -723,6 +736,7 @@ def sample_residuals(
     """Reading minus prediction (Pa) of every usable sample from the per-epoch states ``x``."""
     ep_t, s_val, s_ok = meas[0], meas[5], meas[6]
     h = np.zeros(x.shape[1])
+    sj, se = scratch(lead, meas)
     u6 = np.zeros(6)
     hint = 0
     for k in range(ep_first.shape[0] - 1):
@@ -734,5 +748,5 @@ def sample_residuals(
                 out[i] = np.nan
                 continue
             out[i] = s_val[i] - sample_reading(
-                kind, k, i, x[k], lead, n_taps, scales, meas, u6, h, False
+                kind, k, i, x[k], lead, n_taps, scales, meas, u6, h, False, sj, se
             )

@@ -710,8 +710,33 @@ def tap_measurement(
     :func:`model_pressure`); ``cal`` is the index of the first scale factor.
     """
     jac = np.empty((3, lead))
+    d_eps = np.empty(pm[7].shape[0])
+    return tap_measurement_into(kind, x, lead, cal, n_taps, j, delta, u6, sound_speed_m_s,
+                                p_inf_pa, scales, pm, h_row, want_jac, jac, d_eps)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def tap_measurement_into(
+    kind: int,
+    x: FloatArray,
+    lead: int,
+    cal: int,
+    n_taps: int,
+    j: int,
+    delta: float,
+    u6: FloatArray,
+    sound_speed_m_s: float,
+    p_inf_pa: float,
+    scales: bool,
+    pm: PressureTuple,
+    h_row: FloatArray,
+    want_jac: bool,
+    jac: FloatArray,
+    d_eps: FloatArray,
+) -> float:
+    """:func:`tap_measurement` with its scratch passed in: ``jac`` (3, lead) and ``d_eps``
+    (n_eps,), overwritten (the filter's loops predict every sample: no allocation each)."""
     n_eps = pm[7].shape[0]
-    d_eps = np.empty(n_eps)
     mach, alpha, beta = flight_at(kind, x[:lead], delta, u6, sound_speed_m_s, scales, jac, want_jac)
     p, dm, da, db, dk = model_pressure(x, lead, j, mach, alpha, beta, p_inf_pa, pm, d_eps)
     s = x[cal + j]
