@@ -172,8 +172,7 @@ def print_result(args: argparse.Namespace, result: Any, output: str) -> None:
     print(result_line(args, result))
     mc = result.model_calibration
     if mc is not None and mc.names:
-        test = "" if not mc.dof else f", correction chi2 {mc.chi2:.1f} for {mc.dof} dof"
-        print(f"pressure model: {mc.outcome}{test} (model.csv)")
+        print(f"pressure model: {mc.headline()} (model.csv)")
     if sig.size:
         med = np.median(sig, axis=0)
         print(

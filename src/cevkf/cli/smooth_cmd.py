@@ -162,8 +162,7 @@ def print_result(
     )
     mc = result.model_calibration
     if mc is not None and mc.names:
-        test = "" if not mc.dof else f", correction chi2 {mc.chi2:.1f} for {mc.dof} dof"
-        print(f"pressure model: {mc.outcome}{test} (model.csv)")
+        print(f"pressure model: {mc.headline()} (model.csv)")
     print(
         f"median smoothed sigma: Mach {med[0]:.4f}, alpha {np.degrees(med[1]):.3f} deg, beta "
         f"{np.degrees(med[2]):.3f} deg; outputs in {output}"

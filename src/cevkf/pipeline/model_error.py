@@ -124,6 +124,18 @@ class ModelCalibration:
             }
         )
 
+    def headline(self) -> str:
+        """The outcome and its test in one line (the commands' closing summary)."""
+        if not self.dof:
+            return self.outcome
+        spread = (
+            f"; noise spread x{self.noise_factor:.2f} for the quantisation"
+            if self.noise_factor > 1.005
+            else ""
+        )
+        return (f"{self.outcome}, correction chi2 {self.chi2:.1f} for {self.dof} dof "
+                f"(p {self.p_value:.2g}{spread})")  # fmt: skip
+
     def summary(self) -> dict[str, Any]:
         """The ``model_error`` entry of ``summary.json``."""
         return {

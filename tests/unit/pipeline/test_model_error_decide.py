@@ -77,6 +77,7 @@ def test_a_noise_factor_scales_the_spread_from_noise_but_not_the_static_errors()
     expected = sum(est[k] ** 2 / (f * _spread(k) + extra[k, k]) for k in range(3))
     assert cal.chi2 == pytest.approx(expected, rel=1e-9)
     assert cal.noise_factor == f
+    assert "correction chi2" in cal.headline() and "noise spread x4.00" in cal.headline()
     # The same estimate is significant with white noise and not with the factor.
     white = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions(), extra).calibration
     assert white.outcome == OUTCOME_CALIBRATED and cal.outcome == OUTCOME_NOT_SIGNIFICANT
