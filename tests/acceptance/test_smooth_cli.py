@@ -66,6 +66,8 @@ def test_smooth_writes_the_result_set_and_beats_batch(shot_dir: Path, tmp_path: 
     assert summary["process_model"] == "imu" and summary["engine"] == "compiled"
     lo, hi = summary["nis"]["nis_per_dof_95_interval"]
     assert 0.9 * lo <= summary["nis"]["nis_per_dof"] <= 1.1 * hi
+    # A white noise of 1379 Pa dithers the 337-Pa steps of the converter: no allowance.
+    assert summary["model_error"]["noise_factor"] == 1.0
     taps = pd.read_csv(out / "taps.csv")
     true_taps = pd.read_csv(shot_dir / "truth_taps.csv").set_index("tap").loc[taps["tap"]]
     z = np.concatenate([
