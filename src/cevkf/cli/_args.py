@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
+from dataclasses import dataclass
 from typing import Any
 
 DEFAULT_MARK = "default"
@@ -173,6 +175,50 @@ def estimation_inputs(args: argparse.Namespace) -> list[str | None]:
     from cevkf.aerodb import is_builtin
 
     return [args.shot, args.prior, None if is_builtin(args.database) else args.database]
+
+
+@dataclass(frozen=True)
+class JobStart:
+    """An estimating command past its output check, with the shot read.
+
+    ``out_rules`` are the keyword arguments of ``cevkf.outputs.check_output`` and
+    ``output_directory``; ``t0`` (``time.perf_counter``) is when reading began.
+    """
+
+    out_rules: dict[str, Any]
+    shot: Any
+    t0: float
+    read_s: float
+
+    def timing(self) -> dict[str, float]:
+        """``read_time_s`` and ``total_time_s`` (s) so far, for a result set's summary."""
+        return {"read_time_s": self.read_s, "total_time_s": time.perf_counter() - self.t0}
+
+
+def start_job(args: argparse.Namespace, marker: str, what: str) -> JobStart:
+    """Check ``args.output`` before any work, then read ``args.shot``.
+
+    The start every estimating command shares: the output is refused (exit 3)
+    before the shot is even read when it exists without ``--force``, lies inside
+    an input, or is not a ``what`` (its ``marker`` file).
+    """
+    from cevkf.outputs import check_output
+    from cevkf.shot.io import read_shot
+
+    out_rules = {"force": args.force, "inputs": estimation_inputs(args), "marker": marker,
+                 "what": what}  # fmt: skip
+    check_output(args.output, **out_rules)
+    t0 = time.perf_counter()
+    shot = read_shot(args.shot)
+    return JobStart(out_rules, shot, t0, time.perf_counter() - t0)
+
+
+def warn_notes(prog: str, notes: list[str]) -> None:
+    """Every note of a job as ``PROG: warning: NOTE`` on standard error."""
+    import sys
+
+    for note in notes:
+        print(f"{prog}: warning: {note}", file=sys.stderr)
 
 
 def add_filter(p: argparse.ArgumentParser, *, help_text: str) -> None:

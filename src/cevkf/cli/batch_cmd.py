@@ -11,10 +11,11 @@ from cevkf.cli._args import (
     add_output,
     add_quiet,
     add_report_flag,
-    estimation_inputs,
     outlier_sigma,
     positive_float,
     positive_int,
+    start_job,
+    warn_notes,
 )
 from cevkf.cli._args import subparser as _subparser
 
@@ -138,6 +139,17 @@ def not_converged_message(result: Any, output: str) -> str:
     )
 
 
+def refuse_not_converged(args: argparse.Namespace, result: Any, prefix: str) -> int:
+    """Say on standard error that the solve did not converge (``prefix`` then the message)."""
+    import sys
+
+    from cevkf.errors import EXIT_NOT_CONVERGED
+
+    print(result_line(args, result), file=sys.stderr)
+    print(f"{prefix}{not_converged_message(result, args.output)}", file=sys.stderr)
+    return EXIT_NOT_CONVERGED
+
+
 def write(
     args: argparse.Namespace, result: Any, shot: Any, path: Any, timing: dict[str, float]
 ) -> None:
@@ -183,36 +195,16 @@ def print_result(args: argparse.Namespace, result: Any, output: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Check the output, read, estimate, write the result set as a whole."""
-    import sys
-    import time
+    from cevkf.outputs import output_directory
 
-    from cevkf.errors import EXIT_NOT_CONVERGED
-    from cevkf.outputs import check_output, output_directory
-    from cevkf.shot.io import read_shot
-
-    inputs = estimation_inputs(args)
-    out_rules = {
-        "force": args.force,
-        "inputs": inputs,
-        "marker": RESULT_MARKER,
-        "what": "batch result set",
-    }
-    check_output(args.output, **out_rules)  # before any work
-    t0 = time.perf_counter()
-    shot = read_shot(args.shot)
-    t_read = time.perf_counter() - t0
+    job = start_job(args, RESULT_MARKER, "batch result set")
+    shot = job.shot
     result = estimate(args, shot)
-    for note in result.notes:
-        print(f"cevkf batch: warning: {note}", file=sys.stderr)
+    warn_notes("cevkf batch", result.notes)
     if not result.solution.converged:
-        print(result_line(args, result), file=sys.stderr)
-        print(
-            f"cevkf batch: error: {not_converged_message(result, args.output)}",
-            file=sys.stderr,
-        )
-        return EXIT_NOT_CONVERGED
-    with output_directory(args.output, **out_rules) as out:
-        timing = {"read_time_s": t_read, "total_time_s": time.perf_counter() - t0}
+        return refuse_not_converged(args, result, "cevkf batch: error: ")
+    with output_directory(args.output, **job.out_rules) as out:
+        timing = job.timing()
         write(args, result, shot, out.path, timing)
         if args.report:
             from cevkf.cli.report_cmd import write_report

@@ -12,7 +12,8 @@ from cevkf.cli._args import (
     add_output,
     add_process_model,
     add_quiet,
-    estimation_inputs,
+    start_job,
+    warn_notes,
 )
 from cevkf.cli._args import subparser as _subparser
 
@@ -58,44 +59,27 @@ def _job_args(args: argparse.Namespace, defaults: dict[str, Any]) -> argparse.Na
 def run(args: argparse.Namespace) -> int:
     """Check the output, read, estimate twice, write results and report as a whole."""
     import json
-    import sys
     import time
     from pathlib import Path
 
     from cevkf import __version__
     from cevkf.cli import batch_cmd, smooth_cmd
     from cevkf.cli.report_cmd import REPORT_NAME, write_report
-    from cevkf.errors import EXIT_NOT_CONVERGED
-    from cevkf.outputs import check_output, output_directory
-    from cevkf.shot.io import read_shot
+    from cevkf.outputs import output_directory
     from cevkf.tables import atomic_path
 
-    out_rules = {
-        "force": args.force,
-        "inputs": estimation_inputs(args),
-        "marker": RUN_MARKER,
-        "what": "run directory",
-    }
-    check_output(args.output, **out_rules)  # before any work
-    t0 = time.perf_counter()
-    shot = read_shot(args.shot)
-    t_read = time.perf_counter() - t0
+    job = start_job(args, RUN_MARKER, "run directory")
+    shot, t0, t_read = job.shot, job.t0, job.read_s
     b_args = _job_args(args, batch_cmd.BATCH_DEFAULTS)
     s_args = _job_args(args, smooth_cmd.SMOOTH_DEFAULTS)
     batch = batch_cmd.estimate(b_args, shot)
     t_batch = time.perf_counter() - t0
-    for note in batch.notes:
-        print(f"cevkf run: warning: {note}", file=sys.stderr)
+    warn_notes("cevkf run", batch.notes)
     if not batch.solution.converged:
-        print(batch_cmd.result_line(b_args, batch), file=sys.stderr)
-        print(
-            f"cevkf run: error: batch: {batch_cmd.not_converged_message(batch, args.output)}",
-            file=sys.stderr,
-        )
-        return EXIT_NOT_CONVERGED
+        return batch_cmd.refuse_not_converged(b_args, batch, "cevkf run: error: batch: ")
     smooth = smooth_cmd.estimate(s_args, shot)
     t_smooth = time.perf_counter() - t0 - t_batch
-    with output_directory(args.output, **out_rules) as out:
+    with output_directory(args.output, **job.out_rules) as out:
         batch_cmd.write(b_args, batch, shot, out.path / "batch",
                         {"read_time_s": t_read, "total_time_s": t_batch})  # fmt: skip
         summary = smooth_cmd.write(s_args, smooth, shot, out.path / "smooth",

@@ -13,9 +13,10 @@ from cevkf.cli._args import (
     add_process_model,
     add_quiet,
     add_report_flag,
-    estimation_inputs,
     nonnegative_float,
     positive_int,
+    start_job,
+    warn_notes,
 )
 from cevkf.cli._args import subparser as _subparser
 
@@ -171,28 +172,14 @@ def print_result(
 
 def run(args: argparse.Namespace) -> int:
     """Check the output, read, filter and smooth, write the result set as a whole."""
-    import sys
-    import time
+    from cevkf.outputs import output_directory
 
-    from cevkf.outputs import check_output, output_directory
-    from cevkf.shot.io import read_shot
-
-    inputs = estimation_inputs(args)
-    out_rules = {
-        "force": args.force,
-        "inputs": inputs,
-        "marker": RESULT_MARKER,
-        "what": "smoother result set",
-    }
-    check_output(args.output, **out_rules)  # before any work
-    t0 = time.perf_counter()
-    shot = read_shot(args.shot)
-    t_read = time.perf_counter() - t0
+    job = start_job(args, RESULT_MARKER, "smoother result set")
+    shot = job.shot
     result = estimate(args, shot)
-    for note in result.notes:
-        print(f"cevkf smooth: warning: {note}", file=sys.stderr)
-    with output_directory(args.output, **out_rules) as out:
-        timing = {"read_time_s": t_read, "total_time_s": time.perf_counter() - t0}
+    warn_notes("cevkf smooth", result.notes)
+    with output_directory(args.output, **job.out_rules) as out:
+        timing = job.timing()
         summary = write(args, result, shot, out.path, timing)
         if args.report:
             from cevkf.cli.report_cmd import write_report
