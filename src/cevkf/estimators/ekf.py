@@ -7,9 +7,9 @@ covariance), then takes every pressure sample of the epoch as its own scalar
 measurement, re-linearising after each, with innovation (NIS) gating, then
 the a priori flight parameters of the epoch as pseudo-measurements.
 
-Covariance updates are in Joseph form, ``P' = (I - K h)P(I - K h)^T + K r K^T``,
-expanded for a scalar measurement to ``P - K u^T - u K^T + S K K^T``
-(``u = P h``, ``S = h u + r``), and written symmetrically. Positive
+Covariance updates are ``P' = P - w w^T`` with ``w = P h / sqrt(h P h + r)``:
+for the optimal gain the Joseph form's matrix, exactly symmetric by
+construction (see :func:`scalar_update`). Positive
 definiteness is checked by a Cholesky factorisation every
 ``CHECK_EVERY`` epochs and at the end; a non-finite state or an indefinite
 covariance stops the filter with an error code naming the epoch, so that no
@@ -239,53 +239,58 @@ def scalar_update(
     r: float,
     gate: float,
     u: FloatArray,
-    kg: FloatArray,
+    w: FloatArray,
 ) -> tuple[bool, float]:
-    """Joseph-form scalar update; returns (accepted, NIS). Rejects when NIS > gate > 0.
+    """Symmetric scalar update; returns (accepted, NIS). Rejects when NIS > gate > 0.
 
-    ``P' = (I - K h) P (I - K h)^T + K r K^T``, which for a scalar is
-    ``P - K u^T - u K^T + S K K^T`` with ``u = P h``, ``S = h u + r``, on whole
-    rows in an order that keeps ``P`` exactly symmetric (``P`` must be symmetric on
-    entry). ``h`` is sparse (the lead block and one
-    tap's scale and bias): only its non-zero entries are visited.
+    ``P' = P - w w^T`` with ``u = P h``, ``S = h u + r``, ``w = u / sqrt(S)``
+    (``K = u / S``), on whole rows: ``w_i w_j`` is the same number as
+    ``w_j w_i``, so a symmetric ``P`` stays symmetric bit for bit. ``h`` is
+    sparse (the lead block, the model states and one tap's scale and bias):
+    only its non-zero entries are visited.
+
+    Notes
+    -----
+    With the optimal gain the Joseph form ``(I - K h)P(I - K h)^T + K r K^T``
+    is this same matrix. Expanded for a scalar (``P - K u^T - u K^T + S K
+    K^T``, what this function computed before) it is the same number reached
+    through more roundings (``P - 2a + a`` for ``a = u_i u_j / S``), so it
+    kept none of the Joseph form's insensitivity to gain errors, which needs
+    the product form (``O(n^3)`` a sample). One fused multiply-subtract per
+    element instead of five operations; positive definiteness is still
+    checked by :func:`store_epoch`.
     """
     n = x.shape[0]
-    nz = np.empty(n, dtype=np.int64)
-    nnz = 0
-    for j in range(n):
-        if h[j] != 0.0:
-            nz[nnz] = j
-            nnz += 1
-    s0 = 0.0
     # u = P h as a sum of rows of P (P is symmetric: row j is column j): every u[i] sums
     # the same terms in the same order as a dot product per row, but the n sums are
     # independent and each step reads a contiguous row (vectorised).
     for i in range(n):
         u[i] = 0.0
-    for t in range(nnz):
-        j = nz[t]
+    for j in range(n):
         hj = h[j]
+        if hj == 0.0:
+            continue
         row = p[j]
         for i in range(n):
             u[i] += row[i] * hj
-    for t in range(nnz):
-        s0 += h[nz[t]] * u[nz[t]]
+    s0 = 0.0
+    for j in range(n):
+        if h[j] != 0.0:
+            s0 += h[j] * u[j]
     s = s0 + r
     nis = nu * nu / s
     if gate > 0.0 and nis > gate:
         return False, nis
+    g = nu / s
+    root = np.sqrt(s)
     for i in range(n):
-        kg[i] = u[i] / s
-        x[i] += kg[i] * nu
-    # Whole contiguous rows (vectorised) instead of the upper triangle mirrored by strided
-    # stores: p_ij - (k_i u_j + u_i k_j) + s (k_i k_j) is the same number for (j, i), every
-    # product and sum being commutative, so a symmetric P stays symmetric bit for bit.
+        x[i] += u[i] * g
+        w[i] = u[i] / root
     for i in range(n):
-        ki = kg[i]
-        ui = u[i]
+        wi = w[i]
         row = p[i]
         for j in range(n):
-            row[j] = row[j] - (ki * u[j] + ui * kg[j]) + s * (ki * kg[j])
+            row[j] -= wi * w[j]
     return True, nis
 
 

@@ -360,7 +360,6 @@ class RealtimeEstimator:
         self.theta = np.zeros(0)
         self.theta_sigma = np.zeros(0)
         self._idx_lead: np.ndarray | None = None
-        self._cal_keys: list[tuple[str, str, str, str]] = []
         self._idx_diag: np.ndarray | None = None
 
     # --- the model ------------------------------------------------------------------------
@@ -759,16 +758,11 @@ class RealtimeEstimator:
         var = res.p_packed[out][:, self._idx_diag[cal:]]
         gsig = np.sqrt(np.maximum(var, 0.0))
         n = lay.n_taps
-        tap_ids = st.layout.tap_ids
         frame_no = frames[out]
         t_frame = st.frame_start(frame_no)
-        # Python numbers a column at a time (tolist), not an element at a time.
-        keys = self._cal_keys
-        if len(keys) != len(tap_ids):
-            keys = self._cal_keys = [
-                (f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa", f"bias_{tap}_sigma_pa")
-                for tap in tap_ids
-            ]
+        cols = self.columns()
+        # Python numbers a column at a time (tolist), not an element at a time; every tap's
+        # (scale, sigma, bias, sigma) interleaved in column order by one stack.
         c_t = t[out].tolist()
         c_frame = frame_no.tolist()
         c_tf = t_frame.tolist()
@@ -779,33 +773,32 @@ class RealtimeEstimator:
         c_m = res.epoch_m[out].tolist()
         c_nis = res.epoch_nis[out].tolist()
         c_ready = self.ready_wall.view[sel[out]].tolist()
-        c_cal = x[:, cal : cal + 2 * n].tolist()
-        c_gsig = gsig.tolist()
+        c_cal = (
+            np.stack(
+                [x[:, cal : cal + n], gsig[:, :n], x[:, cal + n : cal + 2 * n], gsig[:, n:]], 2
+            )
+            .reshape(out.shape[0], 4 * n)
+            .tolist()
+        )
         for i in range(out.shape[0]):
             now = self.clock()
-            row: dict[str, Any] = {
-                "t_s": c_t[i],
-                "frame": c_frame[i],
-                "t_frame_s": c_tf[i],
-                "mach": c_mach[i],
-                "mach_sigma": c_msig[i],
-                "alpha_deg": deg[i][0],
-                "alpha_sigma_deg": deg_sig[i][0],
-                "beta_deg": deg[i][1],
-                "beta_sigma_deg": deg_sig[i][1],
-                "taps_used": c_m[i],
-                "nis": c_nis[i],
-                "frame_step": self.step,
-                "latency_ms": 1e3 * (now - c_ready[i]),
-                "age_ms": None if self.to_wall is None else 1e3 * (now - self.to_wall(c_t[i])),
-            }
-            gi = c_cal[i]
-            si = c_gsig[i]
-            for j, (k_s, k_ss, k_b, k_bs) in enumerate(keys):
-                row[k_s] = gi[j]
-                row[k_ss] = si[j]
-                row[k_b] = gi[n + j]
-                row[k_bs] = si[n + j]
+            head = [
+                c_t[i],
+                c_frame[i],
+                c_tf[i],
+                c_mach[i],
+                c_msig[i],
+                deg[i][0],
+                deg_sig[i][0],
+                deg[i][1],
+                deg_sig[i][1],
+                c_m[i],
+                c_nis[i],
+                self.step,
+                1e3 * (now - c_ready[i]),
+                None if self.to_wall is None else 1e3 * (now - self.to_wall(c_t[i])),
+            ]
+            row: dict[str, Any] = dict(zip(cols, head + c_cal[i], strict=True))
             self.last_row = row
             self.rows_written += 1
             if self.emit is not None:

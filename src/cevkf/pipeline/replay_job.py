@@ -5,7 +5,7 @@ The shot's table rows are handed to a
 arrived — a telemetry row (a minor frame) once its last word is sampled, a
 radar fix at its time — mapped to the wall clock at ``speed`` times real
 time, or as fast as possible (``speed=None``: the rows are handed over
-``chunk_s`` of shot time at a time, 50 ms by default). The
+``chunk_s`` of shot time at a time, 200 ms by default). The
 :class:`~cevkf.pipeline.realtime.RealtimeEstimator` takes the epochs as they
 become ready.
 
@@ -161,7 +161,7 @@ def replay(
     *,
     emit: Callable[[dict[str, Any]], None] | None = None,
     imu_warmup: int = DEFAULT_WARMUP,
-    chunk_s: float = 0.05,
+    chunk_s: float = 0.2,
     tick_s: float = 5e-3,
     clock: Callable[[], float] = time.perf_counter,
     sleep: Callable[[float], None] = time.sleep,

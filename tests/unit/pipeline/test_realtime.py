@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import io
 import itertools
@@ -230,6 +231,43 @@ def test_estimate_writer_formats() -> None:
     assert format_for("a.ndjson", None) == "jsonl" and format_for("a.txt", "csv") == "csv"
     with pytest.raises(ValueError, match="--format"):
         format_for("a.txt", None)
+
+
+def test_estimate_writer_template_equals_the_general_path() -> None:
+    # The cached %-template of a line must write what json / the CSV rules write of the
+    # same row rounded to 12 digits, whatever the types and however odd the names.
+    rng = np.random.default_rng(7)
+    cols = ["t_s", "frame", "age_ms", "odd %d name", 'quote"d'] + [f"x{i}" for i in range(30)]
+    for fmt in ("jsonl", "csv"):
+        buf = io.StringIO()
+        w = EstimateWriter(buf, fmt, cols)
+        rows = []
+        for r in range(40):
+            row: dict = {c: float(rng.normal() * 10.0 ** rng.integers(-9, 9)) for c in cols}  # type: ignore[type-arg]
+            row["frame"] = int(rng.integers(0, 10**9))
+            row["age_ms"] = None if r % 2 else 1.5
+            if r % 7 == 3:
+                row["x4"] = float("inf")
+            rows.append(row)
+            w.write(row)
+        lines = buf.getvalue().splitlines()[(1 if fmt == "csv" else 0) :]
+        assert len(lines) == len(rows)
+        for line, row in zip(lines, rows, strict=True):
+            want = {
+                c: None
+                if v is None or not np.isfinite(v)
+                else (v if isinstance(v, int) else float(f"{v:.12g}"))
+                for c, v in row.items()
+            }
+            if fmt == "jsonl":
+                assert json.loads(line) == want
+            else:
+                fields = next(csv.reader([line]))
+                got = {
+                    c: None if f == "" else int(f) if isinstance(want[c], int) else float(f)
+                    for c, f in zip(cols, fields, strict=True)
+                }
+                assert got == want
 
 
 def test_an_unstartable_first_frame_is_skipped(faulty_shot) -> None:  # type: ignore[no-untyped-def]
