@@ -164,10 +164,13 @@ def _geometry(alpha: float, beta: float) -> _Geometry:
     ``g = aT / sin aT`` and its gradient, ``(wa, wb) = sin aT grad aT``, and
     ``c0 = cos aT = u/V`` with its gradient ``-(wa, wb)``.
     """
-    ca = np.cos(alpha)
-    sa = np.sin(alpha)
-    cb = np.cos(beta)
-    sb = np.sin(beta)
+    return _geometry_trig(np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta))
+
+
+@numba.njit(cache=True, inline="always")
+def _geometry_trig(ca: float, sa: float, cb: float, sb: float) -> _Geometry:
+    """:func:`_geometry` from the cosines and sines of alpha and beta (computed once by a
+    caller that needs them too)."""
     # Cross-flow components (v/V, w/V) and their gradients in (alpha, beta).
     xi = sb
     zeta = sa * cb
@@ -402,7 +405,29 @@ def tap_pressure_one(
     -------
     p_pa, dp_dmach_pa, dp_dalpha_pa_per_rad, dp_dbeta_pa_per_rad : float
     """
-    geom = _geometry(alpha, beta)
+    return tap_pressure_trig(knots, poly, cos_phi, sin_phi, j, mach, np.cos(alpha),
+                             np.sin(alpha), np.cos(beta), np.sin(beta), p_inf_pa,
+                             gamma)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def tap_pressure_trig(
+    knots: FloatArray,
+    poly: FloatArray,
+    cos_phi: FloatArray,
+    sin_phi: FloatArray,
+    j: int,
+    mach: float,
+    ca: float,
+    sa: float,
+    cb: float,
+    sb: float,
+    p_inf_pa: float,
+    gamma: float,
+) -> tuple[float, float, float, float]:
+    """:func:`tap_pressure_one` from the cosines and sines of alpha and beta
+    (``ca, sa, cb, sb``): for a caller that needs them too (the same numbers)."""
+    geom = _geometry_trig(ca, sa, cb, sb)
     i, t, low, high = _locate(knots, mach)
     cp, dm, da, db = _tap_cp(geom, cos_phi[j], sin_phi[j], poly, knots, i, t, low, high, j)
     q = 0.5 * gamma * p_inf_pa

@@ -56,7 +56,23 @@ def impact_cosine_one(
     alpha: float, beta: float, cos_lam: float, sin_lam: float, cos_phi: float, sin_phi: float
 ) -> tuple[float, float, float]:
     """``cos eta = n . V/|V|`` of one tap and its alpha and beta derivatives."""
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    return impact_cosine_trig(
+        np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta), cos_lam, sin_lam, cos_phi, sin_phi
+    )
+
+
+@numba.njit(cache=True)
+def impact_cosine_trig(
+    ca: float,
+    sa: float,
+    cb: float,
+    sb: float,
+    cos_lam: float,
+    sin_lam: float,
+    cos_phi: float,
+    sin_phi: float,
+) -> tuple[float, float, float]:
+    """:func:`impact_cosine_one` from the cosines and sines of alpha and beta."""
     ce = cos_lam * ca * cb + sin_lam * (cos_phi * sb + sin_phi * sa * cb)
     ce_a = -cos_lam * sa * cb + sin_lam * sin_phi * ca * cb
     ce_b = -cos_lam * ca * sb + sin_lam * (cos_phi * cb - sin_phi * sa * sb)

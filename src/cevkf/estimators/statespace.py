@@ -40,9 +40,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from cevkf.core.cpseries import tap_pressure_one
+from cevkf.core.cpseries import tap_pressure_one, tap_pressure_trig
 from cevkf.core.kinematics import rodrigues_coefficients
-from cevkf.core.modelerror import band_weight, cp_max_one, impact_cosine_one
+from cevkf.core.modelerror import band_weight, cp_max_one, impact_cosine_trig
 from cevkf.core.types import FloatArray
 
 KIND_RESET = 0
@@ -660,10 +660,16 @@ def model_pressure(
     f = 1.0 + x[lead + n_eps] if has_kappa else 1.0
     a2 = f * alpha
     b2 = f * beta
-    p, pm_, pa_, pb_ = tap_pressure_one(
-        knots, poly, cos_phi, sin_phi, j, mach, a2, b2, p_inf_pa, gamma
-    )
-    if n_eps > 0:
+    if n_eps == 0:
+        p, pm_, pa_, pb_ = tap_pressure_one(
+            knots, poly, cos_phi, sin_phi, j, mach, a2, b2, p_inf_pa, gamma
+        )
+    else:
+        # The series and the impact angle share the flow angles' cosines and sines.
+        ca, sa, cb, sb = np.cos(a2), np.sin(a2), np.cos(b2), np.sin(b2)
+        p, pm_, pa_, pb_ = tap_pressure_trig(
+            knots, poly, cos_phi, sin_phi, j, mach, ca, sa, cb, sb, p_inf_pa, gamma
+        )
         eps = 0.0
         deps_dm = 0.0
         for b in range(n_eps):
@@ -672,7 +678,9 @@ def model_pressure(
             deps_dm += x[lead + b] * dw
             d_eps[b] = w
         cpm, dcpm = cp_max_one(mach, gamma)
-        ce, ce_a, ce_b = impact_cosine_one(a2, b2, cos_lam[j], sin_lam[j], cos_phi[j], sin_phi[j])
+        ce, ce_a, ce_b = impact_cosine_trig(
+            ca, sa, cb, sb, cos_lam[j], sin_lam[j], cos_phi[j], sin_phi[j]
+        )
         s2 = 1.0 - ce * ce
         q = 0.5 * gamma * p_inf_pa * mach * mach
         dq = gamma * p_inf_pa * mach
