@@ -14,7 +14,10 @@ of record from 0.2 s after muzzle exit at 11.5 kHz, FADS pressures):
    per second and multiple of real time, for the EKF and the UKF at every
    frame step of ``--steps`` (the degraded mode: one epoch per M frames),
    medians of ``--repeat`` runs (and the best of them, ``best x``: on a shared
-   machine the least disturbed run); the filter's share alone (its wall time per
+   machine the least disturbed run); the same after the start (``after
+   start``: the loop's time less the model's building and the first epoch's
+   fit, a one-off of a few ms that a short shot makes a large share of the
+   whole); the filter's share alone (its wall time per
    processed epoch, the start included); the start (first ready frame to first
    estimate: the model, the first fit); and in the same
    run the same filter through the filterpy engine. The filterpy engine is
@@ -203,8 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(
             f"{'filter':<8}{'step':>5}{'engine':>10}{'samples/s':>12}{'x real time':>13}"
-            f"{'x (CPU time)':>14}{'filter alone x':>16}{'us/epoch':>10}{'start ms':>10}"
-            f"{'best x':>8}"
+            f"{'after start':>13}{'x (CPU time)':>14}{'filter alone x':>16}{'us/epoch':>10}"
+            f"{'start ms':>10}{'best x':>8}"
         )
         jobs = [(m, s) for m in ("ekf", "ukf") for s in steps]
         for method, step in track(jobs, "replay --asap", quiet=args.quiet):
@@ -217,13 +220,15 @@ def main(argv: list[str] | None = None) -> int:
             assert est is not None
             sps = statistics.median(r["samples_per_s"] for r in reps)
             rt = statistics.median(r["real_time_multiple"] for r in reps)
+            rt_steady = statistics.median(r["real_time_multiple_after_start"] for r in reps)
             ft = statistics.median(r["filter_real_time_multiple"] for r in reps)
             ct = statistics.median(r["cpu_real_time_multiple"] for r in reps)
             per_epoch = statistics.median(r["filter_busy_s"] / r["epochs_processed"] for r in reps)
             start = statistics.median(r["startup"]["first_estimate_ms"] for r in reps)
             best = max(r["real_time_multiple"] for r in reps)
             print(
-                f"{method:<8}{step:>5}{'compiled':>10}{sps:>12.0f}{rt:>13.2f}{ct:>14.2f}"
+                f"{method:<8}{step:>5}{'compiled':>10}{sps:>12.0f}{rt:>13.2f}{rt_steady:>13.2f}"
+                f"{ct:>14.2f}"
                 f"{ft:>16.2f}{1e6 * per_epoch:>10.1f}{start:>10.1f}{best:>8.2f}"
             )
             per_sample, _ = _filterpy(est, args.filterpy_epochs)
@@ -232,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
             wall = per_sample * used
             print(
                 f"{'':<8}{'':>5}{'filterpy':>10}{rep['pressure_samples'] / wall:>12.0f}"
-                f"{rep['data_s'] / wall:>13.3f}{'':>14}{'':>16}"
+                f"{rep['data_s'] / wall:>13.3f}{'':>13}{'':>14}{'':>16}"
                 f"{1e6 * wall / rep['epochs_processed']:>10.1f}"
             )
 

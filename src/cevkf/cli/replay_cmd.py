@@ -313,7 +313,8 @@ def print_report(rep: dict[str, Any], name: str, *, file: Any = None) -> None:
         f"{name}: {rep['method']} ({rep['process_model']}): {rep['frames']} frames, "
         f"{rep['epochs_processed']} processed, {rep['pressure_samples']} pressure samples in "
         f"{rep['wall_s']:.3f} s: {0 if sps is None else sps:.0f} samples/s, "
-        f"{0 if rtm is None else rtm:.2f}x real time (filter alone "
+        f"{0 if rtm is None else rtm:.2f}x real time (after the start "
+        f"{rep.get('real_time_multiple_after_start') or 0:.2f}x, filter alone "
         f"{rep.get('filter_real_time_multiple') or 0:.2f}x); {rep['rows_written']} estimates "
         "written",
         file=out,

@@ -350,6 +350,7 @@ class RealtimeEstimator:
         self.age = GrowingArray()
         self.busy_s = 0.0
         self.first_estimate_wall: float | None = None
+        self.start_s = 0.0  # building the model and fitting the first epoch (s, wall)
         self.step_frames: dict[int, int] = {}  # frame step -> frames taken at that step
         self.g_mean = np.zeros(0)
         self.g_sigma = np.zeros(0)
@@ -535,7 +536,9 @@ class RealtimeEstimator:
         taken = 0
         while self.next < st.n_ready and self.clock() - t_begin < budget_s:
             if self.model is None:
+                t_model = self.clock()
                 self._build_model()
+                self.start_s += self.clock() - t_model
             t0 = self.clock()
             k_a = self.next
             per = min(self.opt.max_block_frames, 64)  # until the cost is known
@@ -551,7 +554,9 @@ class RealtimeEstimator:
             sel = np.arange(k_a, k_b)[keep]
             first_block = self.stepper is None
             if first_block and sel.size:
+                t_start = self.clock()
                 sel = self._start(sel)
+                self.start_s += self.clock() - t_start
             if sel.size:
                 self._advance(sel, frames[sel - k_a], first_block)
             self.next = k_b
@@ -881,10 +886,14 @@ class RealtimeEstimator:
             "samples_per_s": n_samples / wall_s if wall_s > 0 else None,
             "filter_samples_per_s": n_samples / self.busy_s if self.busy_s > 0 else None,
             "real_time_multiple": data_s / wall_s if wall_s > 0 else None,
+            "real_time_multiple_after_start": data_s / (wall_s - self.start_s)
+            if wall_s > self.start_s
+            else None,
             "filter_real_time_multiple": data_s / self.busy_s if self.busy_s > 0 else None,
             "latency_ms": _percentiles(lat[steady]),
             "age_ms": _percentiles(age[steady[: age.size]]) if age.size else None,
             "startup": {
+                "model_and_first_fit_ms": 1e3 * self.start_s,
                 "first_estimate_ms": first,
                 "epochs_before_the_first_estimate": int(start.size),
                 "latency_max_ms": float(start.max()) if start.size else None,
