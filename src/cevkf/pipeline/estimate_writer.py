@@ -110,7 +110,7 @@ class EstimateWriter:
 
     def format(self, row: dict[str, Any]) -> str:
         """The line of ``row`` (with its newline)."""
-        vals = [row.get(c) for c in self.columns]
+        vals: list[Any] = [row.get(c) for c in self.columns]
         types = tuple(map(type, vals))
         if types not in self._templates:
             self._templates[types] = self._template(types)
