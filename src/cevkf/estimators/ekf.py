@@ -514,11 +514,13 @@ def store_epoch(
     p: FloatArray,
     out_x: FloatArray,
     out_p: FloatArray,
+    p_keep: np.ndarray,
     chol: FloatArray,
     state: np.ndarray,
     hint: int,
 ) -> bool:
-    """Store epoch ``k``'s posterior (row ``k - ko``) and check it.
+    """Store epoch ``k``'s posterior (row ``k - ko``; its covariance only where ``p_keep`` is
+    true, when given) and check it.
 
     A non-finite state or a non-positive variance, or a failed Cholesky
     factorisation (every :data:`CHECK_EVERY` epochs and at the block's end),
@@ -526,7 +528,8 @@ def store_epoch(
     leaves the filter silently.
     """
     out_x[k - ko] = x
-    pack_upper(p, out_p[k - ko])
+    if p_keep.shape[0] == 0 or p_keep[k - ko]:
+        pack_upper(p, out_p[k - ko])
     for i in range(x.shape[0]):
         if not (np.isfinite(x[i]) and p[i, i] > 0.0):
             state[0] = hint
@@ -572,7 +575,10 @@ def ekf_run(
     seg_t, seg_u, seg_q = imu_in
     pm = pmod
     q_flight, q_imu, q_cal, gate = noise
-    out_x, out_p, out_xpred, out_f, out_q, s_nis, s_status, ep_nis, ep_m = outs
+    out_x, out_p, out_xpred, out_f, out_q, s_nis, s_status, ep_nis, ep_m, p_keep = outs
+    # Lean outputs (live): no predictions or transitions kept.
+    keep_f = out_f.shape[0] > 0
+    keep_xpred = out_xpred.shape[0] > 0
     n = x.shape[0]
     use_nominal = nominal.shape[0] > 0
     h = np.zeros(n)
@@ -616,9 +622,11 @@ def ekf_run(
                 q,
             )
             predict_covariance_inplace(p, phi, q, lead, q_cal, n_taps, ep_t[k] - ep_t[k - 1])
-            out_f[k - ko] = phi
-            out_q[k - ko] = q
-        out_xpred[k - ko] = x
+            if keep_f:
+                out_f[k - ko] = phi
+                out_q[k - ko] = q
+        if keep_xpred:
+            out_xpred[k - ko] = x
         if kind == KIND_IMU:
             hint = segment_index(seg_t, ep_t[k], hint)
             u6[:] = seg_u[hint]
@@ -658,7 +666,7 @@ def ekf_run(
                 s_status[i] = STATUS_USED
         ep_nis[k - ko] = nis_sum
         ep_m[k - ko] = m
-        if not store_epoch(k, k0, k1, ko, x, p, out_x, out_p, chol, state, hint):
+        if not store_epoch(k, k0, k1, ko, x, p, out_x, out_p, p_keep, chol, state, hint):
             return
     state[0] = hint
 

@@ -291,7 +291,14 @@ def kernel_inputs(model: FilterModel, stream: SampleStream, prior: Prior) -> Ker
 
 @dataclass
 class ForwardOutputs:
-    """Preallocated per-epoch outputs of a forward pass."""
+    """Preallocated per-epoch outputs of a forward pass.
+
+    A *lean* set (live filtering, no smoother to follow) has no predicted
+    means, transitions or process noises (zero rows: the loops skip them)
+    and receives covariances only at the epochs ``p_keep`` marks (empty:
+    every epoch): at 11.5 kHz the full set is 12 kB an epoch written to
+    memory, a tenth of the EKF's time.
+    """
 
     x: FloatArray
     p: FloatArray
@@ -302,29 +309,35 @@ class ForwardOutputs:
     s_status: np.ndarray
     ep_nis: FloatArray
     ep_m: np.ndarray
+    p_keep: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.bool_))
 
     @classmethod
-    def allocate(cls, kk: int, n: int, lead: int, ns: int, method: str = "ekf") -> ForwardOutputs:
+    def allocate(
+        cls, kk: int, n: int, lead: int, ns: int, method: str = "ekf", *, lean: bool = False
+    ) -> ForwardOutputs:
         # Every epoch row is written by the loops (empty, not zeros: 100 MB a second of
         # flight need not be cleared first), but the first epoch has no transition, and
         # the UKF none at all.
-        f = np.empty((kk, lead, lead) if method == "ekf" else (kk, 0, 0))
-        q = np.empty((kk, lead, lead))
+        rows = 0 if lean else kk
+        f = np.empty((rows, lead, lead) if method == "ekf" else (rows, 0, 0))
+        q = np.empty((rows, lead, lead))
         f[:1] = 0.0
         q[:1] = 0.0
         return cls(
             np.empty((kk, n)),
             np.empty((kk, n * (n + 1) // 2)),
-            np.empty((kk, n)),
+            np.empty((rows, n)),
             f,
             q,
             np.full(ns, np.nan),
             np.ones(ns, dtype=np.int8),
             np.zeros(kk),
             np.zeros(kk, dtype=np.int64),
+            np.zeros(kk if lean else 0, dtype=np.bool_),
         )
 
 
 def output_tuple(out: ForwardOutputs) -> tuple[Any, ...]:
     """What the loops write, as they take it."""
-    return (out.x, out.p, out.xpred, out.f, out.q, out.s_nis, out.s_status, out.ep_nis, out.ep_m)
+    return (out.x, out.p, out.xpred, out.f, out.q, out.s_nis, out.s_status, out.ep_nis, out.ep_m,
+            out.p_keep)  # fmt: skip

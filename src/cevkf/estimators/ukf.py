@@ -447,7 +447,10 @@ def ukf_run(
     n_eps = pm[7].shape[0]
     d_eps = np.empty(n_eps)
     q_flight, q_imu, q_cal, gate = noise
-    out_x, out_p, out_xpred, _out_f, out_q, s_nis, s_status, ep_nis, ep_m = outs
+    out_x, out_p, out_xpred, _out_f, out_q, s_nis, s_status, ep_nis, ep_m, p_keep = outs
+    # Lean outputs (live): no predictions or process noises kept.
+    keep_q = out_q.shape[0] > 0
+    keep_xpred = out_xpred.shape[0] > 0
     n = x.shape[0]
     nsig = 2 * n + 1
     wm, wc, spread = merwe_weights(n, alpha, beta, kappa)
@@ -504,8 +507,10 @@ def ukf_run(
                 state[2] = k - 1
                 state[0] = hint
                 return
-            out_q[k - ko] = qlead
-        out_xpred[k - ko] = x
+            if keep_q:
+                out_q[k - ko] = qlead
+        if keep_xpred:
+            out_xpred[k - ko] = x
         if kind == KIND_IMU:
             hint = segment_index(seg_t, ep_t[k], hint)
             u6[:] = seg_u[hint]
@@ -531,7 +536,8 @@ def ukf_run(
             ep_nis[k - ko] = 0.0
             ep_m[k - ko] = 0
             out_x[k - ko] = x
-            pack_upper(p, out_p[k - ko])
+            if p_keep.shape[0] == 0 or p_keep[k - ko]:
+                pack_upper(p, out_p[k - ko])
             continue
         if not sigma_points(x, p, spread, chol, sig):
             state[1] = ERR_INDEFINITE
@@ -674,7 +680,7 @@ def ukf_run(
             if excluded[c]:
                 s_status[a0 + c] = STATUS_GATED
         ep_nis[k - ko], ep_m[k - ko] = _tap_nis(zval, zmean, smat, keep, which)
-        if not store_epoch(k, k0, k1, ko, x, p, out_x, out_p, chol, state, hint):
+        if not store_epoch(k, k0, k1, ko, x, p, out_x, out_p, p_keep, chol, state, hint):
             return
     state[0] = hint
 

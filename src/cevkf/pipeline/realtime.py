@@ -512,7 +512,7 @@ class RealtimeEstimator:
             win, prior, _ = self._window(sel[:1])
             try:
                 self.stepper = Stepper.start(
-                    self.model, win, prior, self.opt.method, reuse_outputs=True
+                    self.model, win, prior, self.opt.method, reuse_outputs=True, lean=True
                 )
                 return sel
             except CevkfError as exc:
@@ -678,8 +678,11 @@ class RealtimeEstimator:
         stp = self.stepper
         stp.k = 0 if first_block else 1
         stp.state[0] = max(self.hint - seg0, 0)
+        # The estimate lines of the block, chosen before it runs: only their covariances
+        # (and the last epoch's) are kept.
+        rows, last_bin = self._output_rows(self.stream.ep_t.view[sel])
         try:
-            res = stp.advance(win, prior, idx.shape[0])
+            res = stp.advance(win, prior, idx.shape[0], rows)
         except FilterDivergenceError as exc:
             if not self.opt.restart_on_divergence:
                 raise
@@ -706,7 +709,22 @@ class RealtimeEstimator:
         ):
             cnt = self.samples[key]
             cnt += np.bincount(taps[status == code], minlength=cnt.shape[0])
-        self._outputs(res, sel, frames, win, first_block)
+        self._last_bin = last_bin
+        self._outputs(res, sel, frames, win, first_block, rows)
+
+    def _output_rows(self, t: FloatArray) -> tuple[np.ndarray, float]:
+        """Which of the epochs at instants ``t`` get an estimate line (the first of every
+        1/rate of shot time; all at rate 0), and the last time bin written."""
+        if self.opt.output_rate_hz <= 0:
+            return np.arange(t.shape[0]), self._last_bin
+        bins = np.floor(t * self.opt.output_rate_hz)
+        rows = []
+        last = self._last_bin
+        for r, b in enumerate(bins.tolist()):
+            if b > last:
+                rows.append(r)
+                last = b
+        return np.array(rows, dtype=np.int64), last
 
     def _outputs(
         self,
@@ -715,6 +733,7 @@ class RealtimeEstimator:
         frames: np.ndarray,
         win: SampleStream,
         first_block: bool,
+        out: np.ndarray,
     ) -> None:
         assert self.model is not None and self._idx_lead is not None
         assert self._idx_diag is not None
@@ -739,18 +758,6 @@ class RealtimeEstimator:
                 )
         if self.first_estimate_wall is None:
             self.first_estimate_wall = done
-        if self.opt.output_rate_hz > 0:
-            bins = np.floor(t * self.opt.output_rate_hz)
-            rows = []
-            last = self._last_bin
-            for r, b in enumerate(bins):
-                if b > last:
-                    rows.append(r)
-                    last = b
-            self._last_bin = last
-            out = np.array(rows, dtype=np.int64)
-        else:
-            out = np.arange(sel.size)
         if out.size == 0:
             return
         lay = self.model.state

@@ -289,6 +289,26 @@ def test_stepper_in_blocks_equals_one_pass(tiny, method: str, reuse: bool) -> No
 
 
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
+def test_lean_stepper_keeps_the_asked_covariances(tiny, method: str) -> None:  # type: ignore[no-untyped-def]
+    # Live outputs: the same means, covariances only at the asked rows and each block's
+    # last, nothing of the prediction kept.
+    shot, atm, sb = tiny
+    model = _model("imu", sb)
+    prior = _prior("imu", shot, atm, sb)
+    whole = run_filter(model, sb.stream, prior, method=method)
+    stepper = Stepper.start(model, sb.stream, prior, method, reuse_outputs=True, lean=True)
+    k0 = 0
+    for k1 in (7, 30, sb.stream.n_epochs):
+        asked = np.arange(0, k1 - k0, 5)
+        res = stepper.advance(sb.stream, prior, k1, asked)
+        np.testing.assert_array_equal(res.x, whole.x[k0:k1])
+        for r in {*asked.tolist(), k1 - k0 - 1}:
+            np.testing.assert_array_equal(res.p_packed[r], whole.p_packed[k0 + r])
+        assert res.x_pred.shape[0] == 0 and res.q.shape[0] == 0
+        k0 = k1
+
+
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
 def test_no_nan_leaves_the_filter(tiny, method: str) -> None:  # type: ignore[no-untyped-def]
     """A non-finite reading that is not marked unusable stops the filter, naming the epoch."""
     shot, atm, sb = tiny
