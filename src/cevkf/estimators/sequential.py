@@ -24,7 +24,7 @@ import numpy as np
 
 from cevkf.core.flow import mach_from_stagnation_ratio
 from cevkf.core.kinematics import velocity_from_flight
-from cevkf.core.linalg import batched_cho_solve, batched_cholesky, unpack_upper
+from cevkf.core.linalg import unpack_upper
 from cevkf.core.types import FloatArray
 from cevkf.errors import EXIT_NOT_CONVERGED, CevkfError
 from cevkf.estimators.batch import Prior
@@ -39,6 +39,7 @@ from cevkf.estimators.filtermodel import (
     kernel_tuple,
     output_tuple,
 )
+from cevkf.estimators.startfit import fit_starts
 from cevkf.estimators.statespace import (
     KIND_IMU,
     KIND_NCR,
@@ -47,7 +48,6 @@ from cevkf.estimators.statespace import (
     flight_batch,
 )
 from cevkf.estimators.stream import SampleStream
-from cevkf.pressure import tap_pressures
 
 METHODS = ("ekf", "ukf")
 ENGINES = ("compiled", "filterpy")
@@ -238,9 +238,9 @@ def fit_epoch(
     """Least-squares (M, alpha, beta) of one epoch's samples with the calibration at ``g_mean``.
 
     Several starts (the nose tap's stagnation Mach; total angle of attack 0-30
-    deg in eight wind directions), fitted together by a vectorised
-    Levenberg-Marquardt, and the best fit kept: the pressure model is not
-    convex in the flow angles.
+    deg in eight wind directions), each fitted by a compiled
+    Levenberg-Marquardt (:func:`cevkf.estimators.startfit.fit_starts`), and
+    the best fit kept: the pressure model is not convex in the flow angles.
     """
     n = model.state.n_taps
     sl = slice(int(stream.first[k]), int(stream.first[k + 1]))
@@ -267,34 +267,21 @@ def fit_epoch(
                 (float(np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))),
                  float(np.arcsin(np.sin(at) * np.cos(cw))))
             )  # fmt: skip
-    z = np.array([[max(m0, 0.1), a0, b0] for a0, b0 in starts])
-    pinf_z = np.full(z.shape[0], pinf)
-
-    def evaluate(zz: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        tp = tap_pressures(model.pressure, zz[:, 0], zz[:, 1], zz[:, 2], pinf_z[: zz.shape[0]])
-        r = (tp.p_pa[:, taps] - y) / sig  # (S, m)
-        jac = tp.jacobian()[:, taps] / sig[None, :, None]  # (S, m, 3)
-        return r, jac, np.sum(r * r, axis=1)
-
-    r, jac, cost = evaluate(z)
-    lam = np.full(z.shape[0], 1e-3)
-    for _ in range(60):
-        jtj = np.einsum("smi,smj->sij", jac, jac)
-        jtr = np.einsum("smi,sm->si", jac, r)
-        damped = jtj + lam[:, None, None] * np.einsum("sii->si", jtj)[:, :, None] * np.eye(3)
-        chol, good = batched_cholesky(damped)
-        step = np.where(good[:, None], -batched_cho_solve(chol, jtr), 0.0)
-        trial = z + step
-        trial[:, 0] = np.maximum(trial[:, 0], 0.05)
-        r_t, jac_t, cost_t = evaluate(trial)
-        better = cost_t < cost
-        z = np.where(better[:, None], trial, z)
-        r = np.where(better[:, None], r_t, r)
-        jac = np.where(better[:, None, None], jac_t, jac)
-        cost = np.where(better, cost_t, cost)
-        lam = np.where(better, np.maximum(lam / 3.0, 1e-9), lam * 10.0)
-        if np.all(np.abs(step) <= 1e-10 * (1.0 + np.abs(z))):
-            break
+    z0 = np.array([[max(m0, 0.1), a0, b0] for a0, b0 in starts])
+    pm = model.pressure
+    phi = pm.layout.clock_rad
+    z, cost = fit_starts(
+        z0,
+        pm.splines.knots,
+        pm.splines.poly,
+        np.cos(phi),
+        np.sin(phi),
+        float(pm.gamma),
+        np.ascontiguousarray(taps, dtype=np.int64),
+        np.ascontiguousarray(y, dtype=float),
+        np.ascontiguousarray(sig, dtype=float),
+        pinf,
+    )
     best = int(np.argmin(cost))
     # The canonical pair of the wind direction (a far start can end on an alias).
     ca, sa, cb, sb = np.cos(z[best, 1]), np.sin(z[best, 1]), np.cos(z[best, 2]), np.sin(z[best, 2])
