@@ -2,7 +2,7 @@
 """Speed of ``cevkf replay``: as fast as possible, in real time, and the start of the command.
 
     python tools/bench_replay.py [--shot DIR] [--duration S] [--repeat 3]
-                                 [--steps 1,2,4,8,16,32] [--filterpy-epochs 200]
+                                 [--steps 1,2,4,8,16,32,64] [--filterpy-epochs 200]
                                  [--no-paced] [--no-startup] [-q]
 
 On a full-rate 9-tap shot with IMU (simulated into a temporary directory
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         help="simulated record length (s) (default: cevkf simulate's, 0.5)",
     )
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--steps", default="1,2,4,8,16,32", help="frame steps to time")
+    ap.add_argument("--steps", default="1,2,4,8,16,32,64", help="frame steps to time")
     ap.add_argument("--filterpy-epochs", type=int, default=200)
     ap.add_argument("--no-paced", action="store_true", help="skip the real-time runs")
     ap.add_argument("--no-startup", action="store_true", help="skip the start-up times")
