@@ -24,14 +24,14 @@ STEP_TOL = 1e-10  # relative step below which a start has converged
 MIN_MACH = 0.05
 
 
+SeriesTuple = tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]
+"""``(knots, poly, cos_phi, sin_phi, gamma)``: the bound seven-term model."""
+
+
 @numba.njit(cache=True)
 def _residuals(
     z: FloatArray,
-    knots: FloatArray,
-    poly: FloatArray,
-    cos_phi: FloatArray,
-    sin_phi: FloatArray,
-    gamma: float,
+    series: SeriesTuple,
     taps: np.ndarray,
     y: FloatArray,
     sig: FloatArray,
@@ -40,6 +40,7 @@ def _residuals(
     jac: FloatArray,
 ) -> float:
     """Normalised residuals ``(P_j(z) - y) / sigma`` and their Jacobian (m, 3); the cost."""
+    knots, poly, cos_phi, sin_phi, gamma = series
     cost = 0.0
     for i in range(taps.shape[0]):
         p, dm, da, db = tap_pressure_one(
@@ -125,6 +126,7 @@ def fit_starts(
     stops when a solved step is below ``1e-10 (1 + |z|)`` in every
     parameter, or after 60 iterations.
     """
+    series = (knots, poly, cos_phi, sin_phi, gamma)
     ns = z0.shape[0]
     m = taps.shape[0]
     z_out = np.empty((ns, 3))
@@ -141,7 +143,7 @@ def fit_starts(
     trial = np.empty(3)
     for s in range(ns):
         z[:] = z0[s]
-        cost = _residuals(z, knots, poly, cos_phi, sin_phi, gamma, taps, y, sig, p_inf_pa, r, jac)
+        cost = _residuals(z, series, taps, y, sig, p_inf_pa, r, jac)
         lam = 1e-3
         for _ in range(MAX_ITERATIONS):
             for a in range(3):
@@ -165,9 +167,7 @@ def fit_starts(
             for a in range(3):
                 trial[a] = z[a] + step[a]
             trial[0] = max(trial[0], MIN_MACH)
-            cost_t = _residuals(
-                trial, knots, poly, cos_phi, sin_phi, gamma, taps, y, sig, p_inf_pa, r_t, jac_t
-            )
+            cost_t = _residuals(trial, series, taps, y, sig, p_inf_pa, r_t, jac_t)
             if cost_t < cost:
                 z[:] = trial
                 r[:] = r_t
