@@ -100,6 +100,21 @@ def test_run_writes_both_result_sets_and_the_report(run_dir) -> None:  # type: i
     assert settings["filter"] == "ekf" and settings["gate"] == 25.0
 
 
+def test_run_warns_what_batch_and_smooth_warn(run_dir, shot_dir: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # Every warning of the two jobs run alone reaches the user of `cevkf run` once.
+    _d, out = run_dir
+    said = [ln.split(": warning: ", 1)[1] for ln in out.stderr.splitlines() if ": warning: " in ln]
+    alone = []
+    for job in ("batch", "smooth"):
+        res = _run(job, str(shot_dir), "-o", str(tmp_path / job), "-q")
+        assert res.returncode == 0, res.stderr
+        alone += [
+            ln.split(": warning: ", 1)[1] for ln in res.stderr.splitlines() if ": warning: " in ln
+        ]
+    assert alone, "the shot should give the jobs something to warn about"
+    assert sorted(set(alone)) == sorted(said)
+
+
 def test_the_page_is_self_contained(run_dir) -> None:  # type: ignore[no-untyped-def]
     page = (run_dir[0] / "report.html").read_text()
     assert "<script" not in page.lower()

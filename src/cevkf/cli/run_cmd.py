@@ -79,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
         return batch_cmd.refuse_not_converged(b_args, batch, "cevkf run: error: batch: ")
     smooth = smooth_cmd.estimate(s_args, shot)
     t_smooth = time.perf_counter() - t0 - t_batch
+    # The smoother's own notes (its IMU inputs, its iterations, its model parameters) as
+    # `cevkf smooth` prints them; those the batch job already printed once.
+    warn_notes("cevkf run", [n for n in smooth.notes if n not in batch.notes])
     with output_directory(args.output, **job.out_rules) as out:
         batch_cmd.write(b_args, batch, shot, out.path / "batch",
                         {"read_time_s": t_read, "total_time_s": t_batch})  # fmt: skip
