@@ -1,8 +1,9 @@
 """Streamed estimates: JSON lines or CSV, one line per estimate, flushed as it is written.
 
-Numbers are written with 12 significant digits (``%.12g``), far beyond any
-estimate's sigma; integers exactly; non-finite numbers and missing values as
-``null`` (JSON) or an empty field (CSV). A line is formatted by one ``%``
+Numbers are written as ``%.12g`` writes them, 12 significant digits, far
+beyond any estimate's sigma (a whole number without a decimal point: JSON
+has one number type); integers exactly; non-finite numbers and missing
+values as ``null`` (JSON) or an empty field (CSV). A line is formatted by one ``%``
 template per combination of column types (cached), which is three times
 faster than ``json.dumps`` of a dict with ``repr`` of every float: at 200
 lines per second of shot the formatting was a third of what a replay at 30
@@ -43,12 +44,13 @@ def format_for(target: str, explicit: str | None) -> str:
 FLOAT_FORMAT = "%.12g"
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
+def _json_value(value: Any) -> str:
+    """One value as JSON text, numbers as the templates write them."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "null"
     if isinstance(value, float):
-        return float(FLOAT_FORMAT % value)
-    return value
+        return FLOAT_FORMAT % value
+    return json.dumps(value)
 
 
 def _csv_field(value: Any) -> str:
@@ -118,12 +120,19 @@ class EstimateWriter:
         if found is not None:
             tmpl, idx = found
             args = tuple([vals[i] for i in idx])
-            total = sum(args)
-            if total - total == 0.0:  # every number finite (sum of modest values)
+            try:
+                total = sum(args)
+            except OverflowError:  # an int beyond any float
+                total = math.inf
+            if total - total == 0.0:  # every number finite (a sum of modest values)
                 return tmpl % args
+        # The same text value by value: non-finite numbers, other types.
         if self.fmt == "csv":
             return ",".join(_csv_field(v) for v in vals) + "\n"
-        return json.dumps({c: _plain(v) for c, v in zip(self.columns, vals, strict=True)}) + "\n"
+        pairs = (
+            f"{json.dumps(c)}: {_json_value(v)}" for c, v in zip(self.columns, vals, strict=True)
+        )
+        return "{" + ", ".join(pairs) + "}\n"
 
     def write(self, row: dict[str, Any]) -> None:
         """One estimate, flushed."""

@@ -233,6 +233,24 @@ def test_estimate_writer_formats() -> None:
         format_for("a.txt", None)
 
 
+def test_estimate_writer_writes_a_value_alike_on_either_path() -> None:
+    # The fast template and the value-by-value path (taken when a row holds a non-finite
+    # number or another type) write the same text for the same value.
+    cols = ["a", "b", "c", "d"]
+    for fmt in ("jsonl", "csv"):
+        buf = io.StringIO()
+        w = EstimateWriter(buf, fmt, cols)
+        w.write({"a": 2.0, "b": -0.0, "c": 123456789012.0, "d": 0.5})
+        w.write({"a": 2.0, "b": -0.0, "c": 123456789012.0, "d": float("nan")})
+        w.write({"a": 2.0, "b": -0.0, "c": 123456789012.0, "d": 10**400})
+        lines = buf.getvalue().splitlines()[(1 if fmt == "csv" else 0) :]
+        sep = ", " if fmt == "jsonl" else ","
+        heads = [ln.rsplit(sep, 1)[0] for ln in lines]
+        assert heads[0] == heads[1] == heads[2], heads
+        if fmt == "jsonl":
+            assert json.loads(lines[2])["d"] == 10**400
+
+
 def test_estimate_writer_template_equals_the_general_path() -> None:
     # The cached %-template of a line must write what json / the CSV rules write of the
     # same row rounded to 12 digits, whatever the types and however odd the names.
