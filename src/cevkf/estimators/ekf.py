@@ -278,6 +278,12 @@ def scalar_update(
         if h[j] != 0.0:
             s0 += h[j] * u[j]
     s = s0 + r
+    if not s > 0.0:
+        # No positive innovation variance (an indefinite P, or an exact reading of an exact
+        # state): the state is marked non-finite, and store_epoch stops the filter there
+        # with the epoch named, instead of a division by zero.
+        x[0] = np.nan
+        return False, np.nan
     nis = nu * nu / s
     if gate > 0.0 and nis > gate:
         return False, nis

@@ -46,3 +46,16 @@ def test_scalar_update_gate_leaves_the_state_alone() -> None:
     ok, nis = scalar_update(x, p, h, 10.0, 1.0, 9.0, np.empty(n), np.empty(n))
     assert not ok and nis == pytest.approx(50.0)
     assert np.array_equal(p, np.eye(n)) and not x.any()
+
+
+def test_no_positive_innovation_variance_marks_the_state() -> None:
+    # An exact reading of an exact state: no division by zero, a non-finite state that
+    # the filter's epoch check turns into a divergence error naming the epoch.
+    n = 4
+    p = np.zeros((n, n))
+    h = np.zeros(n)
+    h[1] = 1.0
+    x = np.ones(n)
+    ok, nis = scalar_update(x, p, h, 0.5, 0.0, 0.0, np.empty(n), np.empty(n))
+    assert not ok and np.isnan(nis) and np.isnan(x[0])
+    assert not p.any()
