@@ -15,7 +15,10 @@ block at the mean (the factor is lower triangular), so the process model
 and the pressure model, which depend on the lead block nonlinearly, are
 evaluated once for all of them: an exact shortcut, not an approximation.
 The tap readings of those points are ``s P(lead mean) + b`` with their own
-``s, b``.
+``s, b``. A point off the mean in one epsilon knot alone (the pressure
+model's in-flight error) shares the mean's flight condition and series, and
+the pressure is linear in epsilon: its reading is the mean's moved along
+``dP/d eps`` (the same to round-off, without evaluating the model).
 
 NIS gating acts per sample: components whose normalised innovation
 ``nu_i^2 / S_ii`` exceeds the gate are dropped and the update is made with the
@@ -546,6 +549,7 @@ def ukf_run(
             return
         # Measurement sigma points; the lead-block work once for the points that share it.
         pcentre = np.empty(m)
+        dcentre = np.empty((m, n_eps))  # dP/d eps at the centre, sample by sample
         flc = np.empty(3)
         if use_nominal:
             # The measurement model linearised about the nominal trajectory.
@@ -588,6 +592,10 @@ def ukf_run(
             moves = _moves_lead(s, n, lead)
             # The pressure model also reads the model parameters (after the lead block).
             moves_pm = _moves_lead(s, n, cal)
+            # A point off the centre in one epsilon knot alone shares the centre's flight
+            # condition and series: its pressure is linear in epsilon, so it is the
+            # centre's moved along dP/d eps (no evaluation; the same to round-off).
+            eps_only = not moves and moves_pm and (s - 1) % n < lead + n_eps
             if moves:
                 fl0 = flight_at(kind, sig[s, :lead], 0.0, u6, ep_a[k], scales, jac, False)
                 flc[0], flc[1], flc[2] = fl0
@@ -601,13 +609,18 @@ def ukf_run(
                         zs[s, q] = zs[0, q]
                     continue
                 j = s_tap[i]
-                if moves_pm:
+                if eps_only:
+                    pj = pcentre[q]
+                    for b in range(n_eps):
+                        pj += dcentre[q, b] * (sig[s, lead + b] - sig[0, lead + b])
+                elif moves_pm:
                     mach, al, be = flight_at(
                         kind, sig[s, :lead], s_t[i] - ep_t[k], u6, ep_a[k], scales, jac, False
                     )
                     pj = model_pressure(sig[s], lead, j, mach, al, be, ep_pinf[k], pm, d_eps)[0]
                     if s == 0:
                         pcentre[q] = pj
+                        dcentre[q] = d_eps
                 else:
                     pj = pcentre[q]
                 zs[s, q] = sig[s, cal + j] * pj + sig[s, cal + n_taps + j]
