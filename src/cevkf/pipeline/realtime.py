@@ -143,6 +143,11 @@ class RealtimeOptions:
         Live reception: restart the filter at the next epoch instead of stopping.
     max_block_frames : int
         Frames handed to the filter at once at most.
+    tap_noise_scale : float
+        Factor on every tap's noise variance (1: the layout's). An
+        experiment's knob, not a command option: the live filter takes each
+        sample's error as white, the transducers' static error is not
+        (``tools/live_accuracy.py``; Limits in docs/replay.md).
     """
 
     method: str = "ekf"
@@ -168,6 +173,7 @@ class RealtimeOptions:
     cost_per_epoch_s: float | None = None
     model_cal: bool = True
     stagnation_shift: bool = False
+    tap_noise_scale: float = 1.0
 
 
 @dataclass
@@ -408,6 +414,11 @@ class RealtimeEstimator:
         )
         if st.imu is not None:
             model = model.with_kind(KIND_IMU)
+        if self.opt.tap_noise_scale != 1.0:
+            scaled = np.asarray(model.noise_sigma_pa, dtype=float) * math.sqrt(
+                self.opt.tap_noise_scale
+            )
+            model = dataclasses.replace(model, noise_sigma_pa=scaled)
         vel = st.radar_velocity_before(float(st.ep_t.view[self.next]))
         sin_fp = None
         if vel is not None and float(np.linalg.norm(vel)) > 0:

@@ -288,6 +288,17 @@ def test_estimate_writer_template_equals_the_general_path() -> None:
                 assert got == want
 
 
+def test_tap_noise_scale_scales_the_filters_tap_variance(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    models = []
+    for scale in (1.0, 4.0):
+        held: list[RealtimeEstimator] = []
+        opts = RealtimeOptions(output_rate_hz=0.0, tap_noise_scale=scale)
+        replay(faulty_shot, opts, imu_warmup=128, on_estimator=held.append)
+        assert held[0].model is not None
+        models.append(held[0].model)
+    np.testing.assert_allclose(models[1].r_var, 4.0 * models[0].r_var, rtol=1e-12)
+
+
 def test_an_unstartable_first_frame_is_skipped(faulty_shot) -> None:  # type: ignore[no-untyped-def]
     # The first frame's taps all at a rail: the filter starts at the next frame.
     ch = dict(faulty_shot.channels)
