@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from cevkf.core.cpseries import tap_pressure_one
+from cevkf.core.linalg import chol_lower, chol_solve
 from cevkf.core.types import FloatArray
 
 MAX_ITERATIONS = 60
@@ -52,33 +53,6 @@ def _residuals(
         jac[i, 2] = db / sig[i]
         cost += r[i] * r[i]
     return cost
-
-
-@numba.njit(cache=True)
-def _solve3(a: FloatArray, b: FloatArray, out: FloatArray) -> bool:
-    """``out = a^-1 b`` for a symmetric 3x3 ``a`` by Cholesky; False if not positive definite."""
-    l00 = a[0, 0]
-    if not l00 > 0.0:
-        return False
-    l00 = np.sqrt(l00)
-    l10 = a[1, 0] / l00
-    l20 = a[2, 0] / l00
-    d1 = a[1, 1] - l10 * l10
-    if not d1 > 0.0:
-        return False
-    l11 = np.sqrt(d1)
-    l21 = (a[2, 1] - l20 * l10) / l11
-    d2 = a[2, 2] - l20 * l20 - l21 * l21
-    if not d2 > 0.0:
-        return False
-    l22 = np.sqrt(d2)
-    w0 = b[0] / l00
-    w1 = (b[1] - l10 * w0) / l11
-    w2 = (b[2] - l20 * w0 - l21 * w1) / l22
-    out[2] = w2 / l22
-    out[1] = (w1 - l21 * out[2]) / l11
-    out[0] = (w0 - l10 * out[1] - l20 * out[2]) / l00
-    return True
 
 
 @numba.njit(cache=True)
@@ -137,8 +111,8 @@ def fit_starts(
     jac_t = np.empty((m, 3))
     jtj = np.empty((3, 3))
     damped = np.empty((3, 3))
-    jtr = np.empty(3)
-    step = np.empty(3)
+    chol = np.empty((3, 3))
+    step = np.empty((3, 1))  # -J^T r, solved in place for the step
     z = np.empty(3)
     trial = np.empty(3)
     for s in range(ns):
@@ -150,7 +124,7 @@ def fit_starts(
                 acc = 0.0
                 for i in range(m):
                     acc += jac[i, a] * r[i]
-                jtr[a] = -acc
+                step[a, 0] = -acc
                 for b in range(a, 3):
                     acc = 0.0
                     for i in range(m):
@@ -161,11 +135,12 @@ def fit_starts(
                 for b in range(3):
                     damped[a, b] = jtj[a, b]
                 damped[a, a] += lam * jtj[a, a]
-            if not _solve3(damped, jtr, step):
+            if not chol_lower(damped, chol):
                 lam *= 10.0
                 continue
+            chol_solve(chol, step)
             for a in range(3):
-                trial[a] = z[a] + step[a]
+                trial[a] = z[a] + step[a, 0]
             trial[0] = max(trial[0], MIN_MACH)
             cost_t = _residuals(trial, series, taps, y, sig, p_inf_pa, r_t, jac_t)
             if cost_t < cost:
@@ -178,7 +153,7 @@ def fit_starts(
                 lam *= 10.0
             done = True
             for a in range(3):
-                if abs(step[a]) > STEP_TOL * (1.0 + abs(z[a])):
+                if abs(step[a, 0]) > STEP_TOL * (1.0 + abs(z[a])):
                     done = False
             if done:
                 break
