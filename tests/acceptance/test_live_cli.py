@@ -48,11 +48,18 @@ FAULTS = [
 ]
 
 
-_cevkf = partial(run_cevkf, env=WARN_ENV, timeout=120.0)
+# Bounds against a hang, not deadlines: on a fresh machine with a cold compile cache and the
+# other core busy, a command's first run compiles its kernels for a minute or more.
+_cevkf = partial(run_cevkf, env=WARN_ENV, timeout=900.0)
 
 
 def _start_live(*args: str) -> tuple[subprocess.Popen[str], int]:
-    """Start ``cevkf live`` on an ephemeral port; its port once it listens."""
+    """Start ``cevkf live`` on an ephemeral port; its port once it says it listens.
+
+    Readiness is the line the command prints once its socket is bound (after it has
+    loaded, and on a cold cache compiled, the filter): waited for as long as the process
+    lives, up to a bound against a hang.
+    """
     proc = subprocess.Popen(
         cevkf_command("live", "--listen", "udp://127.0.0.1:0", *args),
         stdout=subprocess.PIPE,
@@ -61,7 +68,7 @@ def _start_live(*args: str) -> tuple[subprocess.Popen[str], int]:
         env=ENV,
     )
     assert proc.stderr is not None
-    deadline = time.monotonic() + 90
+    deadline = time.monotonic() + 900
     seen = ""
     while time.monotonic() < deadline:
         ready, _, _ = select.select([proc.stderr], [], [], 1.0)
@@ -77,7 +84,7 @@ def _start_live(*args: str) -> tuple[subprocess.Popen[str], int]:
     raise AssertionError(f"cevkf live did not start listening: {seen}")
 
 
-def _finish(proc: subprocess.Popen[str], timeout: float = 90.0) -> tuple[int, str, str]:
+def _finish(proc: subprocess.Popen[str], timeout: float = 900.0) -> tuple[int, str, str]:
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -217,7 +224,7 @@ def test_sigterm_stops_the_receiver_cleanly(tmp_path: Path) -> None:
         env=ENV,
     )
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 900
         est = tmp_path / "e.csv"
         while time.monotonic() < deadline and (not est.exists() or est.stat().st_size < 5000):
             time.sleep(0.05)

@@ -25,7 +25,7 @@ WARN_ENV = {"PYTHONWARNINGS": "error::RuntimeWarning", "CEVKF_NO_PROGRESS": "1"}
 ENV = {**os.environ, **WARN_ENV}
 
 
-_run = partial(run_cevkf, env=WARN_ENV, timeout=120.0)
+_run = partial(run_cevkf, env=WARN_ENV, timeout=900.0)  # against a hang only
 
 
 @pytest.fixture(scope="module")
@@ -212,11 +212,11 @@ def test_an_interrupted_replay_keeps_complete_lines_and_reports(tmp_path: Path) 
         env=ENV,
     )
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 900  # against a hang; a cold cache compiles first
         while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 2000):
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=300)
     finally:
         proc.kill()
     assert proc.returncode == 130, err

@@ -10,6 +10,32 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+INSTALL = "pip install -e '.[test]' -c constraints/test.txt"
+CHECKERS = ("mypy", "ruff", "import-linter", "pandas-stubs", "scipy-stubs", "numpy")
+
+
+def _pins() -> dict[str, str]:
+    pins = {}
+    for line in (ROOT / "constraints" / "test.txt").read_text().splitlines():
+        name, sep, version = line.partition("==")
+        if sep and not line.startswith("#"):
+            pins[name.strip().lower()] = version.strip()
+    return pins
+
+
+def test_the_checkers_are_the_pinned_versions() -> None:
+    """The static checks are only reproducible with the checkers (and stubs) they were run with."""
+    from importlib.metadata import version
+
+    pins = _pins()
+    wrong = {name: (version(name), pins[name]) for name in CHECKERS if version(name) != pins[name]}
+    assert not wrong, f"installed (found, pinned): {wrong}; reinstall with {INSTALL}"
+
+
+def test_readme_and_ci_run_one_test_command() -> None:
+    readme = (ROOT / "README.md").read_text()
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
+    assert ci in readme and "-c constraints/test.txt" in ci
 
 
 def _tool(name: str) -> list[str]:
@@ -18,7 +44,7 @@ def _tool(name: str) -> list[str]:
         return [str(exe)]
     found = shutil.which(name)
     if found is None:
-        pytest.fail(f"{name} is not installed (pip install -e '.[test]')")
+        pytest.fail(f"{name} is not installed ({INSTALL})")
     return [found]
 
 

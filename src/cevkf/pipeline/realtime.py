@@ -583,13 +583,13 @@ class RealtimeEstimator:
                 )
                 if sel.size:
                     self._epochs_costed += int(sel.size)
-                    per = (t1 - t0) / sel.size
+                    per_epoch = (t1 - t0) / sel.size
                     if np.isfinite(self._cost_per_epoch):
                         # A block the machine interrupted (another process, the garbage
                         # collector) counts at most twice the current estimate: one such
                         # block must not double the step, a lasting rise still shows.
-                        per = min(per, SPIKE_CLIP * self._cost_per_epoch)
-                    self._cost_per_epoch = _ewma(self._cost_per_epoch, per, sel.size / 64.0)
+                        per_epoch = min(per_epoch, SPIKE_CLIP * self._cost_per_epoch)
+                    self._cost_per_epoch = _ewma(self._cost_per_epoch, per_epoch, sel.size / 64.0)
         if self.next >= st.n_ready and self.epochs_processed:
             self.caught_up = True
         return taken

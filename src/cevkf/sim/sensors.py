@@ -36,7 +36,8 @@ class Adc:
 
     def to_values(self, codes: np.ndarray) -> FloatArray:
         """Physical values of codes."""
-        return self.low + codes.astype(float) * self.lsb
+        values: FloatArray = self.low + codes.astype(float) * self.lsb
+        return values
 
     def saturated(self, codes: np.ndarray) -> np.ndarray:
         """Mask of codes at either rail (a saturated or clipped sample)."""

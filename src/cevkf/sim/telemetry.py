@@ -60,7 +60,8 @@ def frame_times(cfg: TelemetryConfig) -> FloatArray:
 def channel_times(layout: FrameLayout, t_frames: FloatArray, name: str) -> FloatArray:
     """Sample instants of a channel: ``(n_frames * words_per_frame,)``, time-ordered."""
     offs = np.asarray(layout.slots[name], dtype=float) * layout.word_period_s
-    return (t_frames[:, None] + offs[None, :]).reshape(-1)
+    times: FloatArray = (t_frames[:, None] + offs[None, :]).reshape(-1)
+    return times
 
 
 def dropped_frames(n_frames: int, cfg: TelemetryConfig, rng: np.random.Generator) -> np.ndarray:

@@ -83,11 +83,13 @@ def test_packed_form_and_bad_covariance() -> None:
     xs = np.stack([mean, 2 * mean, -mean])
     x_a, p_a = condition_packed(xs, packed, hold)
     x_b, p_b = condition(xs, np.stack([cov * (1 + k) for k in range(3)]), hold)
-    np.testing.assert_allclose(x_a, x_b)
+    # Entries that cancel to round-off (1e-18 beside 1e-2) differ in every digit between
+    # two orders of summation: the tolerance has an absolute part on the matrix's scale.
+    np.testing.assert_allclose(x_a, x_b, rtol=1e-10, atol=1e-13 * np.abs(x_b).max())
     for k in range(3):
         q = np.empty(n * (n + 1) // 2)
         pack_upper(np.ascontiguousarray(p_b[k]), q)
-        np.testing.assert_allclose(p_a[k], q)
+        np.testing.assert_allclose(p_a[k], q, rtol=1e-10, atol=1e-13 * np.abs(q).max())
     bad = cov.copy()
     bad[6, :] = bad[:, 6] = 0.0
     with pytest.raises(ConsiderError, match="not positive definite at 0"):
