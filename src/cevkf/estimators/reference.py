@@ -212,6 +212,47 @@ def _prior_updates(
     return nis_sum, m
 
 
+def _exclude_deleted(
+    s_mat: FloatArray,
+    nu: FloatArray,
+    keep: list[tuple[int, int]],
+    ki: KernelInputs,
+    a0: int,
+    excluded: np.ndarray,
+    out: ForwardOutputs,
+) -> bool:
+    """The UKF's post-fit test on filterpy's own innovation and its covariance.
+
+    A component's innovation given all the others has the statistic
+    ``(S^-1 nu)_i^2 / (S^-1)_ii`` (the deleted residual; see ``ukf.deleted_worst``):
+    the worst tap sample beyond the gate is excluded (never one of leverage above
+    ``1 - LEVERAGE_FLOOR``, never more than a third of the epoch's samples), and
+    the update made again without it. Returns True when one was excluded.
+    """
+    from cevkf.estimators.ekf import LEVERAGE_FLOOR
+
+    if len(keep) < 2:
+        return False
+    s_inv = np.linalg.solve(s_mat, np.eye(len(keep)))  # S^-1 of a small matrix, plainly
+    w = s_inv @ nu
+    best, worst = float(ki.gate), -1
+    for q, (i, j) in enumerate(keep):
+        d = s_inv[q, q]
+        if i < 0 or not d * ki.r_var[j] > LEVERAGE_FLOOR:
+            continue
+        t = w[q] ** 2 / d
+        if t > best:
+            best, worst = t, q
+    n_excl = int(excluded.sum())
+    n_used = sum(1 for i, _ in keep if i >= 0)
+    if worst < 0 or 3 * (n_excl + 1) > n_used + n_excl:
+        return False
+    i = keep[worst][0]
+    excluded[i - a0] = True
+    out.s_nis[i] = best
+    return True
+
+
 def _ukf(model: FilterModel, ki: KernelInputs, x0: FloatArray, p0: FloatArray,
          out: ForwardOutputs) -> None:  # fmt: skip
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -294,7 +335,6 @@ def _ukf(model: FilterModel, ki: KernelInputs, x0: FloatArray, p0: FloatArray,
         a0 = int(ki.ep_first[k])
         excluded = np.zeros(int(ki.ep_first[k + 1]) - a0, dtype=bool)
         x_pred, p_pred = ukf.x.copy(), ukf.P.copy()
-        h = np.zeros(n)
         while rows:
             ukf.x, ukf.P = x_pred.copy(), p_pred.copy()
             keep = [(i, j) for i, j in rows if i < 0 or not excluded[i - a0]]
@@ -305,10 +345,7 @@ def _ukf(model: FilterModel, ki: KernelInputs, x0: FloatArray, p0: FloatArray,
             nu = ukf.y[taps]
             out.ep_nis[k] = float(nu @ np.linalg.solve(ukf.S[np.ix_(taps, taps)], nu))
             out.ep_m[k] = len(taps)
-            if ki.gate <= 0 or not exclude_worst(ki.kind, k, a0, ukf.x, ukf.P, lead, ki.n_taps,
-                                                 ki.scales, measurement_tuple(ki), u6, excluded,
-                                                 ki.gate, out.s_nis, h, np.zeros((1, n)),
-                                                 False):  # fmt: skip
+            if ki.gate <= 0 or not _exclude_deleted(ukf.S, ukf.y, keep, ki, a0, excluded, out):
                 break
         if rows:
             # Marginal NIS of the used samples, from the transform of all of them.

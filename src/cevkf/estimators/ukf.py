@@ -18,11 +18,16 @@ The tap readings of those points are ``s P(lead mean) + b`` with their own
 ``s, b``. A point off the mean in one epsilon knot alone (the pressure
 model's in-flight error) shares the mean's flight condition and series, and
 the pressure is linear in epsilon: its reading is the mean's moved along
-``dP/d eps`` (the same to round-off, without evaluating the model).
+``dP/d eps`` (the same to round-off, without evaluating the model). A knot's
+Cholesky column also moves the states after it; when the stagnation-point
+shift (in which the pressure is not linear) is one of them, those points are
+evaluated in full.
 
-NIS gating acts per sample: components whose normalised innovation
-``nu_i^2 / S_ii`` exceeds the gate are dropped and the update is made with the
-others.
+Outliers: before the epoch's update, each tap sample's deleted residual (its
+innovation given the epoch's other measurements, from the transform's own
+innovation covariance: :func:`deleted_worst`) is tested against the gate; the
+worst offender is excluded and the test repeated, then the update is made with
+the others.
 """
 
 from __future__ import annotations
@@ -34,11 +39,11 @@ from cevkf.core.linalg import chol_lower, chol_solve, pack_upper, unpack_upper
 from cevkf.core.types import FloatArray
 from cevkf.estimators.ekf import (
     ERR_INDEFINITE,
+    LEVERAGE_FLOOR,
     STATUS_GATED,
     STATUS_UNUSABLE,
     STATUS_USED,
     KernelTuple,
-    exclude_worst,
     store_epoch,
 )
 from cevkf.estimators.statespace import (
@@ -385,6 +390,85 @@ def _vector_update(
 
 
 @numba.njit(cache=True)
+def deleted_worst(
+    zval: FloatArray,
+    zmean: FloatArray,
+    smat: FloatArray,
+    rdiag: FloatArray,
+    which: np.ndarray,
+    keep: np.ndarray,
+    a0: int,
+    excluded: np.ndarray,
+    gate: float,
+    s_nis: FloatArray,
+) -> bool:
+    """Post-fit outlier test of a vector update; excludes the worst tap sample beyond ``gate``.
+
+    For the kept components with innovation ``nu`` and covariance ``S`` (the
+    unscented transform's, noise included), a component's deleted residual --
+    its innovation given all the other components -- has the statistic
+    ``t_i = (S^-1 nu)_i^2 / (S^-1)_ii``, chi-square with one degree of freedom:
+    the EKF's ``(y_i - h_i(x+))^2 / (r_i - h_i P+ h_i^T)`` for a linear model
+    (``y_i - h_i x+ = r_i (S^-1 nu)_i``, of variance ``r_i^2 (S^-1)_ii``), here in
+    the transform's own terms instead of a Jacobian at the unscented posterior.
+    Samples of leverage above ``1 - LEVERAGE_FLOOR`` (``r_i (S^-1)_ii`` below the
+    floor) are not tested, and at most a third of the epoch's samples are
+    excluded, as in :func:`cevkf.estimators.ekf.exclude_worst`. A pseudo-measurement
+    (``which < 0``) is never excluded. Updates ``keep``, ``excluded`` (samples
+    ``a0 ..``) and the excluded sample's ``s_nis``; returns True when one was excluded.
+    """
+    mk = 0
+    for q in range(keep.shape[0]):
+        if keep[q]:
+            mk += 1
+    if mk < 2:
+        return False
+    idx = np.empty(mk, dtype=np.int64)
+    c = 0
+    for q in range(keep.shape[0]):
+        if keep[q]:
+            idx[c] = q
+            c += 1
+    sk = np.empty((mk, mk))
+    rhs = np.zeros((mk, mk + 1))  # [S^-1 | S^-1 nu] from [I | nu]
+    for a in range(mk):
+        rhs[a, a] = 1.0
+        rhs[a, mk] = zval[idx[a]] - zmean[idx[a]]
+        for b in range(mk):
+            sk[a, b] = smat[idx[a], idx[b]]
+    ch = np.empty((mk, mk))
+    if not chol_lower(sk, ch):
+        return False
+    chol_solve(ch, rhs)
+    n_used = 0
+    n_excl = 0
+    for c in range(excluded.shape[0]):
+        if excluded[c]:
+            n_excl += 1
+    worst = -1
+    wval = gate
+    for a in range(mk):
+        i = which[idx[a]]
+        if i < 0:
+            continue
+        n_used += 1
+        d = rhs[a, a]
+        if not d * rdiag[idx[a]] > LEVERAGE_FLOOR:
+            continue
+        t = rhs[a, mk] * rhs[a, mk] / d
+        if t > wval:
+            wval = t
+            worst = a
+    if worst < 0 or 3 * (n_excl + 1) > n_used + n_excl:
+        return False
+    q = idx[worst]
+    keep[q] = False
+    excluded[which[q] - a0] = True
+    s_nis[which[q]] = wval
+    return True
+
+
+@numba.njit(cache=True)
 def _tap_nis(
     zval: FloatArray, zmean: FloatArray, smat: FloatArray, keep: np.ndarray, which: np.ndarray
 ) -> tuple[float, int]:
@@ -448,6 +532,7 @@ def ukf_run(
     seg_t, seg_u, seg_q = imu_in
     pm = pmod
     n_eps = pm[7].shape[0]
+    has_kappa = pm[8]
     d_eps = np.empty(n_eps)
     q_flight, q_imu, q_cal, gate = noise
     out_x, out_p, out_xpred, _out_f, out_q, s_nis, s_status, ep_nis, ep_m, p_keep = outs
@@ -473,8 +558,6 @@ def ukf_run(
     which = np.empty(mmax, dtype=np.int64)  # sample index, or -1 - c for a prior component
     use_nominal = nominal.shape[0] > 0
     empty = np.zeros(0)
-    hrow_g = np.empty(n)
-    hbuf0 = np.zeros((1, n))
     hint = state[0]
     ko = state[3]  # epoch of the first output row (a block of a live stream)
     for k in range(k0, k1):
@@ -592,10 +675,13 @@ def ukf_run(
             moves = _moves_lead(s, n, lead)
             # The pressure model also reads the model parameters (after the lead block).
             moves_pm = _moves_lead(s, n, cal)
-            # A point off the centre in one epsilon knot alone shares the centre's flight
+            # A point off the centre in the epsilon knots alone shares the centre's flight
             # condition and series: its pressure is linear in epsilon, so it is the
-            # centre's moved along dP/d eps (no evaluation; the same to round-off).
-            eps_only = not moves and moves_pm and (s - 1) % n < lead + n_eps
+            # centre's moved along dP/d eps (no evaluation; the same to round-off). The
+            # Cholesky column of a knot also moves every state after it, the stagnation
+            # shift among them, in which the pressure is not linear: with the shift a
+            # state those points are evaluated in full.
+            eps_only = not moves and moves_pm and (s - 1) % n < lead + n_eps and not has_kappa
             if moves:
                 fl0 = flight_at(kind, sig[s, :lead], 0.0, u6, ep_a[k], scales, jac, False)
                 flc[0], flc[1], flc[2] = fl0
@@ -644,46 +730,20 @@ def ukf_run(
             smat[a, a] += rdiag[a]
             for b in range(a + 1, m):
                 smat[b, a] = smat[a, b]
-        # Update with the kept columns; re-made from the prediction when the post-fit
-        # test (ekf.exclude_worst) excludes a sample.
+        # The post-fit outlier test in the unscented transform's own terms (deleted_worst),
+        # decided before the one update with the kept components.
         a0 = ep_first[k]
         excluded = np.zeros(ep_first[k + 1] - a0, dtype=np.bool_)
         keep = np.ones(m, dtype=np.bool_)
-        x_pred = x.copy()
-        p_pred = p.copy()
-        meas = (ep_t, ep_pinf, ep_a, s_t, s_tap, s_val, s_ok, r_var, pm, cal)
-        while True:
-            for q in range(m):
-                keep[q] = which[q] < 0 or not excluded[which[q] - a0]
-            _vnis, _mk, good = _vector_update(x, p, zval, zmean, smat, pxz, keep)
-            if not good:
-                state[1] = ERR_INDEFINITE
-                state[2] = k
-                state[0] = hint
-                return
-            if gate <= 0.0:
-                break
-            if not exclude_worst(
-                kind,
-                k,
-                a0,
-                x,
-                p,
-                lead,
-                n_taps,
-                scales,
-                meas,
-                u6,
-                excluded,
-                gate,
-                s_nis,
-                hrow_g,
-                hbuf0,
-                False,
-            ):
-                break
-            x[:] = x_pred
-            p[:, :] = p_pred
+        if gate > 0.0:
+            while deleted_worst(zval, zmean, smat, rdiag, which, keep, a0, excluded, gate, s_nis):
+                pass
+        _vnis, _mk, good = _vector_update(x, p, zval, zmean, smat, pxz, keep)
+        if not good:
+            state[1] = ERR_INDEFINITE
+            state[2] = k
+            state[0] = hint
+            return
         for q in range(m):
             i = which[q]
             if i >= 0 and keep[q]:

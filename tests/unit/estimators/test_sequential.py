@@ -35,12 +35,16 @@ from cevkf.pipeline.stream_build import build_stream
 from cevkf.sim.config import SimConfig
 from cevkf.sim.simulate import simulate_shot
 
+# Every state the product can run: the reset model (check (a)), pressure-only and IMU-aided,
+# each with and without the pressure model's in-flight parameters (epsilon and kappa).
 KINDS = {
     "reset": KIND_RESET,
     "ncr": KIND_NCR,
+    "ncr+eps+kappa": KIND_NCR,
     "imu": KIND_IMU,
     "imu+eps": KIND_IMU,
     "imu+kappa": KIND_IMU,
+    "imu+eps+kappa": KIND_IMU,
 }
 VARIANTS = [(k, m) for k in KINDS for m in ("ekf", "ukf")]
 
@@ -54,10 +58,8 @@ def _shot(duration_s: float, seed: int = 11, white: bool = False):  # type: igno
                          seed, pressure_truth="table").shot  # fmt: skip
 
 
-@pytest.fixture(scope="module")
-def tiny():  # type: ignore[no-untyped-def]
-    """46 frames of full-rate telemetry with one corrupt and one lost sample."""
-    shot = _shot(0.004)
+def _faulty(white: bool):  # type: ignore[no-untyped-def]
+    shot = _shot(0.004, white=white)
     atm = shot_atmosphere(shot)
     sb = build_stream(shot, atm)
     p = sb.stream.p_pa.copy()
@@ -68,17 +70,35 @@ def tiny():  # type: ignore[no-untyped-def]
     return shot, atm, dataclasses.replace(sb, stream=stream)
 
 
-def _model(kind: str, sb, gate: float = 25.0) -> FilterModel:  # type: ignore[no-untyped-def]
-    """``imu+eps``: with the FADS epsilon at three Mach knots; ``imu+kappa``: the stagnation shift.
+@pytest.fixture(scope="module")
+def tiny():  # type: ignore[no-untyped-def]
+    """46 frames of full-rate telemetry with one corrupt and one lost sample."""
+    return _faulty(white=False)
 
-    (Not both at once here: on these 46 frames from a wide start the UKF's
-    unscented step with both gates one sample at NIS 27 against the gate of 25.)
+
+@pytest.fixture(scope="module")
+def tiny_white():  # type: ignore[no-untyped-def]
+    """The same frames with white pressure noise alone (1382 Pa a sample, the shot's own).
+
+    The engines are compared here: at the static-error shots' 98 Pa on a 4-ms record
+    (scale, bias and Mach separated by the prior alone) the problem is so ill-conditioned
+    that a 1e-15 relative change of the start moves the UKF's last state by 1e-9 sigma
+    (measured), so two correct engines differ by more than the comparison's 1e-9.
     """
-    layout = load_layout("9tap")
-    knots = (1.6, 1.9, 2.2) if kind == "imu+eps" else ()
+    return _faulty(white=True)
+
+
+def _model(kind: str, shot, sb, gate: float = 25.0) -> FilterModel:  # type: ignore[no-untyped-def]
+    """``+eps``: with the FADS epsilon at three Mach knots; ``+kappa``: the stagnation shift.
+
+    The tap noise is the shot's own (what the batch method and the jobs take), not the
+    layout file's nominal.
+    """
+    layout = shot.meta.layout
+    knots = (1.6, 1.9, 2.2) if "+eps" in kind else ()
     return FilterModel(
         bind(default_database(), layout),
-        StateLayout(KINDS[kind], layout.n_taps, n_eps=len(knots), kappa=kind == "imu+kappa"),
+        StateLayout(KINDS[kind], layout.n_taps, n_eps=len(knots), kappa="+kappa" in kind),
         layout.noise_sigma_pa,
         process=ProcessNoise(flight_q=(1e-2, 2e5, 2e5)),
         imu_prior=ImuPrior(sin_flight_path=sb.sin_flight_path),
@@ -100,10 +120,15 @@ def _full(packed: np.ndarray, n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize(("kind", "method"), VARIANTS)
-def test_compiled_engine_equals_filterpy(tiny, kind: str, method: str) -> None:  # type: ignore[no-untyped-def]
-    """Every epoch's mean and covariance, NIS and gating decision as filterpy's."""
-    shot, atm, sb = tiny
-    model = _model(kind, sb)
+def test_compiled_engine_equals_filterpy(tiny_white, kind: str, method: str) -> None:  # type: ignore[no-untyped-def]
+    """Every epoch's mean and covariance, NIS and gating decision as filterpy's.
+
+    filterpy evaluates the process and measurement models at every sigma point: the
+    compiled UKF's shortcuts (points that share the mean's lead block or move only the
+    epsilon knots) are held to that full evaluation.
+    """
+    shot, atm, sb = tiny_white
+    model = _model(kind, shot, sb)
     prior = _prior(kind, shot, atm, sb)
     a = run_filter(model, sb.stream, prior, method=method)
     b = run_filter(model, sb.stream, prior, method=method, engine="filterpy")
@@ -129,10 +154,13 @@ def test_compiled_engine_equals_filterpy(tiny, kind: str, method: str) -> None: 
 
 
 @pytest.mark.parametrize("kind", list(KINDS))
-def test_ekf_equals_ukf_on_the_model_made_linear(tiny, kind: str) -> None:  # type: ignore[no-untyped-def]
-    """Linearised about a fixed trajectory the problem is linear-Gaussian: both are the KF."""
-    shot, atm, sb = tiny
-    model = _model(kind, sb, gate=0.0)
+def test_ekf_equals_ukf_on_the_model_made_linear(tiny_white, kind: str) -> None:  # type: ignore[no-untyped-def]
+    """Linearised about a fixed trajectory the problem is linear-Gaussian: both are the KF.
+
+    (On the well-conditioned white-noise frames: see ``tiny_white``.)
+    """
+    shot, atm, sb = tiny_white
+    model = _model(kind, shot, sb, gate=0.0)
     prior = _prior(kind, shot, atm, sb)
     first = run_filter(model, sb.stream, prior, method="ekf")
     nominal = run_smoother(model, sb.stream, prior, first).x
@@ -151,12 +179,12 @@ def test_ekf_equals_ukf_on_the_model_made_linear(tiny, kind: str) -> None:  # ty
     np.testing.assert_allclose(sa.p_first, su.p_first, atol=1e-9 * np.max(np.abs(su.p_first)))
 
 
-def test_rts_equals_filterpy_rts_smoother(tiny) -> None:  # type: ignore[no-untyped-def]
+def test_rts_equals_filterpy_rts_smoother(tiny_white) -> None:  # type: ignore[no-untyped-def]
     """Nearly-constant-rate model (a linear process): filterpy's rts_smoother on the same F, Q."""
     from filterpy.kalman import rts_smoother
 
-    shot, atm, sb = tiny
-    model = _model("ncr", sb)
+    shot, atm, sb = tiny_white
+    model = _model("ncr", shot, sb)
     prior = _prior("ncr", shot, atm, sb)
     f = run_filter(model, sb.stream, prior, method="ekf")
     s = run_smoother(model, sb.stream, prior, f)
@@ -176,14 +204,14 @@ def test_rts_equals_filterpy_rts_smoother(tiny) -> None:  # type: ignore[no-unty
     assert np.all(np.abs(s.p_first - pr[0]) <= 1e-9 * np.outer(sig[0], sig[0]))
 
 
-def test_urts_equals_filterpy_ukf_rts_smoother(tiny) -> None:  # type: ignore[no-untyped-def]
+def test_urts_equals_filterpy_ukf_rts_smoother(tiny_white) -> None:  # type: ignore[no-untyped-def]
     """filterpy's UKF.rts_smoother takes one Q and one fx: a regular linear process qualifies."""
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
     from cevkf.estimators.statespace import ncr_transition
 
-    shot, atm, sb = tiny
-    model = _model("ncr", sb)
+    shot, atm, sb = tiny_white
+    model = _model("ncr", shot, sb)
     prior = _prior("ncr", shot, atm, sb)
     f = run_filter(model, sb.stream, prior, method="ukf")
     s = run_smoother(model, sb.stream, prior, f)
@@ -213,7 +241,7 @@ def test_urts_equals_filterpy_ukf_rts_smoother(tiny) -> None:  # type: ignore[no
 @pytest.mark.parametrize(("kind", "method"), VARIANTS)
 def test_smoothed_covariance_never_exceeds_filtered(tiny, kind: str, method: str) -> None:  # type: ignore[no-untyped-def]
     shot, atm, sb = tiny
-    model = _model(kind, sb)
+    model = _model(kind, shot, sb)
     prior = _prior(kind, shot, atm, sb)
     f = run_filter(model, sb.stream, prior, method=method)
     s = run_smoother(model, sb.stream, prior, f)
@@ -230,24 +258,19 @@ def test_smoothed_covariance_never_exceeds_filtered(tiny, kind: str, method: str
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True, reason="iterated smoother short of the batch minimum on current shots (open)"
-)
-def test_iterated_smoother_reaches_batch_minimum_variance() -> None:
+@pytest.mark.parametrize("white", [True, False], ids=["white", "static-error"])
+def test_iterated_smoother_reaches_batch_minimum_variance(white: bool) -> None:
     """BRIEF s.6: infinite flight process noise + the batch priors = batch minimum variance.
 
-    Open defect (strict xfail): on shots of the current simulator the two disagree. With
-    white noise of 1379 Pa the scales differ by ~3e-5 (3e-3 of their sigma), the flight
-    by 1e-3 sigma; at the ~100 Pa of the static-error shots, on this 10-ms record
-    (scale, bias and Mach separated by the prior alone), the iterated smoother stops
-    short of the batch minimum (cost 870 against 700) (docs/streaming.md, Limits). On
-    the earlier simulator's shots they agreed to 1e-10.
+    Both solve the same problem only with the same tap noise: the shot's own, 1382 Pa
+    of white noise or the 98 Pa of a shot whose transducers carry a static-error curve
+    (the batch method reads it from the shot; so does ``_model``).
     """
-    shot = _shot(0.01, seed=5, white=True)
+    shot = _shot(0.01, seed=5, white=white)
     atm = shot_atmosphere(shot)
     sb = build_stream(shot, atm)
     prior = _prior("reset", shot, atm, sb)
-    model = _model("reset", sb, gate=0.0)
+    model = _model("reset", shot, sb, gate=0.0)
     layout = model.pressure.layout
     n = layout.n_taps
     opt = BatchOptions(outlier_sigma=0.0, tol=1e-10, max_iter=100)
@@ -270,7 +293,7 @@ def test_iterated_smoother_reaches_batch_minimum_variance() -> None:
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
 def test_stepper_in_blocks_equals_one_pass(tiny, method: str, reuse: bool) -> None:  # type: ignore[no-untyped-def]
     shot, atm, sb = tiny
-    model = _model("imu", sb)
+    model = _model("imu", shot, sb)
     prior = _prior("imu", shot, atm, sb)
     whole = run_filter(model, sb.stream, prior, method=method)
     stepper = Stepper.start(model, sb.stream, prior, method, reuse_outputs=reuse)
@@ -293,7 +316,7 @@ def test_lean_stepper_keeps_the_asked_covariances(tiny, method: str) -> None:  #
     # Live outputs: the same means, covariances only at the asked rows and each block's
     # last, nothing of the prediction kept.
     shot, atm, sb = tiny
-    model = _model("imu", sb)
+    model = _model("imu", shot, sb)
     prior = _prior("imu", shot, atm, sb)
     whole = run_filter(model, sb.stream, prior, method=method)
     stepper = Stepper.start(model, sb.stream, prior, method, reuse_outputs=True, lean=True)
@@ -315,7 +338,7 @@ def test_no_nan_leaves_the_filter(tiny, method: str) -> None:  # type: ignore[no
     p = sb.stream.p_pa.copy()
     p[120] = np.nan
     stream = dataclasses.replace(sb.stream, p_pa=p)
-    model = _model("ncr", sb, gate=0.0)
+    model = _model("ncr", shot, sb, gate=0.0)
     prior = _prior("ncr", shot, atm, sb)
     k = int(sb.stream.epoch_of_sample()[120])
     with pytest.raises(FilterDivergenceError, match=f"epoch {k} "):
@@ -327,11 +350,13 @@ def test_no_nan_leaves_the_filter(tiny, method: str) -> None:  # type: ignore[no
 def test_lost_frames_and_corrupt_words(method: str) -> None:
     """Radio-link faults: lost frames (variable steps), bit flips on taps and IMU words.
 
-    Every corrupt tap word that stands out is gated and counted, IMU spikes are
-    dropped, and the smoothed flight stays within its sigmas.
+    Through the smoothing job (the path production runs: the shot's noise, its
+    transducers' static error, the model calibration): every corrupt tap word that
+    stands out is gated and counted, IMU spikes are dropped, and the smoothed flight
+    stays within its sigmas.
     """
-    from cevkf.estimators.sequential import flight_estimate
-    from cevkf.pipeline.metrics import score_flight, truth_flight
+    from cevkf.pipeline.scoring import score_smoother
+    from cevkf.pipeline.smooth_job import run_smooth
 
     cfg = SimConfig()
     tel = dataclasses.replace(cfg.telemetry, duration_s=0.08, record_start_s=0.1,
@@ -339,15 +364,11 @@ def test_lost_frames_and_corrupt_words(method: str) -> None:
     shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), 3,
                          pressure_truth="table").shot  # fmt: skip
     assert shot.meta.telemetry["frames_lost"] > 20
-    atm = shot_atmosphere(shot)
-    sb = build_stream(shot, atm)
+    run = run_smooth(shot, method=method)
+    sb = run.build
     assert np.max(np.diff(sb.stream.epoch_t_s)) > 5 / 11500.0  # bursts of lost frames
     assert sb.imu is not None and sum(r.spikes for r in sb.imu.channels.values()) > 0
-    model = _model("imu", sb)
-    prior = _prior("imu", shot, atm, sb)
-    filt, sm = smooth(model, sb.stream, prior, method=method)
-    assert int(np.sum(filt.sample_status == STATUS_GATED)) > 0
-    est = flight_estimate(model.state, sb.stream, sm.x, sm.p_lead)
-    sc = score_flight(est.x, est.cov, truth_flight(shot, sb.stream.epoch_t_s))
+    assert int(np.sum(run.filtered.sample_status == STATUS_GATED)) > 0
+    sc = score_smoother(run, shot).flight
     assert np.all(sc.within_3sigma >= 0.95), sc.within_3sigma
     assert np.degrees(sc.rms[1]) < 0.3 and np.degrees(sc.rms[2]) < 0.3
