@@ -76,7 +76,7 @@ def run_shot(spec: dict[str, Any], variants: list[str], ukf_max_epochs: int) -> 
         spec["seed"],
         pressure_truth=spec["truth"],
     ).shot
-    n_epochs = int(round(spec["duration"] * spec["rate"]))
+    n_epochs = round(spec["duration"] * spec["rate"])
     rows: list[dict] = []
 
     def add(variant: str, est: str, score: Any, seconds: float, note: str = "") -> None:
