@@ -26,7 +26,8 @@ def register(sub: Any) -> None:
         "equals batch minimum variance; (b) EKF and UKF agree on the model made linear; "
         "(c) the smoothed covariance never exceeds the filtered one; (d) NIS inside its "
         "chi-square bounds and, for simulated shots, NEES of the flight parameters and the "
-        "calibration. Prints a table; exit code 0 only if every check passes, 5 otherwise.",
+        "calibration; (e) the EKF's iterated smoother equals the maximum a posteriori solution "
+        "of the problem it solves, found directly over all epochs at once. Prints a table; exit code 0 only if every check passes, 5 otherwise.",
     )
     p.add_argument("shot", help="shot directory (read only)")
     add_filter(p, help_text="filter whose smoother is checked")
@@ -37,7 +38,7 @@ def register(sub: Any) -> None:
         type=positive_int,
         default=1000,
         metavar="K",
-        help="epochs from the start of the record used by checks (a) and (b)",
+        help="epochs from the start of the record used by checks (a), (b) and (e)",
     )
     p.add_argument("--json", action="store_true", help="print the table as JSON")
     add_quiet(p)
@@ -69,7 +70,14 @@ def run(args: argparse.Namespace) -> int:
             "shot": shot.meta.shot_id,
             "passed": ok,
             "checks": [
-                {"check": r.name, "value": r.value, "criterion": r.criterion, "passed": r.passed}
+                {
+                    "check": r.name,
+                    "value": r.value,
+                    "criterion": r.criterion,
+                    "passed": r.passed,
+                    "measured": r.measured,
+                    "limit": r.limit,
+                }
                 for r in rows
             ],
         }

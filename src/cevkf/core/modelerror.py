@@ -5,8 +5,9 @@ may differ from the vehicle's real forebody pressures (issue 9; flush-air-data
 practice, Whitmore et al.):
 
 * **FADS epsilon** per Mach band: ``Cp -> Cp + eps(M) Cp_max(M) sin^2 eta`` with
-  ``cos eta = n . V/|V|`` the tap's Newtonian impact cosine; ``eps(M)`` is
-  piecewise linear between Mach knots (constant beyond the end knots). This is
+  ``cos eta = n . V/|V|`` the tap's Newtonian impact cosine; ``eps(M)`` passes
+  through its values at Mach knots, blended smoothly between them (continuously
+  differentiable; constant beyond the end knots). This is
   exactly the difference between modified Newtonian and epsilon-Newtonian
   theory, the flush-air-data calibration of blunt forebodies.
 * **Stagnation-point shift** ``kappa``: the pressures are those of flow angles
@@ -81,10 +82,15 @@ def impact_cosine_trig(
 
 @numba.njit(cache=True)
 def band_weight(knots: FloatArray, b: int, mach: float) -> tuple[float, float]:
-    """Weight of Mach knot ``b`` in the piecewise-linear ``eps(M)`` and its Mach derivative.
+    """Weight of Mach knot ``b`` in ``eps(M)`` and its Mach derivative.
 
-    Hat functions between neighbouring knots; the end knots' weights are 1
-    beyond them (``eps`` constant there).
+    ``eps(M)`` passes through the knot values and, between two knots a fraction
+    ``t`` of the way, blends them by the smoothstep ``s = t^2 (3 - 2 t)``: weights
+    ``1 - s`` and ``s``, slopes ``-/+ 6 t (1 - t) / h``. It is continuously
+    differentiable in Mach (zero slope at the knots and beyond the end knots, where
+    ``eps`` is constant): a piecewise-linear ``eps`` would put a kink in every tap
+    pressure at every knot, where Gauss-Newton iterations, whose model of the cost
+    assumes a smooth one, can stall.
     """
     k = knots.shape[0]
     if k == 1:
@@ -96,20 +102,23 @@ def band_weight(knots: FloatArray, b: int, mach: float) -> tuple[float, float]:
         lo = knots[b - 1]
         if mach <= lo:
             return 0.0, 0.0
-        return (mach - lo) / (mb - lo), 1.0 / (mb - lo)
+        h = mb - lo
+        t = (mach - lo) / h
+        return t * t * (3.0 - 2.0 * t), 6.0 * t * (1.0 - t) / h
     if b == k - 1:
         return 1.0, 0.0
     hi = knots[b + 1]
     if mach >= hi:
         return 0.0, 0.0
-    return (hi - mach) / (hi - mb), -1.0 / (hi - mb)
+    h = hi - mb
+    t = (mach - mb) / h
+    return 1.0 - t * t * (3.0 - 2.0 * t), -6.0 * t * (1.0 - t) / h
 
 
 def band_weights(knots: FloatArray, mach: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Every knot's weight in ``eps(M)`` and its Mach derivative, vectorised: (S, m) each.
 
-    The same hat functions as :func:`band_weight` (constant beyond the end knots);
-    exactly at a knot, where the slope jumps, either side's slope may be returned.
+    The same smoothstep blend as :func:`band_weight` (constant beyond the end knots).
     """
     kn = np.asarray(knots, dtype=float)
     m = np.asarray(mach, dtype=float)
@@ -119,6 +128,17 @@ def band_weights(knots: FloatArray, mach: FloatArray) -> tuple[FloatArray, Float
     if k == 1:
         w[...] = 1.0
         return w, dw
+    mc = np.clip(m, kn[0], kn[-1])
+    i = np.clip(np.searchsorted(kn, mc, side="right") - 1, 0, k - 2)
+    h = kn[i + 1] - kn[i]
+    t = (mc - kn[i]) / h
+    s = t * t * (3.0 - 2.0 * t)
+    ds = 6.0 * t * (1.0 - t) / h  # zero beyond the end knots (t clipped to 0 or 1)
+    np.put_along_axis(w, i[..., None], (1.0 - s)[..., None], axis=-1)
+    np.put_along_axis(w, (i + 1)[..., None], s[..., None], axis=-1)
+    np.put_along_axis(dw, i[..., None], (-ds)[..., None], axis=-1)
+    np.put_along_axis(dw, (i + 1)[..., None], ds[..., None], axis=-1)
+    return w, dw
     mc = np.clip(m, kn[0], kn[-1])
     i = np.clip(np.searchsorted(kn, mc, side="right") - 1, 0, k - 2)
     h = kn[i + 1] - kn[i]

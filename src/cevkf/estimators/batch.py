@@ -140,7 +140,7 @@ class BatchOptions:
 class ModelParameters:
     """Pressure-model parameters estimated as globals: the FADS epsilon at Mach knots.
 
-    ``eps(M)`` is piecewise linear through the knot values (see
+    ``eps(M)`` passes smoothly through the knot values (see
     :class:`cevkf.pressure.EpsilonCorrectedModel`), with a zero-mean a priori of
     one-sigma ``sigma`` at every knot.
     """

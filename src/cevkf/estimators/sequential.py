@@ -16,6 +16,7 @@ finite flight-parameter sigmas as per-epoch pseudo-measurements (the
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -29,6 +30,7 @@ from cevkf.core.types import FloatArray
 from cevkf.errors import EXIT_NOT_CONVERGED, CevkfError
 from cevkf.estimators.batch import Prior
 from cevkf.estimators.consider import Hold, condition_packed, condition_smoother_arrays
+from cevkf.estimators.ekf import STATUS_GATED
 from cevkf.estimators.filtermodel import (
     FilterModel,
     ForwardOutputs,
@@ -129,6 +131,29 @@ class FilterResult:
 
 
 @dataclass(frozen=True)
+class PassRecord:
+    """One linearisation of the iterated smoother (``SmootherResult.history``).
+
+    ``cost`` is the whole-trajectory cost (:mod:`cevkf.estimators.trajectory`) at the
+    trajectory the pass started from and ``cost_after`` at the one it moved to,
+    ``step_sigma`` the largest move of any state in its smoothed sigmas, ``step_length``
+    the fraction of the Gauss-Newton step taken (1: the whole step; halved until the
+    cost fell), ``gated`` the samples held out by the gate, ``regated`` whether the gated
+    set was decided afresh before this pass.
+    """
+
+    cost: float
+    cost_after: float
+    step_sigma: float
+    step_length: float
+    gated: int
+    regated: bool = False
+
+    def as_dict(self) -> dict[str, float | int | bool]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
 class SmootherResult:
     """Smoothed estimates at every epoch.
 
@@ -145,8 +170,13 @@ class SmootherResult:
         Linearisations (1: one filter-smoother pass).
     converged : bool
         Iterated smoother: the last pass moved every state by less than its
-        tolerance in sigmas.
+        tolerance in sigmas without raising the cost, on a gated set that the
+        converged trajectory confirmed.
     timing_s : float
+    history : tuple of PassRecord
+        Iterated smoother: every pass's cost, step and line search.
+    criterion : str
+        Why the iteration stopped.
     """
 
     x: FloatArray
@@ -157,6 +187,8 @@ class SmootherResult:
     iterations: int = 1
     converged: bool = True
     timing_s: float = 0.0
+    history: tuple[PassRecord, ...] = ()
+    criterion: str = ""
 
     @property
     def p_lead(self) -> FloatArray:
@@ -528,6 +560,11 @@ def run_smoother(
     return SmootherResult(xs, ps_head, p_first, p_last, lead, timing_s=time.perf_counter() - t0)
 
 
+# Re-decisions of the gated sample set on a converged trajectory (each followed by a new
+# convergence) before the smoother settles for the last one.
+MAX_REGATES = 2
+
+
 def smooth(
     model: FilterModel,
     stream: SampleStream,
@@ -537,39 +574,187 @@ def smooth(
     engine: str = "compiled",
     iterations: int = 1,
     tol_sigma: float = 1e-3,
+    nominal: FloatArray | None = None,
 ) -> tuple[FilterResult, SmootherResult]:
     """Filter and smooth; with ``iterations > 1`` (EKF) re-linearise about the smoothed estimate.
 
-    The iterated EKF smoother is Gauss-Newton on the whole problem: each pass
-    solves the linearisation about the previous smoothed trajectory exactly,
-    so its fixed point is the maximum a posteriori estimate the batch method
-    also converges to. It stops when no smoothed state moved by more than
-    ``tol_sigma`` of its smoothed standard deviation.
+    The iterated EKF smoother is damped Gauss-Newton on the whole-trajectory problem
+    (:mod:`cevkf.estimators.trajectory`): each pass solves the problem linearised
+    about the current trajectory exactly (an EKF and RTS pass about it), and the step
+    to its solution is halved until the problem's cost falls (a line search with a
+    cost check). The samples the gate holds out are decided by the first pass and
+    frozen, so that every pass minimises the same cost; once converged the gate is
+    decided again on the converged trajectory and, if that changes the set, the
+    iteration converges again (at most :data:`MAX_REGATES` times). It stops when a
+    whole step moved no state by more than ``tol_sigma`` of its smoothed standard
+    deviation and did not raise the cost. Its fixed point is the maximum a
+    posteriori estimate of that problem.
+
+    ``nominal`` (K, n): linearise the first pass about this trajectory instead of
+    running the filter about its own estimate (a start from another solution).
+    ``iterations`` counts the passes (linearisations), the first included.
     """
     t0 = time.perf_counter()
-    filt = run_filter(model, stream, prior, method=method, engine=engine)
-    sm = run_smoother(model, stream, prior, filt)
-    if method != "ekf" or iterations <= 1:
-        return filt, sm
     start = initial_prior(model, stream, prior)
-    converged = False
+    if nominal is None:
+        filt = run_filter(model, stream, prior, method=method, engine=engine, start=start)
+        sm = run_smoother(model, stream, prior, filt)
+    else:
+        filt, sm = smooth_about(model, stream, prior, nominal, start, engine=engine)
+    if method != "ekf" or iterations <= 1:
+        return filt, replace(sm, timing_s=time.perf_counter() - t0)
+    gated = filt.sample_status == STATUS_GATED
+    gate_nis = filt.sample_nis
+    history: list[PassRecord] = []
+    x_bar = sm.x
     done = 1
-    for _ in range(iterations - 1):
-        filt, new = smooth_about(model, stream, prior, sm.x, start, engine=engine)
-        done += 1
-        sig_lead = np.sqrt(np.maximum(np.einsum("kii->ki", new.p_lead), 1e-300))
-        sig_cal = np.sqrt(np.maximum(np.diag(new.p_first)[model.state.lead :], 1e-300))
-        d_lead = np.max(
-            np.abs(new.x[:, : model.state.lead] - sm.x[:, : model.state.lead]) / sig_lead
-        )
-        d_cal = np.max(np.abs(new.x[0, model.state.lead :] - sm.x[0, model.state.lead :]) / sig_cal)
-        sm = new
-        if max(d_lead, d_cal) < tol_sigma:
+    regates = 0
+    converged = False
+    criterion = "pass limit"
+    settled: tuple[FilterResult, SmootherResult, np.ndarray, FloatArray] | None = None
+    while True:
+        filt, sm, x_bar, ok, why, used_passes = _converge(
+            model, stream, prior, start, x_bar, gated, iterations - done, tol_sigma, engine,
+            history, regated=regates > 0,
+        )  # fmt: skip
+        done += used_passes
+        criterion = why
+        if not ok:
+            if settled is not None:
+                # A new gated set that does not converge within the passes left: the last
+                # converged solution stands, with its gated set.
+                filt, sm, gated, gate_nis = settled
+                converged = True
+                criterion = f"converged; the re-decided gate ({why}) was not followed"
+            break
+        settled = (filt, sm, gated, gate_nis)
+        if model.gate_nis <= 0.0 or regates >= MAX_REGATES or iterations - done < 2:
             converged = True
             break
+        # Converged with this gated set: decide the gate afresh on the converged trajectory.
+        new_gated, new_nis = regate(model, stream, prior, x_bar)
+        if np.array_equal(new_gated, gated):
+            converged = True
+            break
+        gated, gate_nis = new_gated, new_nis
+        regates += 1
+    status = filt.sample_status.copy()
+    status[gated & stream.ok] = STATUS_GATED
+    nis = np.where(gated, gate_nis, filt.sample_nis)
+    filt = replace(filt, sample_status=status, sample_nis=nis)
     return filt, replace(
-        sm, iterations=done, converged=converged, timing_s=time.perf_counter() - t0
-    )
+        sm, iterations=done, converged=converged, timing_s=time.perf_counter() - t0,
+        history=tuple(history), criterion=criterion,
+    )  # fmt: skip
+
+
+def regate(
+    model: FilterModel, stream: SampleStream, prior: Prior, x: FloatArray
+) -> tuple[np.ndarray, FloatArray]:
+    """The samples the gate holds out on the smoothed trajectory ``x`` (K, n), and their
+    statistics.
+
+    A sample is held out when its residual from the smoothed trajectory exceeds
+    ``sqrt(gate)`` times the larger of its noise sigma and its tap's own robust
+    scatter (1.4826 times the median absolute residual of the tap's usable
+    samples): a word that stands out of its tap's residuals, not a tap whose
+    residuals all carry the pressure model's or the transducer's static error. The
+    statistic is the squared residual over that scale squared.
+    """
+    from cevkf.estimators.ekf import sample_residuals
+    from cevkf.estimators.filtermodel import measurement_tuple
+
+    ki = kernel_inputs(model, stream, prior)
+    res = np.empty(stream.n_samples)
+    sample_residuals(ki.kind, ki.lead, ki.n_taps, ki.scales, measurement_tuple(ki), ki.ep_first,
+                     ki.seg_t, ki.seg_u, np.ascontiguousarray(x), res)  # fmt: skip
+    var = np.array(model.r_var, dtype=float)
+    for j in range(model.state.n_taps):
+        rj = res[(stream.tap == j) & stream.ok]
+        if rj.size:
+            mad = 1.4826 * float(np.median(np.abs(rj - np.median(rj))))
+            var[j] = max(var[j], mad * mad)
+    stat = np.where(stream.ok, res * res / var[stream.tap], np.nan)
+    return stream.ok & (stat > model.gate_nis), stat
+
+
+def trajectory_problem(
+    model: FilterModel,
+    stream: SampleStream,
+    prior: Prior,
+    start: tuple[FloatArray, FloatArray],
+    used: np.ndarray,
+    q: FloatArray,
+) -> Any:
+    """The whole-trajectory problem a pass solves: its samples ``used``, its process noise
+    ``q`` (K, L, L) (a pass's ``FilterResult.q``), the filters' initial distribution."""
+    from cevkf.estimators.trajectory import TrajectoryProblem
+
+    return TrajectoryProblem(kernel_inputs(model, stream, prior), start[0], start[1],
+                             np.asarray(used, dtype=bool), q)  # fmt: skip
+
+
+def _converge(
+    model: FilterModel,
+    stream: SampleStream,
+    prior: Prior,
+    start: tuple[FloatArray, FloatArray],
+    x_bar: FloatArray,
+    gated: np.ndarray,
+    budget: int,
+    tol_sigma: float,
+    engine: str,
+    history: list[PassRecord],
+    *,
+    regated: bool,
+) -> tuple[FilterResult, SmootherResult, FloatArray, bool, str, int]:
+    """Damped Gauss-Newton passes with the gated set ``gated`` held out, from ``x_bar``.
+
+    Returns the last pass's filter and smoother results, the trajectory reached,
+    whether it converged, why it stopped, and the passes made.
+    """
+    from cevkf.estimators.trajectory import cost, line_search
+
+    frozen_stream = replace(stream, ok=stream.ok & ~gated)
+    frozen = replace(model, gate_nis=0.0)
+    lead = model.state.lead
+    filt: FilterResult | None = None
+    sm: SmootherResult | None = None
+    passes = 0
+    why = "pass limit"
+    ok = False
+    for _ in range(max(budget, 0)):
+        filt, sm = smooth_about(frozen, frozen_stream, prior, x_bar, start, engine=engine)
+        passes += 1
+        problem = trajectory_problem(frozen, frozen_stream, prior, start, frozen_stream.ok, filt.q)
+        j0 = cost(problem, x_bar).total
+        d = sm.x - x_bar
+
+        def along(t: float, d: FloatArray = d, x0: FloatArray = x_bar, pr: Any = problem) -> float:
+            return float(cost(pr, x0 + t * d).total)
+
+        t, j1 = line_search(along, j0)
+        sig_lead = np.sqrt(np.maximum(np.einsum("kii->ki", sm.p_lead), 1e-300))
+        sig_rest = np.sqrt(np.maximum(np.diag(sm.p_first)[lead:], 1e-300))
+        full = float(max(np.max(np.abs(d[:, :lead]) / sig_lead),
+                         np.max(np.abs(d[0, lead:]) / sig_rest, initial=0.0)))  # fmt: skip
+        if t == 0.0:
+            history.append(PassRecord(j0, j0, 0.0, 0.0, int(gated.sum()), regated))
+            # No fraction of the step lowers the cost: converged if the step was already
+            # below the tolerance, a failed iteration otherwise.
+            ok = full <= tol_sigma
+            why = "cost at its minimum to rounding" if ok else "line search failed"
+            break
+        history.append(PassRecord(j0, j1, t * full, t, int(gated.sum()), regated and passes == 1))
+        x_bar = x_bar + t * d
+        if full <= tol_sigma:
+            ok = True
+            why = "step below tolerance"
+            break
+    if filt is None or sm is None:  # no pass left: the trajectory as it is
+        filt, sm = smooth_about(frozen, frozen_stream, prior, x_bar, start, engine=engine)
+        passes += 1
+    return filt, sm, x_bar, ok, why, passes
 
 
 def smooth_about(

@@ -187,9 +187,9 @@ def imu_segment(
         Whether the lead block carries scale-factor errors.
     jac : ndarray (6, L)
         With ``want_jac``: overwritten by ``d(v', g') / d(lead)`` of this segment
-        (the rows of the IMU error states are the identity and are not stored).
-        The rate derivatives are to first order in ``tau`` (at the segment's
-        mid-point), the rest exact.
+        (the rows of the IMU error states are the identity and are not stored):
+        exact, the rate-error columns included (closed form for the rotation,
+        Gauss-Legendre quadrature for the specific force's term).
 
     Notes
     -----
@@ -253,23 +253,93 @@ def imu_segment(
             jac[i, j] = rr[i][j]
             jac[i, 3 + j] = tau * rr[i][j]
             jac[3 + i, 3 + j] = rr[i][j]
-    # Rate errors rotate v and g: d(-w x a)/dw = [a]x, at the segment mid-point.
-    vmx, vmy, vmz = 0.5 * (v0x + v1x), 0.5 * (v0y + v1y), 0.5 * (v0z + v1z)
-    gmx, gmy, gmz = 0.5 * (g0x + g1x), 0.5 * (g0y + g1y), 0.5 * (g0z + g1z)
+    # The rate errors, exactly: with R = exp(-tau [w]x) and M as above, d(R b)/dw = [R b]x M
+    # (the rotation's left Jacobian at -w tau is M / tau), so dg'/dw = [g']x M and
+    # dv'/dw = [R v0 + tau g']x M + D with D = d(M f)/dw = int_0^tau [R(s) f]x M(s) ds.
+    rv0x = r00 * v0x + r01 * v0y + r02 * v0z
+    rv0y = r10 * v0x + r11 * v0y + r12 * v0z
+    rv0z = r20 * v0x + r21 * v0y + r22 * v0z
+    av = _cross_times(rv0x + tau * g1x, rv0y + tau * g1y, rv0z + tau * g1z, mm)
+    ag = _cross_times(g1x, g1y, g1z, mm)
+    dmf = _dmf_dw(wx, wy, wz, fx, fy, fz, tau)
     for i in range(3):
         sg = 1.0 - xl[12 + i] if scales else 1.0
         sa = 1.0 - xl[15 + i] if scales else 1.0
-        dv = _skew_col(vmx, vmy, vmz, i)
-        dg = _skew_col(gmx, gmy, gmz, i)
         for r in range(3):
+            dvw = av[r, i] + dmf[r, i]
+            dgw = ag[r, i]
             # d omega_i / d b_g,i = -sg ; d f_i / d b_a,i = -sa
-            jac[r, 6 + i] = -tau * dv[r] * sg
-            jac[3 + r, 6 + i] = -tau * dg[r] * sg
+            jac[r, 6 + i] = -dvw * sg
+            jac[3 + r, 6 + i] = -dgw * sg
             jac[r, 9 + i] = -mm[r][i] * sa
             if scales:
-                jac[r, 12 + i] = -tau * dv[r] * (u6[i] - xl[6 + i])
-                jac[3 + r, 12 + i] = -tau * dg[r] * (u6[i] - xl[6 + i])
+                jac[r, 12 + i] = -dvw * (u6[i] - xl[6 + i])
+                jac[3 + r, 12 + i] = -dgw * (u6[i] - xl[6 + i])
                 jac[r, 15 + i] = -mm[r][i] * (u6[3 + i] - xl[9 + i])
+
+
+@numba.njit(cache=True)
+def _cross_times(
+    ax: float, ay: float, az: float, m: tuple[tuple[float, float, float], ...]
+) -> FloatArray:
+    """``[a]x m`` (3, 3) for a 3 x 3 matrix ``m`` given by rows."""
+    out = np.empty((3, 3))
+    for c in range(3):
+        # column c: a x m[:, c]
+        bx, by, bz = m[0][c], m[1][c], m[2][c]
+        out[0, c] = ay * bz - az * by
+        out[1, c] = az * bx - ax * bz
+        out[2, c] = ax * by - ay * bx
+    return out
+
+
+# Gauss-Legendre nodes and weights on [-1, 1] (4 points: exact for degree 7; the integrand of
+# _dmf_dw is a series in |w| s with |w| tau < 0.05 rad, so the rule's error is ~1e-13 of it).
+_GL_X = np.array([-0.8611363115940526, -0.3399810435848563, 0.3399810435848563,
+                  0.8611363115940526])  # fmt: skip
+_GL_W = np.array([0.3478548451374538, 0.6521451548625461, 0.6521451548625461,
+                  0.3478548451374538])  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _dmf_dw(
+    wx: float, wy: float, wz: float, fx: float, fy: float, fz: float, tau: float
+) -> FloatArray:
+    """``d(M f)/dw = int_0^tau [R(s) f]x M(s) ds`` (3, 3), by Gauss-Legendre quadrature.
+
+    ``R(s) = exp(-s [w]x)``, ``M(s) = int_0^s exp(-u [w]x) du``: the derivative of the
+    specific force's contribution to the velocity with respect to the held rates.
+    """
+    out = np.zeros((3, 3))
+    w2 = wx * wx + wy * wy + wz * wz
+    wn = np.sqrt(w2)
+    for q in range(4):
+        s = 0.5 * tau * (1.0 + _GL_X[q])
+        wt = 0.5 * tau * _GL_W[q]
+        c1, c2, c3 = rodrigues_coefficients(wn * s)
+        # R(s) f = f - c1 s (w x f) + c2 s^2 (w (w.f) - |w|^2 f)
+        cx, cy, cz = wy * fz - wz * fy, wz * fx - wx * fz, wx * fy - wy * fx
+        wf = wx * fx + wy * fy + wz * fz
+        a2 = c2 * s * s
+        rx = fx - c1 * s * cx + a2 * (wx * wf - w2 * fx)
+        ry = fy - c1 * s * cy + a2 * (wy * wf - w2 * fy)
+        rz = fz - c1 * s * cz + a2 * (wz * wf - w2 * fz)
+        b1 = c2 * s
+        b2 = c3 * s * s
+        dm = 1.0 - b2 * w2
+        w = (wx, wy, wz)
+        # M(s) = s (I - b1 [w]x + b2 [w]x^2), [w]x^2 = w w^T - |w|^2 I
+        for c in range(3):
+            # column c of M(s)
+            e = (1.0 if c == 0 else 0.0, 1.0 if c == 1 else 0.0, 1.0 if c == 2 else 0.0)
+            kx, ky, kz = _skew_col(wx, wy, wz, c)
+            mx = s * (dm * e[0] + b2 * w[0] * w[c] - b1 * kx)
+            my = s * (dm * e[1] + b2 * w[1] * w[c] - b1 * ky)
+            mz = s * (dm * e[2] + b2 * w[2] * w[c] - b1 * kz)
+            out[0, c] += wt * (ry * mz - rz * my)
+            out[1, c] += wt * (rz * mx - rx * mz)
+            out[2, c] += wt * (rx * my - ry * mx)
+    return out
 
 
 @numba.njit(cache=True)

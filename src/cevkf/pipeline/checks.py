@@ -10,7 +10,10 @@ What theory says must hold (BRIEF s.6), each evaluated on the shot at hand:
     trajectory, the problem is linear-Gaussian: both are the Kalman filter);
 (c) **smoothed covariance <= filtered covariance** at every epoch;
 (d) **NIS** inside its chi-square bounds, and with truth (simulated shots)
-    **NEES** of the flight parameters and of the calibration.
+    **NEES** of the flight parameters and of the calibration;
+(e) **smoother = trajectory MAP** (EKF): the shot's own model, its iterated
+    smoother against the maximum a posteriori problem it solves, solved directly
+    over all epochs at once (:mod:`cevkf.estimators.trajectory`).
 
 Checks (a) and (b) need a finite a priori on every flight parameter for the
 reset model; the check uses the shot's priors plus ``flow_angle_sigma_deg``
@@ -40,12 +43,18 @@ NOISE_TOLERANCE = 0.02
 
 @dataclass(frozen=True)
 class CheckResult:
-    """One line of the check table."""
+    """One line of the check table.
+
+    ``value`` and ``criterion`` are the table's text; ``measured`` and ``limit`` the
+    same figures as numbers (``--json``), where the check has one.
+    """
 
     name: str
     value: str
     criterion: str
     passed: bool
+    measured: float | None = None
+    limit: float | None = None
 
 
 def _window(run: SmoothRun, epochs: int) -> tuple[SampleStream, Prior]:
@@ -57,7 +66,16 @@ def _window(run: SmoothRun, epochs: int) -> tuple[SampleStream, Prior]:
 def check_batch_equivalence(
     run: SmoothRun, *, epochs: int = 1000, flow_angle_sigma_deg: float = 30.0
 ) -> list[CheckResult]:
-    """(a) on the first ``epochs`` epochs: reset-model iterated smoother vs batch minvar."""
+    """(a) on the first ``epochs`` epochs: reset-model iterated smoother vs batch minvar.
+
+    Both solve the same problem; the smoother starts from the batch method's first
+    stage (the per-instant fits with the calibration at its a priori), not from the
+    batch answer, and its iteration is damped. When they disagree, both solutions'
+    costs in that one problem say which side stopped short of the minimum.
+    """
+    from cevkf.estimators.sequential import initial_prior, trajectory_problem
+    from cevkf.estimators.trajectory import cost
+
     stream, prior = _window(run, epochs)
     xs = np.array(np.broadcast_to(np.asarray(prior.x_sigma, dtype=float), (stream.n_epochs, 3)))
     ang = np.radians(flow_angle_sigma_deg)
@@ -80,21 +98,101 @@ def check_batch_equivalence(
     # Converged to rounding: no cost criterion, steps below 1e-12 sigma.
     opt = BatchOptions(outlier_sigma=0.0, tol=1e-12, cost_rtol=0.0, max_iter=200)
     sol = solve_batch(model.pressure, data, method="minvar", prior=prior, options=opt)
-    _, sm = smooth(reset, stream, prior, iterations=50, tol_sigma=1e-9)
+    fits = solve_batch(model.pressure, data, method="minvar", prior=prior,
+                       options=dataclasses.replace(opt, estimate_global=False))  # fmt: skip
     n = model.state.n_taps
+    nominal = np.zeros((k, reset.state.n))
+    nominal[:, :3] = np.where(np.isfinite(fits.x), fits.x, prior.x_mean)
+    nominal[:, 3:] = prior.g_mean
+    filt, sm = smooth(reset, stream, prior, iterations=50, tol_sigma=1e-9, nominal=nominal)
     g = sm.x[0, 3:]
     ds = float(np.max(np.abs(g[:n] - sol.scale) / np.abs(sol.scale)))
     b_scale = np.maximum(np.abs(sol.bias_pa), sol.g_sigma[n:])
     db = float(np.max(np.abs(g[n:] - sol.bias_pa) / b_scale))
     dx = float(np.nanmax(np.abs(sm.x[:, :3] - sol.x) / sol.x_sigma))
     both = sol.converged and sm.converged
-    return [
+    passed = both and ds <= 1e-6 and db <= 1e-6 and dx <= 1e-3
+    out = [
         CheckResult("(a) smoother = batch: scales", f"{ds:.2e} relative",
-                    "<= 1e-6, both converged", both and ds <= 1e-6),
+                    "<= 1e-6, both converged", both and ds <= 1e-6, ds, 1e-6),
         CheckResult("(a) smoother = batch: biases", f"{db:.2e} of max(|b|, sigma)",
-                    "<= 1e-6", both and db <= 1e-6),
+                    "<= 1e-6", both and db <= 1e-6, db, 1e-6),
         CheckResult("(a) smoother = batch: M, alpha, beta", f"{dx:.2e} sigma",
-                    "<= 1e-3", both and dx <= 1e-3),
+                    "<= 1e-3", both and dx <= 1e-3, dx, 1e-3),
+    ]  # fmt: skip
+    if not passed:
+        start = initial_prior(reset, stream, prior)
+        problem = trajectory_problem(reset, stream, prior, start, stream.ok, filt.q)
+        x_batch = np.zeros_like(sm.x)
+        x_batch[:, :3] = sol.x
+        x_batch[:, 3:] = sol.g
+        c_sm, c_b = cost(problem, sm.x).total, cost(problem, x_batch).total
+        off = "smoother" if c_sm > c_b else "batch"
+        why = (
+            []
+            if both
+            else [
+                f"{w} did not converge"
+                for w, c in (("smoother", sm.converged), ("batch", sol.converged))
+                if not c
+            ]
+        )
+        out.append(
+            CheckResult("(a) costs: smoother, batch", f"{c_sm:.10g}, {c_b:.10g}",
+                        f"the {off} is off (its cost is higher)" + "".join(f"; {w}" for w in why),
+                        False, c_sm - c_b, 0.0)
+        )  # fmt: skip
+    return out
+
+
+def check_trajectory_solution(
+    run: SmoothRun, *, epochs: int = 1000, tol_state: float = 1e-6, tol_sigma: float = 1e-4
+) -> list[CheckResult]:
+    """The production model's iterated smoother against the whole-trajectory solution.
+
+    On the first ``epochs`` epochs: the smoother (the shot's own model: IMU-aided or
+    pressure-only, with the pressure-model parameters) iterated to ``1e-9`` sigma,
+    and the maximum a posteriori problem it solves -- its samples after gating, its
+    process noise at the converged trajectory -- solved directly by Levenberg-
+    Marquardt over all epochs at once (:mod:`cevkf.estimators.trajectory`), started
+    from the first, not iterated, pass. States within ``tol_state`` of their sigma,
+    marginal sigmas within ``tol_sigma`` relative.
+    """
+    from cevkf.estimators.ekf import STATUS_USED
+    from cevkf.estimators.sequential import initial_prior, trajectory_problem
+    from cevkf.estimators.trajectory import solve_trajectory
+
+    stream, prior = _window(run, epochs)
+    model = run.model
+    filt, sm = smooth(model, stream, prior, iterations=40, tol_sigma=1e-9)
+    used = filt.sample_status == STATUS_USED
+    start = initial_prior(model, stream, prior)
+    frozen = dataclasses.replace(model, gate_nis=0.0)
+    problem = trajectory_problem(frozen, dataclasses.replace(stream, ok=used), prior, start,
+                                 used, filt.q)  # fmt: skip
+    first = run_smoother(model, stream, prior, run_filter(model, stream, prior, start=start))
+    sol = solve_trajectory(problem, first.x, tol_sigma=1e-10)
+    lead = model.state.lead
+    sig = np.sqrt(np.maximum(np.einsum("kii->ki", sm.p_lead), 1e-300))
+    sig_t = np.sqrt(np.maximum(np.diag(sm.p_first)[lead:], 1e-300))
+    dx = float(
+        max(
+            np.max(np.abs(sm.x[:, :lead] - sol.x[:, :lead]) / sig),
+            np.max(np.abs(sm.x[0, lead:] - sol.x[0, lead:]) / sig_t, initial=0.0),
+        )
+    )
+    ms = np.sqrt(np.einsum("kii->ki", sol.cov_lead))
+    mt = np.sqrt(np.diag(sol.cov_theta))
+    dsig = float(max(np.max(np.abs(ms / sig - 1)), np.max(np.abs(mt / sig_t - 1), initial=0.0)))
+    both = sol.converged and sm.converged
+    state = "" if both else " (" + ", ".join(
+        w for w, c in (("smoother", sm.converged), ("solution", sol.converged)) if not c
+    ) + " not converged)"  # fmt: skip
+    return [
+        CheckResult("(e) smoother = trajectory MAP: states", f"{dx:.2e} sigma{state}",
+                    f"<= {tol_state:g}, both converged", both and dx <= tol_state, dx, tol_state),
+        CheckResult("(e) smoother = trajectory MAP: sigmas", f"{dsig:.2e} relative",
+                    f"<= {tol_sigma:g}", both and dsig <= tol_sigma, dsig, tol_sigma),
     ]  # fmt: skip
 
 
@@ -115,9 +213,9 @@ def check_linear_equivalence(run: SmoothRun, *, epochs: int = 300) -> list[Check
     ds = float(np.max(np.abs(sa.x[:, :lead] - sb.x[:, :lead]) / ssig))
     return [
         CheckResult("(b) EKF = UKF, linear model: filter", f"{df:.2e} sigma", "<= 1e-9",
-                    df <= 1e-9),
+                    df <= 1e-9, df, 1e-9),
         CheckResult("(b) EKF = UKF, linear model: smoother", f"{ds:.2e} sigma", "<= 1e-9",
-                    ds <= 1e-9),
+                    ds <= 1e-9, ds, 1e-9),
     ]  # fmt: skip
 
 
@@ -131,7 +229,7 @@ def check_smoother_covariance(run: SmoothRun) -> list[CheckResult]:
     worst = float(np.min(np.linalg.eigvalsh(d / scale)))
     return [
         CheckResult("(c) smoothed cov <= filtered cov", f"min eigenvalue {worst:.2e}",
-                    ">= -1e-9 (relative)", worst >= -1e-9),
+                    ">= -1e-9 (relative)", worst >= -1e-9, worst, -1e-9),
     ]  # fmt: skip
 
 
@@ -186,9 +284,9 @@ def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
                     f"{ratio:.4f} (noise x{np.sqrt(ratio):.4f})",
                     f"in [{lo:.4f}, {hi:.4f}]" + (f" (static error +{excess:.1%})"
                                                   if excess else ""),
-                    lo <= ratio <= hi),
+                    lo <= ratio <= hi, ratio, None),
         CheckResult("(d) epochs with NIS in 95 % bounds", f"{frac:.3f}", ">= 0.90",
-                    frac >= 0.90),
+                    frac >= 0.90, frac, 0.90),
     ]  # fmt: skip
     if shot.truth is None or shot.truth_taps is None:
         return out
@@ -201,7 +299,7 @@ def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
         out.append(
             CheckResult(f"(d) NEES (M, alpha, beta), {label}",
                         f"mean {sc.mean_nees:.2f}, {inside:.3f} <= chi2_3(0.99)",
-                        ">= 0.95 of epochs", inside >= 0.95)
+                        ">= 0.95 of epochs", inside >= 0.95, inside, 0.95)
         )  # fmt: skip
     st = run.model.state
     tt = shot.truth_taps
@@ -211,7 +309,7 @@ def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:
     lim_c = float(chi2_ppf(0.99, dof))
     out.append(
         CheckResult("(d) calibration NEES, smoother", f"{cal:.1f}",
-                    f"<= chi2_{dof}(0.99) = {lim_c:.1f}", cal <= lim_c)
+                    f"<= chi2_{dof}(0.99) = {lim_c:.1f}", cal <= lim_c, cal, lim_c)
     )  # fmt: skip
     return out
 
@@ -222,12 +320,15 @@ def run_checks(run: SmoothRun, shot: Shot, *, epochs: int = 1000) -> list[CheckR
     out += check_linear_equivalence(run, epochs=min(epochs, 300))
     out += check_smoother_covariance(run)
     out += check_nis_nees(run, shot)
+    if run.filtered.method == "ekf":
+        out += check_trajectory_solution(run, epochs=epochs)
     return out
 
 
 __all__ = [
     "CheckResult",
     "check_batch_equivalence",
+    "check_trajectory_solution",
     "check_linear_equivalence",
     "check_nis_nees",
     "check_smoother_covariance",

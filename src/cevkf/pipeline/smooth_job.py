@@ -80,10 +80,25 @@ from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic
 
 DEFAULT_ITERATIONS = {KIND_IMU: 6, KIND_NCR: 5}
-# Settled when no smoothed state moves by more than this many of its sigmas. The
-# IMU-aided passes stall near 3e-3 sigma (samples crossing the NIS gate), far below
-# anything reported; the pressure-only model meets the batch method to 1e-3 sigma.
+# Settled when a whole Gauss-Newton step moves no smoothed state by more than this many of
+# its sigmas (and does not raise the cost): far below anything reported. ``cevkf check``
+# iterates to 1e-9 for its comparison with the whole-trajectory solution.
 ITERATION_TOL_SIGMA = {KIND_IMU: 1e-2, KIND_NCR: 1e-3}
+
+
+def settle_note(sm: SmootherResult, passes: int) -> str:
+    """The warning of an iterated smoother that did not settle: why, its last step and cost."""
+    last = sm.history[-1] if sm.history else None
+    tail = (
+        f": its last pass moved a state by {last.step_sigma:.2g} sigma (step length "
+        f"{last.step_length:g}), cost {last.cost:.8g} -> {last.cost_after:.8g}"
+        if last is not None
+        else ""
+    )
+    return (
+        f"the iterated smoother did not settle within {passes} linearisations "
+        f"({sm.criterion}){tail}; its estimates are those of its last pass"
+    )
 
 
 @dataclass(frozen=True)
@@ -284,17 +299,24 @@ def run_smooth(
     iterated = method == "ekf" and iters > 1
     if iterated and terms and mopt.consider:
         # Linear responses about the converged trajectory: each perturbed pass and an
-        # unperturbed one, linearised alike, differ by the linearised solution's move.
+        # unperturbed one, linearised alike and over the same samples (the converged
+        # gate's), differ by the linearised solution's move.
         start = initial_prior(model, build.stream, prior)
-        base_f, base_s = smooth_about(model, build.stream, prior, sm.x, start, engine=engine)
+        held = filt.sample_status == STATUS_GATED
+        lin_model = dataclasses.replace(model, gate_nis=0.0)
+        lin_stream = dataclasses.replace(build.stream, ok=build.stream.ok & ~held)
+        base_f, base_s = smooth_about(lin_model, lin_stream, prior, sm.x, start, engine=engine)
     for term in terms if mopt.consider else []:
-        st2 = dataclasses.replace(
-            build.stream, p_pa=perturbed_readings(build.stream.p_pa, build.stream.tap, term)
-        )
         if iterated:
-            f2, s2 = smooth_about(model, st2, prior, sm.x, start, engine=engine)
+            st2 = dataclasses.replace(
+                lin_stream, p_pa=perturbed_readings(lin_stream.p_pa, lin_stream.tap, term)
+            )
+            f2, s2 = smooth_about(lin_model, st2, prior, sm.x, start, engine=engine)
             responses.append((filt.x + (f2.x - base_f.x), sm.x + (s2.x - base_s.x)))
         else:
+            st2 = dataclasses.replace(
+                build.stream, p_pa=perturbed_readings(build.stream.p_pa, build.stream.tap, term)
+            )
             f2, s2 = smooth(model, st2, prior, method=method, engine=engine, iterations=iters,
                             tol_sigma=tol)  # fmt: skip
             responses.append((f2.x, s2.x))
@@ -315,7 +337,7 @@ def run_smooth(
     t2 = time.perf_counter()
     notes = [*check_shot(shot), *build.notes, *runaway]
     if method == "ekf" and iters > 1 and not sm.converged:
-        notes.append(f"the iterated smoother did not settle within {iters} linearisations")
+        notes.append(settle_note(raw[1], iters))
     timings = {"prepare_s": t1 - t0, "filter_and_smoother_s": t2 - t1, "filter_s": filt.timing_s}
     if calibration.outcome == OUTCOME_CALIBRATED and not np.all(calibration.observable):
         left = ", ".join(n for n, o in zip(calibration.names, calibration.observable,
@@ -514,6 +536,10 @@ def write_smooth_outputs(
         "instant_time": INSTANT_TIME,
         "smoother_iterations": sm.iterations,
         "smoother_converged": sm.converged,
+        "smoother_stopped": sm.criterion,
+        # Every linearisation: the whole-trajectory cost before and after, the largest
+        # move in sigmas, the fraction of the Gauss-Newton step taken, the gated samples.
+        "smoother_passes": [h.as_dict() for h in sm.history],
         "epochs": stream.n_epochs,
         "samples": stream.n_samples,
         "samples_used": int(np.sum(status == STATUS_USED)),

@@ -102,11 +102,15 @@ def _steps(x: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("scales", [True, False])
-def test_segment_jacobian_against_differences(scales: bool) -> None:
-    """Exact in v and g; the rate-error columns to first order in the step (mid-point rule)."""
+@pytest.mark.parametrize(
+    ("rate_rad_s", "tau"), [(6.0, 8.7e-5), (20.0, 8.7e-5), (60.0, 8.7e-5), (60.0, 2.5e-4)]
+)
+def test_segment_jacobian_against_differences(scales: bool, rate_rad_s: float, tau: float) -> None:
+    """Exact in every column, the rate errors' included: against central differences of the map,
+    at the rates these shots roll at and beyond, over one frame and the longest step."""
     xl = _lead_state(scales)
-    u6 = np.concatenate([np.radians([1150.0, -600.0, 900.0]), [-500.0, 30.0, -20.0]])
-    tau = 8.7e-5
+    w = np.array([1150.0, -600.0, 900.0])
+    u6 = np.concatenate([w / np.linalg.norm(w) * rate_rad_s, [-500.0, 30.0, -20.0]])
     lead = xl.shape[0]
     jac = np.zeros((6, lead))
     imu_segment(xl.copy(), u6, tau, scales, jac, True)
@@ -116,12 +120,17 @@ def test_segment_jacobian_against_differences(scales: bool) -> None:
         imu_segment(y, u6, tau, scales, np.zeros((6, lead)), False)
         return y[:6]
 
-    num = _central(step, xl, _steps(xl))
+    # Steps of 1e-2 in the IMU errors too (rad/s, m/s^2, scale): the map is a rotation by
+    # |w| tau < 0.05 rad, so the differences' truncation (~(h tau)^2) stays below 1e-12
+    # while their round-off (eps |v| / h) falls to 1e-12 of the columns.
+    h = _steps(xl)
+    h[6:] = 1e-2
+    num = _central(step, xl, h)
     np.testing.assert_allclose(jac[:, :6], num[:, :6], rtol=1e-7, atol=1e-9)
-    # The neglected terms are O(|w| tau) of each rate-error column's size.
-    rate = np.radians(1500.0) * tau
+    # Each rate-error column to 1e-7 of its own size (the differences' own truncation and
+    # round-off; the first-order rule this replaced was off by 2e-4 to 8e-3 of it).
     col = np.max(np.abs(num[:, 6:]), axis=0, keepdims=True)
-    assert np.all(np.abs(jac[:, 6:] - num[:, 6:]) <= 2 * rate * col + 1e-12)
+    assert np.all(np.abs(jac[:, 6:] - num[:, 6:]) <= 1e-7 * col + 1e-14)
 
 
 def test_propagation_through_segments() -> None:
@@ -246,7 +255,11 @@ def test_fads_epsilon_is_the_epsilon_newtonian_difference() -> None:
         a, b = RNG.uniform(-0.35, 0.35, 2)
         x[:3] = (m, a, b)
         x[3:6] = RNG.uniform(-0.1, 0.1, 3)
-        eps = float(np.interp(m, [0.7, 1.5, 2.5], x[3:6]))
+        kn = np.array([0.7, 1.5, 2.5])
+        i = int(np.clip(np.searchsorted(kn, m) - 1, 0, 1))
+        t = float(np.clip((m - kn[i]) / (kn[i + 1] - kn[i]), 0.0, 1.0))
+        s = t * t * (3 - 2 * t)  # the smoothstep blend of the knot values
+        eps = float((1 - s) * x[3 + i] + s * x[4 + i])
 
         def eps_fn(mm: np.ndarray, e: float = eps) -> tuple[np.ndarray, np.ndarray]:
             return np.full_like(mm, e), np.zeros_like(mm)
