@@ -328,9 +328,9 @@ def run_checks(run: SmoothRun, shot: Shot, *, epochs: int = 1000) -> list[CheckR
 __all__ = [
     "CheckResult",
     "check_batch_equivalence",
-    "check_trajectory_solution",
     "check_linear_equivalence",
     "check_nis_nees",
     "check_smoother_covariance",
+    "check_trajectory_solution",
     "run_checks",
 ]
