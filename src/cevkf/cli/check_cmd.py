@@ -27,7 +27,8 @@ def register(sub: Any) -> None:
         "(c) the smoothed covariance never exceeds the filtered one; (d) NIS inside its "
         "chi-square bounds and, for simulated shots, NEES of the flight parameters and the "
         "calibration; (e) the EKF's iterated smoother equals the maximum a posteriori solution "
-        "of the problem it solves, found directly over all epochs at once. Prints a table; exit code 0 only if every check passes, 5 otherwise.",
+        "of the problem it solves, found directly over all epochs at once. Prints a table; exit "
+        "code 0 only if every check passes, 5 otherwise.",
     )
     p.add_argument("shot", help="shot directory (read only)")
     add_filter(p, help_text="filter whose smoother is checked")
