@@ -124,10 +124,8 @@ def write(
 
     from cevkf import __version__
     from cevkf.cli._args import settings_of
-    from cevkf.pipeline.checks import nis_allowed_interval
     from cevkf.pipeline.smooth_job import write_smooth_outputs
 
-    lo, hi, share = nis_allowed_interval(result, shot)
     summary: dict[str, Any] = write_smooth_outputs(
         result,
         shot,
@@ -138,9 +136,6 @@ def write(
             **timing,
             "cevkf_version": __version__,
             "settings": settings_of(args, SMOOTH_SETTINGS),
-            # What cevkf check accepts: the chi-square interval widened for the noise
-            # figure's tolerance and the static error's share (pipeline.checks).
-            "nis_allowed": {"nis_per_dof_interval": [lo, hi], "static_error_share": share},
         },
     )
     return summary

@@ -32,13 +32,11 @@ from cevkf.estimators.batch import BatchOptions, PressureData, Prior, solve_batc
 from cevkf.estimators.sequential import run_filter, run_smoother, smooth
 from cevkf.estimators.statespace import KIND_RESET, StateLayout
 from cevkf.estimators.stream import SampleStream
+from cevkf.pipeline import consistency
+from cevkf.pipeline.consistency import nis_statistics
 from cevkf.pipeline.metrics import calibration_nees, chi2_ppf, score_flight, truth_flight
-from cevkf.pipeline.smooth_job import SmoothRun, nis_statistics
-from cevkf.pipeline.static_error import instant_readings, shape_terms
+from cevkf.pipeline.smooth_job import SmoothRun
 from cevkf.shot.model import Shot
-
-# Relative tolerance on the shot's overall NIS / dof for a tap noise sigma known to 1 %.
-NOISE_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -233,44 +231,13 @@ def check_smoother_covariance(run: SmoothRun) -> list[CheckResult]:
     ]  # fmt: skip
 
 
-def static_nis_excess(run: SmoothRun, shot: Shot) -> float:
-    """Expected relative rise of NIS / dof from the taps' static-error shape.
-
-    Each tap's shape components (:mod:`cevkf.pipeline.static_error`; independent,
-    one sigma each) add ``<phi^2>`` over its readings to the variance of its
-    innovations beyond the white noise the filter assumes; weighted by the samples
-    of each tap.
-    """
-    data = run.build.instants
-    readings = instant_readings(data.y_pa, data.weight)
-    layout = shot.meta.layout
-    terms = shape_terms(layout, shot.meta.calibration, readings)
-    if not terms:
-        return 0.0
-    n = np.array([r.shape[0] for r in readings], dtype=float)
-    share = np.zeros(layout.n_taps)
-    for t in terms:
-        phi = t(readings[t.tap])
-        share[t.tap] += float(np.mean(phi * phi)) / layout.noise_sigma_pa[t.tap] ** 2
-    return float(np.sum(n * share) / max(float(np.sum(n)), 1.0))
-
-
 def nis_allowed_interval(
     run: SmoothRun, shot: Shot, nis: dict[str, Any] | None = None
 ) -> tuple[float, float, float]:
-    """The interval the shot's NIS / dof may lie in, and the static error's share in it.
-
-    The chi-square 95 % interval, widened by +-2 % (the taps' noise sigma is a
-    transducer specification, known to about 1 %) and at the top by the
-    transducers' static-error shape, which is not in the filter's noise and
-    can only raise the NIS, by up to its expected share of the innovation variance.
-    ``nis``: the filter's :func:`nis_statistics`, when already computed.
-    """
+    """The interval the shot's NIS / dof may lie in, and the static error's share in it
+    (:func:`cevkf.pipeline.consistency.nis_allowed_interval` for a smoothing run)."""
     nis = nis_statistics(run.filtered) if nis is None else nis
-    lo, hi = nis["nis_per_dof_95_interval"]
-    lo, hi = lo * (1.0 - NOISE_TOLERANCE), hi * (1.0 + NOISE_TOLERANCE)
-    excess = static_nis_excess(run, shot)
-    return float(lo), float(hi * (1.0 + excess)), float(excess)
+    return consistency.nis_allowed_interval(nis, run.build.instants, shot)
 
 
 def check_nis_nees(run: SmoothRun, shot: Shot) -> list[CheckResult]:

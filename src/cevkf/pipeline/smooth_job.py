@@ -53,7 +53,14 @@ from cevkf.pipeline.batch_job import (
     instant_frames,
     read_prior_file,
 )
-from cevkf.pipeline.metrics import chi2_ppf
+from cevkf.pipeline.consistency import (
+    nis_allowed_interval,
+    nis_notes,
+    nis_statistics,
+    truth_notes,
+    truth_scores,
+)
+from cevkf.pipeline.metrics import truth_flight
 from cevkf.pipeline.model_error import (
     OUTCOME_CALIBRATED,
     ModelCalibration,
@@ -135,6 +142,8 @@ class SmoothRun:
     static_cov: FloatArray | None = None
     # Consider covariances of the static error's shape (None: not considered).
     static_consider: StaticConsider | None = None
+    # The consistency statistics (pipeline.consistency) as summary.json stores them.
+    consistency: dict[str, Any] = field(default_factory=dict)
 
     def local_calibration(self) -> tuple[FloatArray, FloatArray]:
         """Smoothed local lines (s..., b...) of the taps and their covariance."""
@@ -343,8 +352,31 @@ def run_smooth(
         left = ", ".join(n for n, o in zip(calibration.names, calibration.observable,
                                           strict=True) if not o)  # fmt: skip
         notes.append(f"model parameters not observable on this shot, held at the table: {left}")
-    return SmoothRun(build, prior, source, model, filt, sm, timings, notes, calibration,
-                     estimated, s_cov, consider)  # fmt: skip
+    run = SmoothRun(build, prior, source, model, filt, sm, timings, notes, calibration,
+                    estimated, s_cov, consider)  # fmt: skip
+    run.consistency.update(consistency_of(run, shot))
+    return run
+
+
+def consistency_of(run: SmoothRun, shot: Shot) -> dict[str, Any]:
+    """The run's consistency statistics; every one outside its band becomes a note."""
+    nis = nis_statistics(run.filtered)
+    lo, hi, share = nis_allowed_interval(nis, run.build.instants, shot)
+    run.notes.extend(nis_notes(nis, lo, hi, f"causal {run.filtered.method.upper()}"))
+    out: dict[str, Any] = {
+        "nis_per_dof": nis["nis_per_dof"],
+        "nis_per_dof_allowed": [lo, hi],
+        "static_error_share": share,
+        "fraction_of_epochs_in_95_bounds": nis["fraction_of_epochs_in_95_bounds"],
+    }
+    if shot.truth is not None:
+        truth = truth_flight(shot, run.build.stream.epoch_t_s)
+        scores = truth_scores(
+            {"smoother": run.smoothed_flight, "causal filter": run.filtered_flight}, truth
+        )
+        run.notes.extend(truth_notes(scores))
+        out["against_truth"] = scores
+    return out
 
 
 def _static_consider(
@@ -404,34 +436,6 @@ def _estimates_frame(
             **correlation_columns(est.cov),
         }
     )
-
-
-def nis_statistics(filt: FilterResult) -> dict[str, Any]:
-    """The filter's innovation consistency: NIS against its chi-square distribution.
-
-    Per epoch the sum of the normalised innovations squared of the
-    measurements used is chi-square with as many degrees of freedom as
-    measurements; the fraction of epochs inside the two-sided 95 % bounds
-    should be about 0.95, and the total over the shot, divided by its
-    degrees of freedom, about 1 (with its own 95 % interval).
-    """
-    m = filt.epoch_m
-    use = m > 0
-    nis = filt.epoch_nis[use]
-    dof = m[use]
-    lo = chi2_ppf(0.025, dof)
-    hi = chi2_ppf(0.975, dof)
-    total_dof = int(dof.sum())
-    total = float(nis.sum())
-    return {
-        "epochs": int(use.sum()),
-        "nis_per_dof": total / max(total_dof, 1),
-        "nis_per_dof_95_interval": [
-            float(chi2_ppf(0.025, total_dof) / max(total_dof, 1)),
-            float(chi2_ppf(0.975, total_dof) / max(total_dof, 1)),
-        ],
-        "fraction_of_epochs_in_95_bounds": float(np.mean((nis >= lo) & (nis <= hi))),
-    }
 
 
 def write_smooth_outputs(
@@ -547,6 +551,13 @@ def write_smooth_outputs(
         "samples_unusable": int(np.sum(status == STATUS_UNUSABLE)),
         "nis_gate": run.model.gate_nis,
         "nis": nis_statistics(filt),
+        # What cevkf check accepts: the chi-square interval widened for the noise figure's
+        # tolerance and the static error's share (pipeline.consistency).
+        "nis_allowed": {
+            "nis_per_dof_interval": run.consistency.get("nis_per_dof_allowed"),
+            "static_error_share": run.consistency.get("static_error_share"),
+        },
+        "consistency": run.consistency,
         "model_error": None if mc is None else mc.summary(),
         "imu_channels": (
             {

@@ -175,9 +175,20 @@ def _headline(inputs: ReportInputs, shot: ShotTables | None) -> list[tuple[str, 
     assert best is not None
     est = best.estimates
     out.append((f"{est['mach'].max():.2f} → {est['mach'].min():.2f}", "Mach over the record"))
-    for r in inputs.results:
-        med = [float(np.nanmedian(r.estimates[c])) for c in ("mach_sigma", "alpha_sigma_deg")]
-        out.append((f"σM {med[0]:.4f}, σα {med[1]:.3f}°", f"median σ, {r.label}"))
+    truth = None if shot is None else shot.truth
+    for s in flight_series(inputs):
+        t = s.table
+        med = [float(np.nanmedian(t[c])) for c in ("mach_sigma", "alpha_sigma_deg",
+                                                   "beta_sigma_deg")]  # fmt: skip
+        out.append((f"σM {med[0]:.4f}, σα {med[1]:.3f}°, σβ {med[2]:.3f}°", f"median σ, {s.label}"))
+        if truth is not None:
+            sc = error_summary(t, truth)
+            cov = "/".join(_num(100 * c, ".0f") for c in sc.within_3sigma)
+            out.append((
+                f"M {_num(sc.rms[0], '.4f')}, α {_num(sc.rms[1], '.3f')}°, "
+                f"β {_num(sc.rms[2], '.3f')}°; {cov} %",
+                f"RMS error; M/α/β within 3σ, {s.label}",
+            ))  # fmt: skip
     if inputs.smoother is not None and isinstance(inputs.smoother.summary.get("nis"), dict):
         nis = inputs.smoother.summary["nis"]
         out.append((_num(nis.get("nis_per_dof"), ".3f"), "NIS / dof of the filter (1 ideal)"))
@@ -257,7 +268,33 @@ def report_sections(inputs: ReportInputs, shot: ShotTables | None) -> list[Secti
     return sections
 
 
-def report_warnings(inputs: ReportInputs, notes: Sequence[str] = ()) -> list[str]:
+def truth_warnings(inputs: ReportInputs, shot: ShotTables | None) -> list[str]:
+    """With truth, the estimators whose sigmas do not describe their errors, for the result
+    sets whose jobs did not already say so (the batch method's; older smoother results)."""
+    from cevkf.pipeline.consistency import truth_notes
+
+    if shot is None or shot.truth is None:
+        return []
+    out: list[str] = []
+    sm, ba = inputs.smoother, inputs.batch
+    tables: list[tuple[str, pd.DataFrame | None, ResultSet | None]] = [
+        (sm.filter_label, sm.filtered, sm) if sm is not None else ("", None, None),
+        (sm.label, sm.estimates, sm) if sm is not None else ("", None, None),
+        (ba.label, ba.estimates, ba) if ba is not None else ("", None, None),
+    ]
+    for label, table, owner in tables:
+        if table is None or owner is None or "consistency" in owner.summary:
+            continue
+        sc = error_summary(table, shot.truth)
+        score = {"within_3sigma": dict(zip(("mach", "alpha", "beta"), sc.within_3sigma,
+                                           strict=True)), "mean_nees": sc.mean_nees}  # fmt: skip
+        out += truth_notes({label: score})
+    return out
+
+
+def report_warnings(
+    inputs: ReportInputs, notes: Sequence[str] = (), shot: ShotTables | None = None
+) -> list[str]:
     """The runs' warnings (summary.json), then what was noticed making the report."""
     out: list[str] = []
     for r in inputs.results:
@@ -265,7 +302,7 @@ def report_warnings(inputs: ReportInputs, notes: Sequence[str] = ()) -> list[str
             line = f"{r.label}: {w}"
             if line not in out:
                 out.append(line)
-    return out + list(inputs.notes) + list(notes)
+    return out + truth_warnings(inputs, shot) + list(inputs.notes) + list(notes)
 
 
 def _versions() -> str:
@@ -294,7 +331,7 @@ def build_report(
         report_sections(inputs, shot),
         subtitle=f"{kinds}; from {inputs.path}",
         headline=_headline(inputs, shot),
-        warnings=report_warnings(inputs, notes),
+        warnings=report_warnings(inputs, notes, shot),
         footer=f"Made by cevkf {__version__} (cevkf report) with {_versions()}.",
     )
 

@@ -1,0 +1,177 @@
+"""Whether a result can be trusted: the consistency statistics every job reports and warns on.
+
+A filter whose innovations do not match its noise model, or (on a simulated
+shot) estimates whose truth falls outside their sigmas -- or far inside them --
+give numbers a user cannot defend. The smoothing job (``cevkf smooth``,
+``cevkf run``) computes these statistics, stores them in ``summary.json`` and
+turns every one outside its band into a warning on the command line and in
+the report:
+
+* **NIS / dof** over the shot against its chi-square 95 % interval, widened by
+  +-2 % (the taps' noise sigma is a specification known to about 1 %) and at the
+  top by the transducers' static-error shape, which is not in the filter's
+  noise and can only raise it;
+* the share of **instants with NIS inside** their own 95 % bounds (>= 0.90);
+* with truth: each estimator's share of instants with the truth within **3
+  sigma** (>= 0.90 for Mach, alpha and beta), and its **mean NEES** of (M,
+  alpha, beta): 3 when consistent; below 1/3 the sigmas are three or more times
+  the errors, which is not honest either.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from cevkf.core.types import FloatArray
+from cevkf.estimators.batch import PressureData
+from cevkf.estimators.sequential import FilterResult, FlightEstimate
+from cevkf.pipeline.metrics import chi2_ppf, score_flight
+from cevkf.pipeline.static_error import instant_readings, shape_terms
+from cevkf.shot.model import Shot
+
+# Relative tolerance on the shot's overall NIS / dof for a tap noise sigma known to 1 %.
+NOISE_TOLERANCE = 0.02
+# Least share of instants with the NIS inside its 95 % bounds, and with the truth
+# within 3 sigma, before a warning.
+MIN_SHARE = 0.90
+# Mean NEES below this: the sigmas are at least sqrt(3 / NEES) = 3 times the errors.
+MIN_MEAN_NEES = 1.0 / 3.0
+
+
+def nis_statistics(filt: FilterResult) -> dict[str, Any]:
+    """The filter's innovation consistency: NIS against its chi-square distribution.
+
+    Per epoch the sum of the normalised innovations squared of the
+    measurements used is chi-square with as many degrees of freedom as
+    measurements; the fraction of epochs inside the two-sided 95 % bounds
+    should be about 0.95, and the total over the shot, divided by its
+    degrees of freedom, about 1 (with its own 95 % interval).
+    """
+    m = filt.epoch_m
+    use = m > 0
+    nis = filt.epoch_nis[use]
+    dof = m[use]
+    lo = chi2_ppf(0.025, dof)
+    hi = chi2_ppf(0.975, dof)
+    total_dof = int(dof.sum())
+    total = float(nis.sum())
+    return {
+        "epochs": int(use.sum()),
+        "nis_per_dof": total / max(total_dof, 1),
+        "nis_per_dof_95_interval": [
+            float(chi2_ppf(0.025, total_dof) / max(total_dof, 1)),
+            float(chi2_ppf(0.975, total_dof) / max(total_dof, 1)),
+        ],
+        "fraction_of_epochs_in_95_bounds": float(np.mean((nis >= lo) & (nis <= hi))),
+    }
+
+
+def static_nis_excess(instants: PressureData, shot: Shot) -> float:
+    """Expected relative rise of NIS / dof from the taps' static-error shape.
+
+    Each tap's shape components (:mod:`cevkf.pipeline.static_error`; independent,
+    one sigma each) add ``<phi^2>`` over its readings to the variance of its
+    innovations beyond the white noise the filter assumes; weighted by the samples
+    of each tap.
+    """
+    readings = instant_readings(instants.y_pa, instants.weight)
+    layout = shot.meta.layout
+    terms = shape_terms(layout, shot.meta.calibration, readings)
+    if not terms:
+        return 0.0
+    n = np.array([r.shape[0] for r in readings], dtype=float)
+    share = np.zeros(layout.n_taps)
+    for t in terms:
+        phi = t(readings[t.tap])
+        share[t.tap] += float(np.mean(phi * phi)) / layout.noise_sigma_pa[t.tap] ** 2
+    return float(np.sum(n * share) / max(float(np.sum(n)), 1.0))
+
+
+def nis_allowed_interval(
+    nis: dict[str, Any], instants: PressureData, shot: Shot
+) -> tuple[float, float, float]:
+    """The interval the shot's NIS / dof may lie in, and the static error's share in it.
+
+    ``nis``: the filter's :func:`nis_statistics`. The chi-square 95 % interval,
+    widened by ``NOISE_TOLERANCE`` and at the top by :func:`static_nis_excess`.
+    """
+    lo, hi = nis["nis_per_dof_95_interval"]
+    lo, hi = lo * (1.0 - NOISE_TOLERANCE), hi * (1.0 + NOISE_TOLERANCE)
+    excess = static_nis_excess(instants, shot)
+    return float(lo), float(hi * (1.0 + excess)), float(excess)
+
+
+def truth_scores(
+    estimates: dict[str, FlightEstimate], truth: FloatArray
+) -> dict[str, dict[str, Any]]:
+    """RMS error, share within 3 sigma and mean NEES of each estimator against the truth."""
+    out: dict[str, dict[str, Any]] = {}
+    for label, est in estimates.items():
+        sc = score_flight(est.x, est.cov, truth)
+        out[label] = {
+            "mach_rms": float(sc.rms[0]),
+            "alpha_rms_deg": float(np.degrees(sc.rms[1])),
+            "beta_rms_deg": float(np.degrees(sc.rms[2])),
+            "within_3sigma": {q: float(v) for q, v in zip(("mach", "alpha", "beta"),
+                                                          sc.within_3sigma, strict=True)},
+            "mean_nees": sc.mean_nees,
+        }  # fmt: skip
+    return out
+
+
+def truth_notes(scores: dict[str, dict[str, Any]]) -> list[str]:
+    """Warnings for the estimators whose sigmas do not describe their errors."""
+    notes = []
+    for label, s in scores.items():
+        low = {q: v for q, v in s["within_3sigma"].items() if v < MIN_SHARE}
+        nees = s["mean_nees"]
+        if low:
+            which = ", ".join(f"{q} at {v:.0%}" for q, v in low.items())
+            notes.append(
+                f"against the shot's truth the {label} has the truth within 3 sigma only for "
+                f"{which} of the instants (at least {MIN_SHARE:.0%} expected; mean NEES "
+                f"{nees:.3g}, 3 when consistent): its sigmas are too small"
+            )
+        elif nees < MIN_MEAN_NEES:
+            notes.append(
+                f"against the shot's truth the {label}'s sigmas are about "
+                f"{np.sqrt(3.0 / max(nees, 1e-12)):.1f} times its errors (mean NEES {nees:.3g}, "
+                "3 when consistent): they are not the uncertainty of these estimates"
+            )
+    return notes
+
+
+def nis_notes(nis: dict[str, Any], lo: float, hi: float, label: str = "causal filter") -> list[str]:
+    """Warnings for innovations that leave the band the noise model allows."""
+    notes = []
+    ratio = float(nis["nis_per_dof"])
+    if not lo <= ratio <= hi:
+        side = "above" if ratio > hi else "below"
+        notes.append(
+            f"the {label}'s NIS / dof over the shot is {ratio:.3f}, {side} the {lo:.3f}-{hi:.3f} "
+            "its noise model allows: the pressure residuals are not the noise the estimators "
+            "assume (pressure-model or transducer error beyond the model, or a wrong noise "
+            "figure), and the sigmas may not describe the errors"
+        )
+    frac = float(nis["fraction_of_epochs_in_95_bounds"])
+    if frac < MIN_SHARE:
+        notes.append(
+            f"only {frac:.0%} of the instants have the {label}'s NIS inside its 95 % bounds "
+            f"(about 95 % expected, at least {MIN_SHARE:.0%} accepted)"
+        )
+    return notes
+
+
+__all__ = [
+    "MIN_MEAN_NEES",
+    "MIN_SHARE",
+    "NOISE_TOLERANCE",
+    "nis_allowed_interval",
+    "nis_notes",
+    "nis_statistics",
+    "static_nis_excess",
+    "truth_notes",
+    "truth_scores",
+]
