@@ -115,8 +115,8 @@ class _OverBase:
 class EpsilonCorrectedModel(_OverBase):
     """A model plus the in-flight FADS epsilon: ``Cp + eps(M) Cp_max(M) sin^2 eta``.
 
-    ``eps(M)`` passes through ``theta`` at the Mach ``knots``, blended smoothly between
-    them (:func:`cevkf.core.modelerror.band_weight`)
+    ``eps(M)`` passes through ``theta`` at the Mach ``knots``, a continuously
+    differentiable interpolant between them (:func:`cevkf.core.modelerror.band_weight`)
     (constant beyond the end knots; :mod:`cevkf.core.modelerror`); ``eta`` is
     each tap's Newtonian impact angle. The streaming estimators' model states
     are the same parameters, evaluated the same way.

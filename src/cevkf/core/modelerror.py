@@ -6,8 +6,8 @@ practice, Whitmore et al.):
 
 * **FADS epsilon** per Mach band: ``Cp -> Cp + eps(M) Cp_max(M) sin^2 eta`` with
   ``cos eta = n . V/|V|`` the tap's Newtonian impact cosine; ``eps(M)`` passes
-  through its values at Mach knots, blended smoothly between them (continuously
-  differentiable; constant beyond the end knots). This is
+  through its values at Mach knots, a cubic Hermite interpolant between them
+  (continuously differentiable; constant beyond the end knots). This is
   exactly the difference between modified Newtonian and epsilon-Newtonian
   theory, the flush-air-data calibration of blunt forebodies.
 * **Stagnation-point shift** ``kappa``: the pressures are those of flow angles
@@ -81,44 +81,63 @@ def impact_cosine_trig(
 
 
 @numba.njit(cache=True)
+def _tangent_weight(knots: FloatArray, i: int, b: int) -> float:
+    """``d m_i / d eps_b``: the tangent at knot ``i`` is ``(eps_{i+1} - eps_{i-1}) /
+    (M_{i+1} - M_{i-1})`` inside, zero at the end knots (``eps`` constant beyond them)."""
+    k = knots.shape[0]
+    if i <= 0 or i >= k - 1:
+        return 0.0
+    span = float(knots[i + 1] - knots[i - 1])
+    if b == i + 1:
+        return 1.0 / span
+    if b == i - 1:
+        return -1.0 / span
+    return 0.0
+
+
+@numba.njit(cache=True)
 def band_weight(knots: FloatArray, b: int, mach: float) -> tuple[float, float]:
     """Weight of Mach knot ``b`` in ``eps(M)`` and its Mach derivative.
 
-    ``eps(M)`` passes through the knot values and, between two knots a fraction
-    ``t`` of the way, blends them by the smoothstep ``s = t^2 (3 - 2 t)``: weights
-    ``1 - s`` and ``s``, slopes ``-/+ 6 t (1 - t) / h``. It is continuously
-    differentiable in Mach (zero slope at the knots and beyond the end knots, where
-    ``eps`` is constant): a piecewise-linear ``eps`` would put a kink in every tap
-    pressure at every knot, where Gauss-Newton iterations, whose model of the cost
-    assumes a smooth one, can stall.
+    ``eps(M)`` is the cubic Hermite interpolant of the knot values with
+    Catmull-Rom tangents (central differences of the neighbouring knots' values;
+    zero at the end knots, beyond which ``eps`` is constant): it passes through the
+    knot values, reproduces a linear ``eps`` between interior knots, and is
+    continuously differentiable in Mach. A piecewise-linear ``eps`` would put a
+    kink in every tap pressure at every knot, where Gauss-Newton iterations, whose
+    model of the cost assumes a smooth one, stall.
     """
     k = knots.shape[0]
     if k == 1:
         return 1.0, 0.0
-    mb = knots[b]
-    if mach <= mb:
-        if b == 0:
-            return 1.0, 0.0
-        lo = knots[b - 1]
-        if mach <= lo:
-            return 0.0, 0.0
-        h = mb - lo
-        t = (mach - lo) / h
-        return t * t * (3.0 - 2.0 * t), 6.0 * t * (1.0 - t) / h
-    if b == k - 1:
-        return 1.0, 0.0
-    hi = knots[b + 1]
-    if mach >= hi:
+    if mach <= knots[0]:
+        return (1.0 if b == 0 else 0.0), 0.0
+    if mach >= knots[k - 1]:
+        return (1.0 if b == k - 1 else 0.0), 0.0
+    i = 0
+    while i < k - 2 and mach >= knots[i + 1]:
+        i += 1
+    if b < i - 1 or b > i + 2:
         return 0.0, 0.0
-    h = hi - mb
-    t = (mach - mb) / h
-    return 1.0 - t * t * (3.0 - 2.0 * t), -6.0 * t * (1.0 - t) / h
+    h = knots[i + 1] - knots[i]
+    t = (mach - knots[i]) / h
+    t2 = t * t
+    t3 = t2 * t
+    h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
+    d00, d10, d01, d11 = 6 * t2 - 6 * t, 3 * t2 - 4 * t + 1, -6 * t2 + 6 * t, 3 * t2 - 2 * t
+    ti = _tangent_weight(knots, i, b)
+    tj = _tangent_weight(knots, i + 1, b)
+    vi = 1.0 if b == i else 0.0
+    vj = 1.0 if b == i + 1 else 0.0
+    w = h00 * vi + h01 * vj + h * (h10 * ti + h11 * tj)
+    dw = (d00 * vi + d01 * vj) / h + d10 * ti + d11 * tj
+    return w, dw
 
 
 def band_weights(knots: FloatArray, mach: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Every knot's weight in ``eps(M)`` and its Mach derivative, vectorised: (S, m) each.
 
-    The same smoothstep blend as :func:`band_weight` (constant beyond the end knots).
+    The same interpolant as :func:`band_weight` (constant beyond the end knots).
     """
     kn = np.asarray(knots, dtype=float)
     m = np.asarray(mach, dtype=float)
@@ -128,6 +147,31 @@ def band_weights(knots: FloatArray, mach: FloatArray) -> tuple[FloatArray, Float
     if k == 1:
         w[...] = 1.0
         return w, dw
+    inside = (m > kn[0]) & (m < kn[-1])
+    mc = np.clip(m, kn[0], kn[-1])
+    i = np.clip(np.searchsorted(kn, mc, side="right") - 1, 0, k - 2)
+    h = kn[i + 1] - kn[i]
+    t = (mc - kn[i]) / h
+    t2, t3 = t * t, t * t * t
+    h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
+    d00, d10, d01, d11 = 6 * t2 - 6 * t, 3 * t2 - 4 * t + 1, -6 * t2 + 6 * t, 3 * t2 - 2 * t
+
+    def tangent(at: np.ndarray, b: int) -> FloatArray:
+        interior = (at > 0) & (at < k - 1)
+        lo, hi = np.clip(at - 1, 0, k - 1), np.clip(at + 1, 0, k - 1)
+        span = np.where(interior, kn[hi] - kn[lo], 1.0)
+        out: FloatArray = np.where(interior, ((b == at + 1) * 1.0 - (b == at - 1) * 1.0) / span,
+                                   0.0)  # fmt: skip
+        return out
+
+    for b in range(k):
+        ti, tj = tangent(i, b), tangent(i + 1, b)
+        vi, vj = (i == b) * 1.0, (i + 1 == b) * 1.0
+        wb = h00 * vi + h01 * vj + h * (h10 * ti + h11 * tj)
+        db = (d00 * vi + d01 * vj) / h + d10 * ti + d11 * tj
+        w[..., b] = np.where(inside, wb, np.where(m <= kn[0], b == 0, b == k - 1) * 1.0)
+        dw[..., b] = np.where(inside, db, 0.0)
+    return w, dw
     mc = np.clip(m, kn[0], kn[-1])
     i = np.clip(np.searchsorted(kn, mc, side="right") - 1, 0, k - 2)
     h = kn[i + 1] - kn[i]

@@ -693,14 +693,16 @@ def rts_run(
     ps_first: FloatArray,
     ps_last: FloatArray,
     state: np.ndarray,
+    ps_full: FloatArray,
 ) -> None:
     """Rauch-Tung-Striebel pass over the stored EKF outputs.
 
     Writes the smoothed means ``xs`` (K, n), the leading blocks of the smoothed
-    covariances ``ps_head`` (K, H, H; H = the lead and model states), and the
-    full smoothed covariance at the first and last epochs. ``state[1:3]``
-    receive an error code and epoch if a predicted covariance is not positive
-    definite.
+    covariances ``ps_head`` (K, H, H; H = the lead and model states), the full
+    smoothed covariance at the first and last epochs, and, when ``ps_full`` has
+    rows (K, n (n + 1) / 2), every epoch's full smoothed covariance packed (the
+    iterated unscented smoother regresses over them). ``state[1:3]`` receive an
+    error code and epoch if a predicted covariance is not positive definite.
     """
     kk, n = out_x.shape
     pk = np.empty((n, n))
@@ -712,6 +714,9 @@ def rts_run(
     hd = ps_head.shape[1]  # the lead and model states
     ps_head[kk - 1] = pnext[:hd, :hd]
     ps_last[:, :] = pnext
+    full = ps_full.shape[0] > 0
+    if full:
+        pack_upper(pnext, ps_full[kk - 1])
     for k in range(kk - 2, -1, -1):
         unpack_upper(out_p[k], pk)
         phi = out_f[k + 1]
@@ -735,6 +740,8 @@ def rts_run(
                 new[i, j] = v
                 new[j, i] = v
         ps_head[k] = new[:hd, :hd]
+        if full:
+            pack_upper(new, ps_full[k])
         pnext[:, :] = new
     ps_first[:, :] = pnext
 

@@ -189,6 +189,8 @@ class SmootherResult:
     timing_s: float = 0.0
     history: tuple[PassRecord, ...] = ()
     criterion: str = ""
+    # Every epoch's full smoothed covariance, packed (K, n (n + 1) / 2), when kept.
+    p_full: FloatArray | None = None
 
     @property
     def p_lead(self) -> FloatArray:
@@ -504,9 +506,20 @@ def run_filter(
 
 
 def run_smoother(
-    model: FilterModel, stream: SampleStream, prior: Prior, filt: FilterResult
+    model: FilterModel,
+    stream: SampleStream,
+    prior: Prior,
+    filt: FilterResult,
+    *,
+    full: bool = False,
+    linear: bool = False,
 ) -> SmootherResult:
-    """RTS smoother for an EKF result, unscented RTS smoother for a UKF result."""
+    """RTS smoother for an EKF result, unscented RTS smoother for a UKF result.
+
+    ``full``: also keep every epoch's full smoothed covariance (``p_full``).
+    ``linear``: the result of a linear pass with stored transitions (an EKF
+    pass, or an iterated unscented smoother's regression pass): the RTS smoother.
+    """
     t0 = time.perf_counter()
     st = model.state
     kk, n, lead = stream.n_epochs, st.n, st.lead
@@ -515,8 +528,9 @@ def run_smoother(
     ps_head = np.zeros((kk, hd, hd))
     p_first = np.zeros((n, n))
     p_last = np.zeros((n, n))
+    ps_full = np.zeros((kk if full else 0, n * (n + 1) // 2))
     state = np.zeros(4, dtype=np.int64)
-    if filt.method == "ekf":
+    if filt.method == "ekf" or linear:
         from cevkf.estimators.ekf import rts_run
 
         rts_run(
@@ -534,6 +548,7 @@ def run_smoother(
             p_first,
             p_last,
             state,
+            ps_full,
         )
     else:
         from cevkf.estimators.ukf import urts_run as _urts
@@ -555,9 +570,11 @@ def run_smoother(
             p_first,
             p_last,
             state,
+            ps_full,
         )
     _check_state(state, filt.epoch_t_s, "smoother")
-    return SmootherResult(xs, ps_head, p_first, p_last, lead, timing_s=time.perf_counter() - t0)
+    return SmootherResult(xs, ps_head, p_first, p_last, lead, timing_s=time.perf_counter() - t0,
+                          p_full=ps_full if full else None)  # fmt: skip
 
 
 # Re-decisions of the gated sample set on a converged trajectory (each followed by a new
@@ -596,13 +613,17 @@ def smooth(
     """
     t0 = time.perf_counter()
     start = initial_prior(model, stream, prior)
-    if nominal is None:
+    unscented = method == "ukf"
+    if nominal is None or unscented:
         filt = run_filter(model, stream, prior, method=method, engine=engine, start=start)
-        sm = run_smoother(model, stream, prior, filt)
+        sm = run_smoother(model, stream, prior, filt, full=unscented and iterations > 1)
     else:
         filt, sm = smooth_about(model, stream, prior, nominal, start, engine=engine)
-    if method != "ekf" or iterations <= 1:
+    if iterations <= 1:
         return filt, replace(sm, timing_s=time.perf_counter() - t0)
+    if unscented:
+        filt, sm = _iterate_unscented(model, stream, prior, start, filt, sm, iterations, tol_sigma)
+        return filt, replace(sm, timing_s=time.perf_counter() - t0, p_full=None)
     gated = filt.sample_status == STATUS_GATED
     gate_nis = filt.sample_nis
     history: list[PassRecord] = []
@@ -646,6 +667,80 @@ def smooth(
         sm, iterations=done, converged=converged, timing_s=time.perf_counter() - t0,
         history=tuple(history), criterion=criterion,
     )  # fmt: skip
+
+
+def _iterate_unscented(
+    model: FilterModel,
+    stream: SampleStream,
+    prior: Prior,
+    start: tuple[FloatArray, FloatArray],
+    filt: FilterResult,
+    sm: SmootherResult,
+    iterations: int,
+    tol_sigma: float,
+) -> tuple[FilterResult, SmootherResult]:
+    """The unscented smoother iterated by posterior linearisation (:mod:`cevkf.estimators.ipls`).
+
+    Each pass regresses the models over the previous pass's smoothed posterior and
+    solves the linearised problem (a Kalman filter and RTS smoother); the samples
+    the first pass's gate held out stay out. Stops when a pass's solution lies
+    within ``tol_sigma`` of every state's sigma of the trajectory it was linearised
+    about. A pass that moves the states more than the one before halves the part
+    of its move the next linearisation takes (to 1/16): posterior linearisation
+    has no cost to descend, and in a weakly determined direction successive
+    regressions can over-correct each other.
+    """
+    from cevkf.estimators.ipls import slr_pass
+
+    gated = filt.sample_status == STATUS_GATED
+    gate_nis = filt.sample_nis
+    frozen = replace(stream, ok=stream.ok & ~gated)
+    ki = kernel_inputs(model, frozen, prior)
+    st = model.state
+    lead = st.lead
+    history: list[PassRecord] = []
+    done, converged, why = 1, False, "pass limit"
+    last_step = np.inf
+    x_lin = sm.x
+    p_lin = sm.p_full
+    damping = 1.0
+    while done < iterations:
+        assert p_lin is not None
+        out = ForwardOutputs.allocate(frozen.n_epochs, st.n, lead, frozen.n_samples, "ekf")
+        x = np.array(start[0], dtype=float)
+        p = np.array(start[1], dtype=float)
+        state = np.zeros(4, dtype=np.int64)
+        slr_pass(kernel_tuple(ki), np.ascontiguousarray(x_lin), p_lin, x, p,
+                 output_tuple(out), state)  # fmt: skip
+        _check_state(state, ki.ep_t, "iterated UKF")
+        filt = FilterResult("ukf", "compiled", st, frozen.epoch_t_s, out.x, out.p, out.xpred,
+                            out.f, out.q, out.s_nis, out.s_status, out.ep_nis, out.ep_m, 0.0)  # fmt: skip
+        sm = run_smoother(model, frozen, prior, filt, full=True, linear=True)
+        done += 1
+        sig_lead = np.sqrt(np.maximum(np.einsum("kii->ki", sm.p_lead), 1e-300))
+        sig_rest = np.sqrt(np.maximum(np.diag(sm.p_first)[lead:], 1e-300))
+        d = sm.x - x_lin
+        step = float(max(np.max(np.abs(d[:, :lead]) / sig_lead),
+                         np.max(np.abs(d[0, lead:]) / sig_rest, initial=0.0)))  # fmt: skip
+        if step > last_step and done > 2:
+            # Not contracting (a weakly determined direction the regressions over-correct):
+            # the next linearisation moves only part of the way.
+            damping = max(damping / 2.0, 1.0 / 16.0)
+        elif step < 0.5 * last_step:
+            damping = min(2.0 * damping, 1.0)
+        history.append(PassRecord(np.nan, np.nan, step, damping, int(gated.sum())))
+        last_step = step
+        if step <= tol_sigma:
+            converged, why = True, "step below tolerance"
+            break
+        x_lin = x_lin + damping * d
+        p_lin = sm.p_full
+    status = filt.sample_status.copy()
+    status[gated & stream.ok] = STATUS_GATED
+    filt = replace(filt, sample_status=status, sample_nis=np.where(gated, gate_nis,
+                                                                    filt.sample_nis))  # fmt: skip
+    return filt, replace(sm, iterations=done, converged=converged, history=tuple(history),
+                         criterion=why)  # fmt: skip
 
 
 def regate(

@@ -772,8 +772,12 @@ def urts_run(
     ps_first: FloatArray,
     ps_last: FloatArray,
     state: np.ndarray,
+    ps_full: FloatArray,
 ) -> None:
     """Unscented RTS smoother over the filtered moments (filterpy's ``rts_smoother``).
+
+    ``ps_full`` (K, n (n + 1) / 2), when it has rows, receives every epoch's full
+    smoothed covariance packed.
 
     Each step recomputes the prediction from epoch ``k`` to ``k + 1`` from the
     filtered moments with that step's own process model and noise, then
@@ -800,6 +804,9 @@ def urts_run(
     hd = ps_head.shape[1]  # the lead and model states
     ps_head[kk - 1] = pnext[:hd, :hd]
     ps_last[:, :] = pnext
+    full = ps_full.shape[0] > 0
+    if full:
+        pack_upper(pnext, ps_full[kk - 1])
     hint = seg_t.shape[0] - 2
     use_nominal = nominal.shape[0] > 0
     empty = np.zeros(0)
@@ -845,5 +852,7 @@ def urts_run(
                 new[r, c] = v
                 new[c, r] = v
         ps_head[k] = new[:hd, :hd]
+        if full:
+            pack_upper(new, ps_full[k])
         pnext[:, :] = new
     ps_first[:, :] = pnext

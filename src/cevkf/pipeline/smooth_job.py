@@ -305,11 +305,14 @@ def run_smooth(
     # one-sigma shape component (the module docstring of cevkf.pipeline.static_error).
     terms = shape_terms(shot.meta.layout, shot.meta.calibration, readings)
     responses = []
-    iterated = method == "ekf" and iters > 1
+    iterated = iters > 1
     if iterated and terms and mopt.consider:
         # Linear responses about the converged trajectory: each perturbed pass and an
         # unperturbed one, linearised alike and over the same samples (the converged
-        # gate's), differ by the linearised solution's move.
+        # gate's), differ by the linearised solution's move. For the iterated UKF too the
+        # linearisation is the Jacobian's about its converged trajectory: the response to
+        # a one-sigma shape term to first order, which its regressions over a posterior
+        # that tight only refine at second order.
         start = initial_prior(model, build.stream, prior)
         held = filt.sample_status == STATUS_GATED
         lin_model = dataclasses.replace(model, gate_nis=0.0)

@@ -41,6 +41,25 @@ def test_continuously_differentiable_and_slope_by_differences() -> None:
         assert slope == pytest.approx(0.5 * (left + right), abs=2e-5), m
 
 
+def test_catmull_rom_against_scipy() -> None:
+    """A cubic Hermite interpolant with central-difference tangents (zero at the ends)."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    vals = np.array([0.03, -0.02, 0.05, 0.01, -0.04])
+    tangents = np.zeros(5)
+    tangents[1:-1] = (vals[2:] - vals[:-2]) / (KNOTS[2:] - KNOTS[:-2])
+    ref = CubicHermiteSpline(KNOTS, vals, tangents)
+    for m in np.linspace(0.81, 2.09, 50):
+        value, slope = _eps(vals, float(m))
+        assert value == pytest.approx(float(ref(m)), abs=1e-14)
+        assert slope == pytest.approx(float(ref(m, 1)), abs=1e-12)
+    # A linear epsilon is reproduced between interior knots (equal spacing there).
+    knots = np.linspace(0.8, 2.0, 7)
+    lin = 0.1 * (knots - 1.3)
+    ws = [band_weight(knots, b, 1.45) for b in range(7)]
+    assert sum(v * w for v, (w, _) in zip(lin, ws, strict=True)) == pytest.approx(0.1 * 0.15)
+
+
 def test_vectorised_equals_scalar() -> None:
     m = np.linspace(0.5, 2.5, 97)
     w, dw = band_weights(KNOTS, m)

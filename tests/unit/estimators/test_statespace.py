@@ -255,11 +255,13 @@ def test_fads_epsilon_is_the_epsilon_newtonian_difference() -> None:
         a, b = RNG.uniform(-0.35, 0.35, 2)
         x[:3] = (m, a, b)
         x[3:6] = RNG.uniform(-0.1, 0.1, 3)
-        kn = np.array([0.7, 1.5, 2.5])
-        i = int(np.clip(np.searchsorted(kn, m) - 1, 0, 1))
-        t = float(np.clip((m - kn[i]) / (kn[i + 1] - kn[i]), 0.0, 1.0))
-        s = t * t * (3 - 2 * t)  # the smoothstep blend of the knot values
-        eps = float((1 - s) * x[3 + i] + s * x[4 + i])
+        # eps(M): scipy's cubic Hermite interpolant of the knot values with the
+        # Catmull-Rom tangents (zero at the end knots), constant beyond them.
+        from scipy.interpolate import CubicHermiteSpline
+
+        kn, e = np.array([0.7, 1.5, 2.5]), x[3:6]
+        tangents = np.array([0.0, (e[2] - e[0]) / (kn[2] - kn[0]), 0.0])
+        eps = float(CubicHermiteSpline(kn, e, tangents)(np.clip(m, kn[0], kn[-1])))
 
         def eps_fn(mm: np.ndarray, e: float = eps) -> tuple[np.ndarray, np.ndarray]:
             return np.full_like(mm, e), np.zeros_like(mm)
