@@ -713,8 +713,9 @@ def _iterate_unscented(
         slr_pass(kernel_tuple(ki), np.ascontiguousarray(x_lin), p_lin, x, p,
                  output_tuple(out), state)  # fmt: skip
         _check_state(state, ki.ep_t, "iterated UKF")
-        filt = FilterResult("ukf", "compiled", st, frozen.epoch_t_s, out.x, out.p, out.xpred,
-                            out.f, out.q, out.s_nis, out.s_status, out.ep_nis, out.ep_m, 0.0)  # fmt: skip
+        filt = FilterResult("ukf", "compiled", st, frozen.epoch_t_s, out.x, out.p,
+                            out.xpred, out.f, out.q, out.s_nis, out.s_status, out.ep_nis,
+                            out.ep_m, 0.0)  # fmt: skip
         sm = run_smoother(model, frozen, prior, filt, full=True, linear=True)
         done += 1
         sig_lead = np.sqrt(np.maximum(np.einsum("kii->ki", sm.p_lead), 1e-300))

@@ -102,7 +102,7 @@ def test_iterated_ukf_smoother_lands_where_the_iterated_ekf_does(longer) -> None
     model = _model("imu+eps+kappa", shot, sb)
     prior = _prior("imu+eps+kappa", shot, atm, sb)
     _, se = smooth(model, sb.stream, prior, method="ekf", iterations=20, tol_sigma=1e-6)
-    fu, su = smooth(model, sb.stream, prior, method="ukf", iterations=20, tol_sigma=1e-6)
+    _, su = smooth(model, sb.stream, prior, method="ukf", iterations=20, tol_sigma=1e-6)
     assert se.converged and su.converged, (se.criterion, su.criterion)
     lead = model.state.lead
     sig = np.sqrt(np.einsum("kii->ki", se.p_lead))
