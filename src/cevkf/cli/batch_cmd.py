@@ -130,12 +130,26 @@ def result_line(args: argparse.Namespace, result: Any) -> str:
     )
 
 
-def not_converged_message(result: Any, output: str) -> str:
-    """What to say when the batch solve did not converge (nothing is written)."""
+def not_converged_message(result: Any, output: str, args: argparse.Namespace | None = None) -> str:
+    """What to say when the batch solve did not converge (nothing is written), with the
+    changes that address the way it failed."""
+    sol = result.solution
+    advice = []
+    if sol.criterion == "max_iter":
+        now = f" (now {args.max_iter})" if args is not None else ""
+        advice.append(f"more iterations, --max-iter{now}")
+    else:
+        advice.append(
+            "a prior file with the transducers' calibration sigmas (--prior), which "
+            "separates scale, bias and Mach where the data alone barely do"
+        )
+        if result.model_calibration is not None and result.model_calibration.names:
+            advice.append("--no-model-cal (the FADS epsilon is then held at the table)")
+    if getattr(args, "method", "minvar") == "ls":
+        advice.append("--method minvar (the a priori information)")
     return (
-        f"the estimator did not converge ({result.solution.criterion}); nothing "
-        f"was written and {output} is as it was (more --max-iter, a prior file, or "
-        "--method minvar may help)"
+        f"the estimator did not converge ({sol.criterion}); nothing was written and "
+        f"{output} is as it was; what may help: " + "; ".join(advice)
     )
 
 
@@ -146,7 +160,7 @@ def refuse_not_converged(args: argparse.Namespace, result: Any, prefix: str) -> 
     from cevkf.errors import EXIT_NOT_CONVERGED
 
     print(result_line(args, result), file=sys.stderr)
-    print(f"{prefix}{not_converged_message(result, args.output)}", file=sys.stderr)
+    print(f"{prefix}{not_converged_message(result, args.output, args)}", file=sys.stderr)
     return EXIT_NOT_CONVERGED
 
 

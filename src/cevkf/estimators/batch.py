@@ -26,7 +26,9 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
@@ -34,13 +36,12 @@ from scipy.linalg import cho_factor, cho_solve
 
 from cevkf.core.flow import mach_from_stagnation_ratio
 from cevkf.core.linalg import chol3, chol3_inverse, chol3_solve
+from cevkf.core.linesearch import line_search
 from cevkf.core.types import FloatArray
 from cevkf.pressure import EpsilonCorrectedModel, PressureModel, tap_pressures
 from cevkf.progress import Task
 
 MACH_MIN = 0.05
-# Step halvings tried before a Gauss-Newton step is rejected as not lowering the cost.
-MAX_HALVINGS = 12
 # Rounding of the cost: sum of w |r| dh with dh ~ this many ulp of the predicted pressure
 # (both the current and the trial point carry it).
 COST_ROUNDING_ULPS = 32.0
@@ -1118,11 +1119,13 @@ def solve_batch(
 
     Notes
     -----
-    Every Gauss-Newton step is halved until the total cost does not increase.
-    If :data:`MAX_HALVINGS` halvings do not lower it the step is rejected (the
-    current point is kept) and the solve stops: converged if the rejected step
-    was already below ``tol`` sigma everywhere (the cost is then flat to
-    rounding), otherwise ``converged=False`` with the criterion saying so.
+    Every Gauss-Newton step is scaled by :func:`cevkf.core.linesearch.line_search`
+    on the total cost (a parabola through the cost along the step, then halving).
+    If no fraction lowers it the step is rejected (the current point is kept) and
+    the solve stops: converged if the rejected step was already below ``tol``
+    sigma everywhere, or if the linearised model's own predicted decrease for the
+    whole step is within the cost's rounding (the minimum reached to rounding);
+    otherwise ``converged=False`` with the criterion saying so.
     """
     opt = options or BatchOptions()
     if method not in ("ls", "minvar"):
@@ -1261,7 +1264,7 @@ def solve_batch(
             sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
             sg = np.sqrt(np.maximum(np.diag(step.cov_g), 1e-300))
             st = np.sqrt(np.maximum(np.diag(step.cov_t), 1e-300))
-            # Step halving on the total cost keeps Gauss-Newton from overshooting. A
+            # The line search on the total cost keeps Gauss-Newton from overshooting. A
             # trial within the cost's rounding error of the current one (the model's
             # pressures are exact to a few ulp, so each residual is too) is no increase.
             floor = (
@@ -1269,39 +1272,50 @@ def solve_batch(
                 * np.finfo(float).eps
                 * float(np.sum(w * np.abs(r) * np.abs(lin.h)))
             )
-            frac = 1.0
-            lowered = False
-            for _ in range(MAX_HALVINGS):
-                x_t = x + frac * step.dx
+            band = 1e-12 * cost + floor
+            trials: dict[float, tuple[Any, ...]] = {}
+
+            def along(t: float, step: _Step = step, x: FloatArray = x, g: FloatArray = g,
+                      theta: FloatArray = theta,
+                      trials: dict[float, tuple[Any, ...]] = trials) -> float:  # fmt: skip
+                x_t = x + t * step.dx
                 x_t[:, 0] = np.maximum(x_t[:, 0], MACH_MIN)
-                g_t = g + frac * step.dg
-                th_t = theta + frac * step.dtheta
+                g_t = g + t * step.dg
+                th_t = theta + t * step.dtheta
                 lin_t = linearise(x_t, g_t, th_t)
                 r_t = data.y_pa - lin_t.h
                 c_t = total_cost(r_t, x_t, g_t, th_t)
-                if c_t <= cost * (1 + 1e-12) + floor:
-                    lowered = True
-                    break
-                frac *= 0.5
-            if not lowered:
+                trials[t] = (x_t, g_t, th_t, lin_t, r_t, c_t)
+                return c_t
+
+            frac, _ = line_search(along, cost, band)
+            if frac == 0.0:
                 # No fraction of the step lowers the cost: reject it, keep the current point.
+                # At the minimum to rounding if the step is below the tolerance, or if the
+                # Gauss-Newton model's own predicted decrease is within the cost's rounding.
                 full_small = bool(
                     np.all(np.abs(step.dx[valid]) <= opt.tol * sx[valid])
                     and np.all(np.abs(step.dg[free_g]) <= opt.tol * sg[free_g])
                     and np.all(np.abs(step.dtheta) <= opt.tol * st)
                 )
-                if full_small:
+                predicted = cost - _model_cost(lin, r, x, g, theta, step, total_cost)
+                if full_small or predicted <= band:
                     converged = True
                     criterion = (
                         f"|step| < {opt.tol:g} sigma for every parameter (cost flat to rounding)"
+                        if full_small
+                        else f"cost at its minimum to rounding (the step's predicted decrease "
+                        f"{predicted:.3g} is within the cost's rounding {band:.3g})"
                     )
                 else:
                     stalled = True
                     criterion = (
-                        f"line search failed: {MAX_HALVINGS} step halvings did not lower the "
-                        f"cost {cost:.6g}; the step was rejected"
+                        f"line search failed: no fraction of the step lowered the cost "
+                        f"{cost:.6g} (its predicted decrease {predicted:.3g}); the step was "
+                        "rejected"
                     )
                 break
+            x_t, g_t, th_t, lin_t, r_t, c_t = trials[frac]
             x, g, theta, lin, r, cost_before, cost = x_t, g_t, th_t, lin_t, r_t, cost, c_t
             small_x = np.all(np.abs(frac * step.dx[valid]) <= opt.tol * sx[valid])
             small_g = np.all(np.abs(frac * step.dg[free_g]) <= opt.tol * sg[free_g]) and np.all(
@@ -1393,24 +1407,52 @@ def solve_batch(
     )
 
 
+def _model_cost(
+    lin: _Linearisation,
+    r: FloatArray,
+    x: FloatArray,
+    g: FloatArray,
+    theta: FloatArray,
+    step: _Step,
+    total_cost: Callable[[FloatArray, FloatArray, FloatArray, FloatArray], float],
+) -> float:
+    """The cost the linearised model predicts after the whole step (the priors are
+    quadratic, so exact; the residuals ``r - J step``)."""
+    n = g.shape[0] // 2
+    jd = np.einsum("tik,tk->ti", lin.b, step.dx) + lin.p * step.dg[:n] + step.dg[n:]
+    if lin.e is not None and step.dtheta.size:
+        jd = jd + np.einsum("tim,m->ti", lin.e, step.dtheta)
+    return float(total_cost(r - jd, x + step.dx, g + step.dg, theta + step.dtheta))
+
+
+# Instants of a tap's running median in the outlier screen: a spike stands out of its
+# neighbours; a residual that follows a slowly varying model or static error does not.
+SCREEN_WINDOW = 15
+
+
 def _reject_outliers(
     r: FloatArray, w: FloatArray, valid: np.ndarray, k: float
 ) -> tuple[FloatArray, np.ndarray, int]:
     """Zero the weight of residuals beyond ``k`` robust sigmas; instants left with < 3 taps drop.
 
-    The normalised residuals of each tap are centred on their median and scaled
-    by their MAD (never below the nominal sigma), so that an uncalibrated
-    bias or a still-converging fit does not look like a field of outliers.
+    Each tap's normalised residuals are compared with their running median over
+    :data:`SCREEN_WINDOW` of its instants and the deviations scaled by their MAD
+    (never below the nominal sigma): a bit-flip spike stands out of its
+    neighbours, while the residuals of a tap whose readings carry the pressure
+    model's or the transducer's static error -- largest where the pressures are,
+    at the nose early in the flight -- follow that error smoothly and are kept.
     """
+    from scipy.ndimage import median_filter
+
     z = r * np.sqrt(np.where(w > 0, w, 0.0))
     used = w > 0
-    centre = np.zeros(z.shape[1])
-    spread = np.ones(z.shape[1])
+    out = np.zeros_like(used)
     for j in np.flatnonzero(used.any(axis=0)):  # a dead tap has nothing to screen
-        zj = z[used[:, j], j]
-        centre[j] = np.median(zj)
-        spread[j] = max(1.4826 * float(np.median(np.abs(zj - centre[j]))), 1.0)
-    out = used & (np.abs(z - centre) > k * spread)
+        rows = np.flatnonzero(used[:, j])
+        zj = z[rows, j]
+        dev = zj - median_filter(zj, size=min(SCREEN_WINDOW, zj.shape[0]), mode="nearest")
+        spread = max(1.4826 * float(np.median(np.abs(dev - np.median(dev)))), 1.0)
+        out[rows, j] = np.abs(dev) > k * spread
     if not out.any():
         return w, valid, 0
     w = np.where(out, 0.0, w)

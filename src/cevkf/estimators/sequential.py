@@ -809,7 +809,8 @@ def _converge(
     Returns the last pass's filter and smoother results, the trajectory reached,
     whether it converged, why it stopped, and the passes made.
     """
-    from cevkf.estimators.trajectory import cost, line_search
+    from cevkf.core.linesearch import line_search
+    from cevkf.estimators.trajectory import cost
 
     frozen_stream = replace(stream, ok=stream.ok & ~gated)
     frozen = replace(model, gate_nis=0.0)
