@@ -4,7 +4,7 @@
     python tools/variant_matrix.py [--durations 0.15,0.3] [--rates 2300,11500]
                                    [--layouts 5tap,9tap] [--truths table,fads,shifted]
                                    [--seeds 3] [--variants all|NAME,...] [--workers 2]
-                                   [--ukf-max-epochs 1000] [--csv FILE]
+                                   [--ukf-max-epochs 1000] [--faults] [--csv FILE]
 
 For every shot of the grid (``cevkf simulate``'s defaults with the given record
 length, frame rate, layout, pressure truth and seed) runs, through the job
@@ -12,8 +12,9 @@ functions the command line runs (``run_batch``, ``run_smooth``):
 
 - ``batch-ls``, ``batch-minvar``: the thesis's batch method;
 - ``{ekf,ukf}-{imu,ncr}[-nocal]-{smoother,filter}``: the smoothing job's RTS smoother
-  and its causal forward pass, IMU-aided or pressure-only, with the model
-  calibration on (the default) or off (``--no-model-cal``).
+  and its forward pass, IMU-aided or pressure-only, with the model calibration on
+  (the default) or off (``--no-model-cal``: the table as it is, its uncertainty
+  considered).
 
 Prints one row per (variant, truth) pooled over the grid: RMS error of Mach,
 alpha, beta; the fraction of instants whose truth is within 3 sigma (pooled, and
@@ -70,6 +71,11 @@ def run_shot(spec: dict[str, Any], variants: list[str], ukf_max_epochs: int) -> 
     tel = dataclasses.replace(
         cfg.telemetry, duration_s=spec["duration"], frame_rate_hz=spec["rate"]
     )
+    if spec.get("faults"):
+        # 3 % of the frames lost in bursts of 50 on average, a bit flipped in 0.05 % of
+        # the words.
+        tel = dataclasses.replace(tel, dropout_rate_per_s=0.03 * spec["rate"] / 50.0,
+                                  dropout_mean_frames=50.0, bit_error_probability=5e-4)  # fmt: skip
     shot = simulate_shot(
         load_layout(spec["layout"]),
         dataclasses.replace(cfg, telemetry=tel),
@@ -114,7 +120,7 @@ def run_shot(spec: dict[str, Any], variants: list[str], ukf_max_epochs: int) -> 
         if method == "ukf" and n_epochs > ukf_max_epochs:
             continue
         try:
-            mopt = ModelErrorOptions(calibrate=cal, consider=cal)
+            mopt = ModelErrorOptions(calibrate=cal)  # as --no-model-cal: consider stays on
             srun = run_smooth(shot, method=method, imu=proc == "imu", model_error=mopt)
             dt = time.perf_counter() - t0
             note = "; ".join(srun.notes)
@@ -221,13 +227,25 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ukf-max-epochs", type=int, default=1000)
     ap.add_argument("--csv", help="also write every row here")
+    ap.add_argument(
+        "--faults",
+        action="store_true",
+        help="telemetry faults: 3 %% of the frames lost in bursts, bit flips in 0.05 %% of words",
+    )
     ap.add_argument("--debug", action="store_true")
     args = ap.parse_args()
     variants = [*BATCH, *smooth_variants()] if args.variants == "all" else args.variants.split(",")
     if "batch-minvar" not in variants:
         variants = ["batch-minvar", *variants]  # the reference of the accuracy ratio
     specs = [
-        {"duration": float(d), "rate": float(r), "layout": lay, "truth": t, "seed": s}
+        {
+            "duration": float(d),
+            "rate": float(r),
+            "layout": lay,
+            "truth": t,
+            "seed": s,
+            "faults": args.faults,
+        }  # fmt: skip
         for d in args.durations.split(",")
         for r in args.rates.split(",")
         for lay in args.layouts.split(",")

@@ -183,3 +183,36 @@ def shape_components(
     k = min(k, max_terms, nd)
     comps: FloatArray = (v[:, :k] * np.sqrt(w[:k])).T
     return float(mid), float(half), comps
+
+
+def shape_line_covariance(
+    p_pa: FloatArray, bound_pa: float, full_scale_pa: float, components: FloatArray
+) -> FloatArray:
+    """Covariance of each shape component's unit amplitude with the local line (k, 2).
+
+    The local line ``(d_s, d_b)`` (:func:`local_line_covariance`) and the shape
+    coefficients (:func:`shape_components`) are two least-squares maps of the same
+    curve, so they are correlated (``|rho|`` 0.3-0.7 on a shot's readings): with
+    ``L`` and ``R`` the maps and ``K`` the curve's covariance, ``Cov(d, c) = L K R^T``,
+    and component ``i`` (``c = sum_i z_i comp_i``, ``z_i`` of unit variance) has
+    ``Cov(d, z_i) = L K R^T comp_i / |comp_i|^2``. Row ``i``: ``(Cov(d_s, z_i),
+    Cov(d_b, z_i))``.
+    """
+    comps = np.asarray(components, dtype=float)
+    k = comps.shape[0]
+    p = np.asarray(p_pa, dtype=float)
+    if k == 0 or bound_pa <= 0.0 or np.ptp(p) <= 0.0:
+        return np.zeros((k, 2))
+    mid, half = 0.5 * (p.max() + p.min()), 0.5 * np.ptp(p)
+    u = (p - mid) / half
+    a_line = np.column_stack([u, np.ones_like(p)])
+    q, r = np.linalg.qr(a_line)
+    back = np.array([[1.0 / half, 0.0], [-mid / half, 1.0]])
+    line_map = back @ np.linalg.solve(r, q.T)  # (2, m)
+    a = np.polynomial.legendre.legvander(u, comps.shape[1] + 1)
+    q2, r2 = np.linalg.qr(a)
+    rows = np.linalg.solve(r2, q2.T)[2:]  # (nd, m): the shape coefficients
+    cross = line_map @ static_error_kernel(p, bound_pa, full_scale_pa) @ rows.T  # (2, nd)
+    norm2 = np.sum(comps * comps, axis=1)
+    out: FloatArray = (cross @ comps.T / norm2).T
+    return out

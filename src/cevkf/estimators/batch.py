@@ -107,6 +107,11 @@ class Prior:
     x_sigma: FloatArray
     g_mean: FloatArray
     g_sigma: FloatArray
+    # The calibration's full covariance (2n, 2n) when its scales and biases are
+    # correlated a priori (the transducers' static error shifts each tap's local
+    # line along a correlated direction: cevkf.pipeline.static_error); None: the
+    # diagonal of g_sigma. Its diagonal is g_sigma squared.
+    g_cov: FloatArray | None = None
 
     def x_info(self, n: int) -> FloatArray:
         """Diagonal of ``Gamma_t^-1``, (N, 3)."""
@@ -115,8 +120,23 @@ class Prior:
         return out
 
     def g_info(self) -> FloatArray:
-        """Diagonal of ``G^-1``, (2n,)."""
+        """Diagonal of ``G^-1``, (2n,) (of the diagonal a priori: see :meth:`g_information`)."""
         return 1.0 / (self.g_sigma * self.g_sigma)
+
+    def g_covariance(self) -> FloatArray:
+        """The calibration's a priori covariance ``G`` (2n, 2n)."""
+        if self.g_cov is not None:
+            return np.asarray(self.g_cov, dtype=float)
+        return np.diag(np.asarray(self.g_sigma, dtype=float) ** 2)
+
+    def g_information(self) -> FloatArray:
+        """``G^-1`` (2n, 2n): by a Cholesky solve with a full ``g_cov``; zero where a
+        sigma is infinite (no prior) with the diagonal one."""
+        if self.g_cov is None:
+            return np.diag(self.g_info())
+        c = np.asarray(self.g_cov, dtype=float)
+        out: FloatArray = cho_solve(cho_factor(c, lower=True), np.eye(c.shape[0]))
+        return 0.5 * (out + out.T)
 
 
 @dataclass(frozen=True)
@@ -280,7 +300,8 @@ def _cost(
         c = c + np.sum(x_info * dx * dx, axis=1)
     if prior is not None and g_info is not None:
         dg = g - prior.g_mean
-        c = c + float(np.sum(g_info * dg * dg)) / max(c.shape[0], 1)
+        quad = dg @ g_info @ dg if g_info.ndim == 2 else np.sum(g_info * dg * dg)
+        c = c + float(quad) / max(c.shape[0], 1)
     out: FloatArray = c
     return out
 
@@ -948,8 +969,8 @@ def arrow_step(
         Weights ``1/sigma^2``.
     r : (N, n)
         Residuals ``y - h``.
-    x, g : current estimates; ``x_info`` (N, 3), ``g_info`` (2n,) prior information
-        (zeros for none) with means ``x_mean``, ``g_mean``.
+    x, g : current estimates; ``x_info`` (N, 3), ``g_info`` (2n,) or (2n, 2n) prior
+        information (zeros for none) with means ``x_mean``, ``g_mean``.
     free_g : bool (2n,)
         Global parameters that are estimated; the others stay fixed.
     lin_e : (N, n, m), optional
@@ -995,8 +1016,9 @@ def arrow_step(
     # Reduced matrix S (upper triangle accumulated) and right-hand side, summed over
     # the chunks in a fixed order.
     upper = s_part.sum(axis=0)
-    s_mat = np.triu(upper) + np.triu(upper, 1).T + np.diag(g_info)
-    rhs = rhs_part.sum(axis=0) + g_info * (g_mean - g)
+    g_mat = g_info if g_info.ndim == 2 else np.diag(g_info)
+    s_mat = np.triu(upper) + np.triu(upper, 1).T + g_mat
+    rhs = rhs_part.sum(axis=0) + g_mat @ (g_mean - g)
     fi = np.flatnonzero(free_g)
     dg = np.zeros(m)
     cov_g = np.zeros((m, m))
@@ -1138,7 +1160,7 @@ def solve_batch(
     w = data.weight.copy()
     use_prior = method == "minvar"
     x_info = prior.x_info(n_inst) if use_prior else np.zeros((n_inst, 3))
-    g_info = prior.g_info() if use_prior else np.zeros(2 * n)
+    g_info = prior.g_information() if use_prior else np.zeros(2 * n)
     g = prior.g_mean.astype(float).copy()
     names = tuple(getattr(model.layout, "tap_ids", ())) or tuple(str(j) for j in range(n))
     # Taps with no usable sample at all: their calibration is not estimated.

@@ -342,7 +342,7 @@ def initial_prior(
     p0 = np.zeros((n, n))
     cal = st.cal
     x0[cal:] = prior.g_mean
-    p0[cal:, cal:] = np.diag(np.asarray(prior.g_sigma, dtype=float) ** 2)
+    p0[cal:, cal:] = prior.g_covariance()
     for kb in range(st.n_eps):
         p0[lead + kb, lead + kb] = model.eps_sigma**2
     if st.kappa:

@@ -52,9 +52,11 @@ from cevkf.pipeline.model_error import (
     off_calibration,
     quantisation_factor,
     tap_steps,
+    widened,
 )
 from cevkf.pipeline.static_error import (
     instant_readings,
+    line_shape_cross,
     local_line_columns,
     local_prior,
     nominal_calibration,
@@ -467,11 +469,17 @@ def run_batch(
                                          prior=prior, options=response_opt, model_params=mp,
                                          start=sol))  # fmt: skip
     calibration = off_calibration()
+    noise = _quantisation(shot, data, sol.residual_pa)
+    if noise > 1.0:
+        # The noise's low-frequency excess widens the noise part of the calibration's
+        # covariance (as the smoothing job's; model_error.widened).
+        g_prior = prior.g_covariance() if method == "minvar" else np.full_like(sol.g_cov, np.inf)
+        sol = dataclasses.replace(sol, g_cov=widened(sol.g_cov, g_prior, noise))
     if mp is not None:
         names = tuple(f"fads_epsilon_{b}" for b in range(mp.knots.shape[0]))
         extra = outer_sum([r.theta - sol.theta for r in responses]) if responses else None
         d = decide(names, mp.knots, sol.theta, sol.theta_cov, mp.sigma, mopt, extra,
-                   _quantisation(shot, data, sol.residual_pa))  # fmt: skip
+                   noise)  # fmt: skip
 
         def held(x: FloatArray, g: FloatArray, theta: FloatArray) -> tuple[FloatArray, ...]:
             return hold_batch(x, sol.x_cov, sol.x_theta_cov, g, sol.g_cov, sol.g_theta_cov,
@@ -487,8 +495,10 @@ def run_batch(
     if responses:
         # Instants the estimator does not estimate have no response (and no estimate).
         d_x = [np.where(np.isfinite(d), d, 0.0) for d in d_x]
+        # The calibration carries the shapes' correlation with the lines' shift too.
+        cross = line_shape_cross(terms, d_g, shot.meta.layout.n_taps)
         sol = dataclasses.replace(
-            sol, x_cov=sol.x_cov + outer_sum(d_x), g_cov=sol.g_cov + outer_sum(d_g)
+            sol, x_cov=sol.x_cov + outer_sum(d_x), g_cov=sol.g_cov + outer_sum(d_g) + cross
         )
     kappa_sigma = 0.0
     if mopt.consider and mopt.stagnation_shift:

@@ -48,6 +48,7 @@ EPS_KNOT_MARGIN = 0.05
 
 OUTCOME_CALIBRATED = "calibrated"
 OUTCOME_NOT_SIGNIFICANT = "no significant correction"
+OUTCOME_ESTIMATED = "estimated, correction not significant"
 OUTCOME_CONSIDERED = "held at the table, considered"
 OUTCOME_EXACT = "held at the table, taken as exact"
 OUTCOME_OFF = "off"
@@ -73,6 +74,15 @@ class ModelErrorOptions:
     min_information : float
         Fraction of a parameter's a priori variance the shot must remove for it
         to count as observable.
+    act_on_test : bool
+        Hold the parameters at the table when the correction test finds no
+        significant correction (and unobservable ones at their a priori), as
+        earlier versions did. Off by default: the parameters stay estimated
+        under their a priori whatever the test says (the posterior the estimators
+        computed, honest whether the error is real or not) and the test is
+        reported. Held at zero, an estimate ``theta_hat`` that is real but below
+        the test's threshold leaves the flight biased by its effect: measured on
+        shifted-truth shots, 0 % of the instants within 3 sigma in alpha.
     """
 
     calibrate: bool = True
@@ -80,6 +90,7 @@ class ModelErrorOptions:
     stagnation_shift: bool = True
     significance: float = 0.01
     min_information: float = 0.5
+    act_on_test: bool = False
 
     @property
     def model_states(self) -> bool:
@@ -108,6 +119,15 @@ class ModelCalibration:
     p_value: float = float("nan")
     # The noise's low-frequency excess over white that the test allowed (quantisation).
     noise_factor: float = 1.0
+
+    def notes(self) -> list[str]:
+        """Warnings about the parameters: those the shot barely informs."""
+        if self.outcome not in (OUTCOME_CALIBRATED, OUTCOME_ESTIMATED) or np.all(self.observable):
+            return []
+        weak = ", ".join(n for n, o in zip(self.names, self.observable, strict=True) if not o)
+        held = self.outcome == OUTCOME_CALIBRATED and np.any(self.reported != self.estimate)
+        what = "held at the table" if held else "estimated, close to their a priori"
+        return [f"model parameters the shot barely informs ({what}): {weak}"]
 
     def to_frame(self) -> pd.DataFrame:
         """``model.csv``: one row per parameter."""
@@ -171,6 +191,23 @@ def epsilon_knots(data: PressureData, prior_mach: FloatArray | None = None) -> t
     return tuple(float(v) for v in np.linspace(lo, hi, k))
 
 
+def widened(post: FloatArray, prior_cov: FloatArray, noise_factor: float) -> FloatArray:
+    """A posterior covariance with its noise part scaled by ``noise_factor``.
+
+    ``P = (P0^-1 + I)^-1`` of a zero-mean a priori ``P0`` and the data's information
+    ``I``; the noise reaches the estimate as ``P I P = P - P P0^-1 P``. Noise whose
+    low-frequency level exceeds the white one the estimators assume
+    (:func:`quantisation_factor`) scales that part: ``P + (f - 1) (P - P P0^-1 P)``.
+    A parameter without a priori (an infinite variance) is all noise part.
+    """
+    if noise_factor <= 1.0 or post.size == 0:
+        return post
+    finite = np.all(np.isfinite(prior_cov))
+    data = post - post @ np.linalg.solve(prior_cov, post) if finite else post
+    out: FloatArray = post + (noise_factor - 1.0) * 0.5 * (data + data.T)
+    return out
+
+
 def _correction_test(
     est: FloatArray,
     post: FloatArray,
@@ -195,7 +232,7 @@ def _correction_test(
         return float("nan"), 0, float("nan")
     from scipy.special import chdtrc
 
-    cov = noise_factor * (post - post @ np.linalg.solve(prior, post))
+    cov = widened(post, prior, noise_factor) - post @ np.linalg.solve(prior, post)
     if extra is not None:
         cov = cov + extra
     d = 0.5 * (cov + cov.T)
@@ -275,7 +312,8 @@ def decide(
     m = estimate.shape[0]
     extra_m = np.zeros((m, m)) if extra is None else extra
     prior = np.diag(prior_sigma**2)
-    sigma = np.sqrt(np.maximum(np.diag(post + extra_m), 0.0))
+    # The reported sigma, like the test's spread, takes the noise's low-frequency excess.
+    sigma = np.sqrt(np.maximum(np.diag(widened(post, prior, noise_factor) + extra_m), 0.0))
     information = 1.0 - np.diag(post) / prior_sigma**2
     observable = np.asarray(information >= options.min_information, dtype=bool)
     zero = np.zeros(m)
@@ -290,7 +328,13 @@ def decide(
             estimate[obs], post[np.ix_(obs, obs)], prior[np.ix_(obs, obs)],
             extra_m[np.ix_(obs, obs)], noise_factor,
         )  # fmt: skip
-        if dof > 0 and p_value < options.significance:
+        significant = dof > 0 and p_value < options.significance
+        if not options.act_on_test:
+            # Estimated under their a priori whatever the test says; the test is reported.
+            outcome = OUTCOME_CALIBRATED if significant else OUTCOME_ESTIMATED
+            held, value, reported = every[:0], zero[:0], estimate.copy()
+            cov = np.zeros((0, 0))
+        elif significant:
             outcome = OUTCOME_CALIBRATED
             # What the shot does not inform is held at the a priori (its uncertainty
             # considered); without consider, the estimated ones too, at their estimates.
@@ -303,15 +347,20 @@ def decide(
                 # The shift alone is within noise: held at zero, the uncertainty the shot
                 # leaves on it considered (it scales the flow angles: a free, weakly held
                 # shift costs their accuracy and tells nothing).
+                # Held at zero, its error is kappa - 0: posterior variance plus the
+                # estimate squared.
                 reported[shift] = 0.0
+                var = post[shift, shift] + estimate[shift] ** 2
                 cov = np.block([[cov, np.zeros((held.size, 1))],
-                                [np.zeros((1, held.size)), post[shift, shift]]])  # fmt: skip
+                                [np.zeros((1, held.size)), var]])  # fmt: skip
                 held = np.append(held, shift)
             value = reported[held]
         else:
             outcome = OUTCOME_NOT_SIGNIFICANT
             held, value, reported = every, zero, zero
-            cov = post if options.consider else 0.0 * post
+            # Held at zero, the error of that value given the data is theta - 0: its
+            # covariance is the posterior's plus the estimate's own outer product.
+            cov = post + np.outer(estimate, estimate) if options.consider else 0.0 * post
     rep = np.asarray(reported, dtype=float)
     cal = ModelCalibration(outcome, names, mach, estimate.copy(), sigma, prior_sigma, information,
                            observable, rep, chi2, dof, p_value, noise_factor)  # fmt: skip

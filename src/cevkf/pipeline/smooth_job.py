@@ -52,6 +52,7 @@ from cevkf.pipeline.batch_job import (
     correlation_columns,
     instant_frames,
     read_prior_file,
+    shift_consider,
 )
 from cevkf.pipeline.consistency import (
     nis_allowed_interval,
@@ -62,16 +63,17 @@ from cevkf.pipeline.consistency import (
 )
 from cevkf.pipeline.metrics import truth_flight
 from cevkf.pipeline.model_error import (
-    OUTCOME_CALIBRATED,
     ModelCalibration,
     ModelErrorOptions,
     epsilon_knots,
     model_error_hold,
     quantisation_factor,
     tap_steps,
+    widened,
 )
 from cevkf.pipeline.static_error import (
     instant_readings,
+    line_shape_cross,
     local_line_columns,
     local_prior,
     nominal_calibration,
@@ -144,11 +146,20 @@ class SmoothRun:
     static_consider: StaticConsider | None = None
     # The consistency statistics (pipeline.consistency) as summary.json stores them.
     consistency: dict[str, Any] = field(default_factory=dict)
+    # Pressure-only: the a priori sigma of the stagnation-point shift, which the pressures
+    # cannot tell from the flow angles' scale, carried as consider covariance (0: none).
+    shift_sigma: float = 0.0
+    # The noise's low-frequency excess over white (quantisation), which widens the noise
+    # part of the calibration's and the model parameters' covariance (1: none).
+    noise_factor: float = 1.0
 
     def local_calibration(self) -> tuple[FloatArray, FloatArray]:
-        """Smoothed local lines (s..., b...) of the taps and their covariance."""
+        """Smoothed local lines (s..., b...) of the taps and their covariance (its noise part
+        widened by the quantisation's low-frequency excess, :attr:`noise_factor`)."""
         cal = self.model.state.cal
-        return self.smoothed.x[0, cal:], self.smoothed.p_first[cal:, cal:]
+        cov = widened(self.smoothed.p_first[cal:, cal:], self.prior.g_covariance(),
+                      self.noise_factor)  # fmt: skip
+        return self.smoothed.x[0, cal:], cov
 
     def calibration(self) -> tuple[FloatArray, FloatArray]:
         """Smoothed tap scales and biases (s..., b...) and their covariance against the
@@ -172,9 +183,10 @@ class SmoothRun:
         est = flight_estimate(
             self.model.state, self.build.stream, self.filtered.x, self.filtered.lead_covariances()
         )
-        if self.static_consider is None:
-            return est
-        return FlightEstimate(est.x, est.cov + self.static_consider.filtered)
+        cov = est.cov + shift_consider(est.x, self.shift_sigma) if self.shift_sigma else est.cov
+        if self.static_consider is not None:
+            cov = cov + self.static_consider.filtered
+        return FlightEstimate(est.x, cov)
 
     @property
     def smoothed_flight(self) -> FlightEstimate:
@@ -182,9 +194,10 @@ class SmoothRun:
         est = flight_estimate(
             self.model.state, self.build.stream, self.smoothed.x, self.smoothed.p_lead
         )
-        if self.static_consider is None:
-            return est
-        return FlightEstimate(est.x, est.cov + self.static_consider.smoothed)
+        cov = est.cov + shift_consider(est.x, self.shift_sigma) if self.shift_sigma else est.cov
+        if self.static_consider is not None:
+            cov = cov + self.static_consider.smoothed
+        return FlightEstimate(est.x, cov)
 
 
 def filter_model(
@@ -213,12 +226,18 @@ def filter_model(
             "--imu: the shot has no gyro and accelerometer on all three axes", field="channels"
         )
     kind = KIND_IMU if (has_imu if imu is None else imu) else KIND_NCR
+    imu = kind == KIND_IMU
     layout = shot.meta.layout
     knots = epsilon_knots(build.instants, prior_mach) if model_cal else ()
     unc = uncertainty or ModelUncertainty()
     return FilterModel(
         pressure,
-        StateLayout(kind, layout.n_taps, n_eps=len(knots), kappa=model_cal and stagnation_shift),
+        # The shift is a state only where the kinematics can tell it: pressure-only, the
+        # pressures see (1 + kappa) (alpha, beta), and kappa is the flow angles' own scale
+        # (considered instead, as in the batch method: SmoothRun.shift_sigma).
+        StateLayout(
+            kind, layout.n_taps, n_eps=len(knots), kappa=model_cal and stagnation_shift and imu
+        ),
         layout.noise_sigma_pa,
         process=process or ProcessNoise(),
         imu_prior=ImuPrior(sin_flight_path=build.sin_flight_path),
@@ -343,20 +362,22 @@ def run_smooth(
     assert sm_held is not None
     consider = None
     if responses:
-        consider = _static_consider(model, build, filt, sm, filt_h, sm_held, hold, responses)
+        consider = _static_consider(model, build, filt, sm, filt_h, sm_held, hold, responses,
+                                    terms)  # fmt: skip
     estimated = None if sm_held is sm else raw
     filt, sm = filt_h, sm_held
     t2 = time.perf_counter()
     notes = [*check_shot(shot), *build.notes, *runaway]
-    if method == "ekf" and iters > 1 and not sm.converged:
+    if iters > 1 and not sm.converged:
         notes.append(settle_note(raw[1], iters))
     timings = {"prepare_s": t1 - t0, "filter_and_smoother_s": t2 - t1, "filter_s": filt.timing_s}
-    if calibration.outcome == OUTCOME_CALIBRATED and not np.all(calibration.observable):
-        left = ", ".join(n for n, o in zip(calibration.names, calibration.observable,
-                                          strict=True) if not o)  # fmt: skip
-        notes.append(f"model parameters not observable on this shot, held at the table: {left}")
+    notes += calibration.notes()
+    shift_sigma = 0.0
+    if model.state.kind != KIND_IMU and mopt.consider and mopt.stagnation_shift:
+        shift_sigma = float(db.uncertainty.stagnation_shift_sigma)
     run = SmoothRun(build, prior, source, model, filt, sm, timings, notes, calibration,
-                    estimated, s_cov, consider)  # fmt: skip
+                    estimated, s_cov, consider, shift_sigma=shift_sigma,
+                    noise_factor=noise)  # fmt: skip
     run.consistency.update(consistency_of(run, shot))
     return run
 
@@ -391,11 +412,14 @@ def _static_consider(
     sm_h: SmootherResult,
     hold: Hold,
     responses: list[tuple[FloatArray, FloatArray]],
+    terms: list[Any],
 ) -> StaticConsider:
     """Consider covariances of the outputs from the responses to each shape term.
 
     The responses are held like the run itself, with the run's covariances (the
-    linearised map), so they are what the reported estimates would have moved.
+    linearised map), so they are what the reported estimates would have moved. The
+    calibration's also carries the shapes' correlation with the local lines' shift
+    (:func:`cevkf.pipeline.static_error.line_shape_cross`).
     """
     st = model.state
 
@@ -412,7 +436,8 @@ def _static_consider(
         d_f.append(flight(fh.x) - f0)
         d_s.append(flight(shh.x) - s0)
         d_g.append(shh.x[0, st.cal :] - sm_h.x[0, st.cal :])
-    return StaticConsider(outer_sum(d_f), outer_sum(d_s), outer_sum(d_g), len(responses))
+    cal = outer_sum(d_g) + line_shape_cross(terms, d_g, st.n_taps)
+    return StaticConsider(outer_sum(d_f), outer_sum(d_s), cal, len(responses))
 
 
 def _estimates_frame(

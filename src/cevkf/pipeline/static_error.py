@@ -28,7 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from cevkf.core.staticerror import local_line_covariance, shape_basis, shape_components
+from cevkf.core.staticerror import (
+    local_line_covariance,
+    shape_basis,
+    shape_components,
+    shape_line_covariance,
+)
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import Prior
 from cevkf.layouts import TapLayout
@@ -47,6 +52,9 @@ class ShapeTerm:
     mid_pa: float
     half_pa: float
     coefficients_pa: FloatArray
+    # Covariance of the component's unit amplitude with the tap's local-line shift
+    # (d_s, d_b) (:func:`cevkf.core.staticerror.shape_line_covariance`).
+    line_cov: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(2))
 
     def __call__(self, p_pa: FloatArray) -> FloatArray:
         """The component's error (Pa) at readings ``p_pa`` (Pa)."""
@@ -101,13 +109,19 @@ def static_error_covariance(
 
 
 def local_prior(prior: Prior, static_cov: FloatArray) -> Prior:
-    """The a priori of the local lines: the transducers' calibration widened by the shift.
+    """The a priori of the local lines: the transducers' calibration ``G`` plus the shift's
+    covariance ``S``, correlations and all (each tap's scale and bias shift along one
+    direction: -0.85 to -0.9); :func:`nominal_calibration` undoes exactly this widening.
 
-    Only the variances are added (the estimators take a diagonal calibration prior);
-    :func:`nominal_calibration` undoes exactly this widening.
+    Taps without a finite calibration prior keep none (``S`` is not added to them).
     """
-    var = prior.g_sigma**2 + np.diag(static_cov)
-    return dataclasses.replace(prior, g_sigma=np.sqrt(var))
+    g = prior.g_covariance()
+    finite = np.isfinite(np.diag(g))
+    if not np.any(static_cov) or not np.all(finite):
+        var = prior.g_sigma**2 + np.diag(static_cov)
+        return dataclasses.replace(prior, g_sigma=np.sqrt(var), g_cov=None)
+    cov = g + static_cov
+    return dataclasses.replace(prior, g_sigma=np.sqrt(np.diag(cov)), g_cov=cov)
 
 
 def nominal_calibration(
@@ -153,6 +167,7 @@ def nominal_calibration(
         if nominal_sigma is None
         else np.asarray(nominal_sigma, dtype=float) ** 2
     )
+    # The estimators' prior must be G + S (local_prior): the same S is undone here.
     cov[held, held] = g_var[held]
     if keep.size == 0 or not np.any(static_cov[np.ix_(keep, keep)]):
         return g, cov
@@ -213,8 +228,29 @@ def shape_terms(
         q = _reading_quantiles(readings[j], 3)
         if q is None:
             continue
-        mid, half, comps = shape_components(q, float(bounds[j]), float(layout.full_scale_pa[j]))
-        out += [ShapeTerm(j, mid, half, c) for c in comps]
+        fs = float(layout.full_scale_pa[j])
+        mid, half, comps = shape_components(q, float(bounds[j]), fs)
+        cross = shape_line_covariance(q, float(bounds[j]), fs, comps)
+        out += [ShapeTerm(j, mid, half, c, cross[i]) for i, c in enumerate(comps)]
+    return out
+
+
+def line_shape_cross(
+    terms: Sequence[ShapeTerm], responses: Sequence[FloatArray], n_taps: int
+) -> FloatArray:
+    """The calibration's covariance terms between the local lines' shift and the shapes.
+
+    A shape component of amplitude ``z_i`` moves the estimated local lines by
+    ``z_i r_i`` (its response) and is correlated with the lines' own shift ``d``
+    (``Cov(d, z_i)``, :attr:`ShapeTerm.line_cov`): the error of the lines against
+    the transducers' own carries ``sum_i (Cov(d, z_i) r_i^T + r_i Cov(z_i, d))``
+    beyond the two parts' own covariances (2n, 2n), in the order (s..., b...).
+    """
+    out = np.zeros((2 * n_taps, 2 * n_taps))
+    for term, r in zip(terms, responses, strict=True):
+        c = np.zeros(2 * n_taps)
+        c[term.tap], c[n_taps + term.tap] = term.line_cov
+        out += np.outer(c, r) + np.outer(r, c)
     return out
 
 

@@ -109,3 +109,28 @@ def test_no_bound_gives_no_shape() -> None:
     p = np.linspace(1e5, 2e5, 65)
     assert shape_components(p, 0.0, FS)[2].shape[0] == 0
     assert shape_components(np.full(65, 1e5), BOUND, FS)[2].shape[0] == 0
+
+
+def test_shape_line_covariance_by_monte_carlo() -> None:
+    """The shapes' covariance with the local line, against curves drawn from the process."""
+    from cevkf.core.staticerror import (
+        shape_components,
+        shape_line_covariance,
+        static_error_kernel,
+    )
+
+    rng = np.random.default_rng(0)
+    p = np.quantile(rng.uniform(2e5, 6e5, 2000), np.linspace(0.0, 1.0, 65))
+    mid, half, comps = shape_components(p, 1400.0, 1.4e6)
+    cross = shape_line_covariance(p, 1400.0, 1.4e6, comps)
+    w, v = np.linalg.eigh(static_error_kernel(p, 1400.0, 1.4e6))
+    curves = (v * np.sqrt(np.clip(w, 0.0, None))) @ rng.standard_normal((p.shape[0], 100_000))
+    u = (p - mid) / half
+    line = np.linalg.lstsq(np.column_stack([u, np.ones_like(u)]), curves, rcond=None)[0]
+    d = np.array([[1.0 / half, 0.0], [-mid / half, 1.0]]) @ line  # (slope/Pa, intercept)
+    coef = np.linalg.lstsq(np.polynomial.legendre.legvander(u, 6), curves, rcond=None)[0][2:]
+    z = (comps @ coef) / np.sum(comps**2, axis=1)[:, None]
+    mc = (d @ z.T / curves.shape[1]).T
+    scale = np.sqrt(np.var(d, axis=1))  # relative to each line parameter's own sigma
+    assert np.all(np.abs(mc - cross) <= 0.02 * scale)
+    assert np.max(np.abs(cross) / scale) > 0.3  # correlated, as the issue measured

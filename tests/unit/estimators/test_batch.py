@@ -33,14 +33,17 @@ def _dense(p, b, w, r, x, g, xi, xm, gi, gm):  # type: ignore[no-untyped-def]
             jac[row, n + i] = 1.0
             jac[row, 2 * n + 3 * t : 2 * n + 3 * t + 3] = b[t, i]
     wd = np.diag(w.reshape(-1))
-    info = np.diag(np.concatenate([gi, xi.reshape(-1)]))
+    info = np.diag(np.concatenate([np.zeros(2 * n), xi.reshape(-1)]))
+    info[: 2 * n, : 2 * n] = gi if gi.ndim == 2 else np.diag(gi)
     h = jac.T @ wd @ jac + info
     rhs = jac.T @ wd @ r.reshape(-1) + info @ np.concatenate([gm - g, (xm - x).reshape(-1)])
     return np.linalg.solve(h, rhs), np.linalg.inv(h)
 
 
-@pytest.mark.parametrize("with_prior", [True, False])
-def test_back_substitution_equals_dense_solve(with_prior: bool) -> None:
+@pytest.mark.parametrize("with_prior", [True, False, "correlated"])
+def test_back_substitution_equals_dense_solve(with_prior: bool | str) -> None:
+    """With no prior, a diagonal one, and each tap's scale and bias correlated a priori (the
+    transducers' static error: the production prior, ``Prior.g_cov``)."""
     rng = np.random.default_rng(1 if with_prior else 2)
     n_inst, n = 8, 5
     p = rng.uniform(1e5, 2e5, (n_inst, n))
@@ -55,6 +58,13 @@ def test_back_substitution_equals_dense_solve(with_prior: bool) -> None:
     else:
         xi = np.zeros((n_inst, 3))
         gi = np.zeros(2 * n)
+    if with_prior == "correlated":
+        sd = 1.0 / np.sqrt(gi)
+        cov = np.diag(sd**2)
+        for j in range(n):
+            cov[j, n + j] = cov[n + j, j] = -0.88 * sd[j] * sd[n + j]
+        gi = Prior(np.zeros((1, 3)), np.ones(3), g, sd, g_cov=cov).g_information()
+        assert np.allclose(gi @ cov, np.eye(2 * n), atol=1e-9)
     xm = rng.normal(size=(n_inst, 3))
     gm = g + 0.01
     step = arrow_step(p, b, w, r, x, g, xi, xm, gi, gm, np.ones(2 * n, dtype=bool))

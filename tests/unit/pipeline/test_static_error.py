@@ -7,6 +7,7 @@ import numpy as np
 from cevkf.estimators.batch import Prior
 from cevkf.pipeline.static_error import (
     ShapeTerm,
+    local_prior,
     nominal_calibration,
     outer_sum,
     perturbed_readings,
@@ -30,13 +31,15 @@ def _problem(seed: int):  # type: ignore[no-untyped-def]
 
 
 def test_nominal_calibration_equals_the_joint_gaussian_posterior() -> None:
+    """The path production runs: the estimators' prior from local_prior (G + S, with the
+    shift's correlations), their posterior of the local lines, nominal_calibration."""
     mu, gam, s, h, r, z = _problem(3)
     n2 = mu.shape[0]
-    # The estimator: local lines g' = g + d with the prior G + S, data z = H g' + v.
-    pp = np.linalg.solve(np.linalg.inv(gam + s) + h.T @ np.linalg.solve(r, h), np.eye(n2))
+    prior = local_prior(Prior(np.zeros((1, 3)), np.full(3, np.inf), mu, np.sqrt(np.diag(gam))), s)
+    # The estimator: local lines g' = g + d with the prior local_prior gives, z = H g' + v.
+    info = prior.g_information()
+    pp = np.linalg.solve(info + h.T @ np.linalg.solve(r, h), np.eye(n2))
     gp = mu + pp @ h.T @ np.linalg.solve(r, z - h @ mu)
-    # Its diagonal prior is G + diag(S): what nominal_calibration reads G back from.
-    prior = Prior(np.zeros((1, 3)), np.full(3, np.inf), mu, np.sqrt(np.diag(gam + s)))
     g, cov = nominal_calibration(gp, pp, prior, s, np.ones(n2, dtype=bool))
     # Dense: the joint (g, d) with prior blockdiag(G, S) and z = H (g + d) + v.
     big_h = np.hstack([h, h])
