@@ -245,7 +245,7 @@ def main() -> int:
             "truth": t,
             "seed": s,
             "faults": args.faults,
-        }  # fmt: skip
+        }
         for d in args.durations.split(",")
         for r in args.rates.split(",")
         for lay in args.layouts.split(",")
