@@ -1214,7 +1214,9 @@ def solve_batch(
     # First outlier screen on the per-instant fits: a spike in one tap cannot be
     # absorbed by three local parameters, so it stands out before the global solve.
     if opt.outlier_sigma > 0:
-        w_new, valid, found = _reject_outliers(fits.r, w, valid, opt.outlier_sigma)
+        w_new, valid, found = _reject_outliers(
+            fits.r, w, valid, opt.outlier_sigma, rows=_common_tap_set(w, valid)
+        )
         if found:
             n_outliers += found
             changed = np.any(w_new != w, axis=1)
@@ -1452,8 +1454,28 @@ def _model_cost(
 SCREEN_WINDOW = 15
 
 
+def _common_tap_set(w: FloatArray, valid: np.ndarray) -> np.ndarray:
+    """Valid instants whose set of used taps is the shot's most common one.
+
+    Before the calibration is solved a per-instant fit's residuals are the
+    calibration's error (thousands of Pa, smooth in time), and an instant that
+    lacks a tap (a sample out of range, a lost one) fits the rest differently:
+    its residuals jump against its neighbours' without any reading being bad.
+    The first screen compares only instants fitted to the same taps.
+    """
+    used = w > 0
+    if not valid.any():
+        return valid
+    _, inverse, counts = np.unique(
+        used[valid], axis=0, return_inverse=True, return_counts=True
+    )
+    rows = np.zeros_like(valid)
+    rows[np.flatnonzero(valid)] = inverse.ravel() == int(np.argmax(counts))
+    return rows
+
+
 def _reject_outliers(
-    r: FloatArray, w: FloatArray, valid: np.ndarray, k: float
+    r: FloatArray, w: FloatArray, valid: np.ndarray, k: float, rows: np.ndarray | None = None
 ) -> tuple[FloatArray, np.ndarray, int]:
     """Zero the weight of residuals beyond ``k`` robust sigmas; instants left with < 3 taps drop.
 
@@ -1463,11 +1485,14 @@ def _reject_outliers(
     neighbours, while the residuals of a tap whose readings carry the pressure
     model's or the transducer's static error -- largest where the pressures are,
     at the nose early in the flight -- follow that error smoothly and are kept.
+    ``rows`` (default: every instant) limits the screen to those instants.
     """
     from scipy.ndimage import median_filter
 
     z = r * np.sqrt(np.where(w > 0, w, 0.0))
     used = w > 0
+    if rows is not None:
+        used = used & rows[:, None]
     out = np.zeros_like(used)
     for j in np.flatnonzero(used.any(axis=0)):  # a dead tap has nothing to screen
         rows = np.flatnonzero(used[:, j])
