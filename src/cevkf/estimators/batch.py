@@ -1466,9 +1466,7 @@ def _common_tap_set(w: FloatArray, valid: np.ndarray) -> np.ndarray:
     used = w > 0
     if not valid.any():
         return valid
-    _, inverse, counts = np.unique(
-        used[valid], axis=0, return_inverse=True, return_counts=True
-    )
+    _, inverse, counts = np.unique(used[valid], axis=0, return_inverse=True, return_counts=True)
     rows = np.zeros_like(valid)
     rows[np.flatnonzero(valid)] = inverse.ravel() == int(np.argmax(counts))
     return rows
