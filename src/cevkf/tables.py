@@ -91,17 +91,71 @@ def read_csv_table(
     return df
 
 
-def read_json_object(path: str | Path, *, what: str, missing: str | None = None) -> dict[str, Any]:
-    """Read a JSON file that must hold an object; errors name the file and line."""
+# JSON nesting no file of cevkf needs (a shot's simulator configuration is 4 deep).
+MAX_JSON_DEPTH = 32
+# Metadata, prior and configuration files are a few hundred kB at most.
+MAX_JSON_BYTES = 50_000_000
+
+
+def load_json(path: str | Path, *, what: str = "metadata", missing: str | None = None) -> Any:
+    """Parse a JSON file strictly: UTF-8, bounded size and depth, finite numbers.
+
+    Raises
+    ------
+    InputError
+        Naming the file (and the byte offset, line or field) of the first problem.
+    """
     p = Path(path)
     if not p.is_file():
         raise InputError(missing or f"{what} file not found", path=p)
+    size = p.stat().st_size
+    if size > MAX_JSON_BYTES:
+        raise InputError(
+            f"{size} bytes, larger than any {what} file (at most {MAX_JSON_BYTES})", path=p
+        )
+    raw = p.read_bytes()
     try:
-        doc = json.loads(p.read_text())
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputError(
+            f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}, line {line})",
+            path=p,
+        ) from None
+    # Depth before parsing: the parser recurses, and a crafted '[[[[...' exhausts the stack.
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            if deepest > MAX_JSON_DEPTH:
+                raise InputError(f"JSON nested deeper than {MAX_JSON_DEPTH} levels", path=p)
+        elif ch in "]}":
+            depth -= 1
+    try:
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path=p) from None
+    except (RecursionError, ValueError) as exc:  # ValueError: int beyond the digit limit
+        raise InputError(f"not valid JSON ({exc})", path=p) from None
+    return doc
+
+
+def read_json_object(path: str | Path, *, what: str, missing: str | None = None) -> dict[str, Any]:
+    """Read a JSON file that must hold an object (:func:`load_json`'s checks); errors name it."""
+    doc = load_json(path, what=what, missing=missing)
     if not isinstance(doc, dict):
-        raise InputError("expected a JSON object", path=p)
+        raise InputError("expected a JSON object", path=Path(path))
     return doc
 
 
@@ -110,7 +164,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it over ``path`` on success.
 
     Nothing is left half written: on an exception the temporary file is removed
-    and an existing ``path`` is untouched.
+    and an existing ``path`` is untouched. A write's ``OSError`` that names no file
+    (``write()`` and pyarrow's writer fail so when the disk is full) is raised again
+    naming ``path``.
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -124,6 +180,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp_path
         tmp_path.replace(target)
+    except OSError as exc:
+        if exc.filename is not None or not exc.errno:
+            raise
+        raise OSError(exc.errno, os.strerror(exc.errno), str(target)) from exc
     finally:
         if tmp_path.exists():
             tmp_path.unlink()

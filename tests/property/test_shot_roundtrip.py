@@ -23,8 +23,9 @@ finite = st.floats(
 def _shot(values: np.ndarray, t0: float, dt: float) -> Shot:
     n = values.shape[0]
     t = t0 + dt * np.arange(n)
+    # Word j of a frame is sampled j / (n_words) of a frame after it starts (docs/shot_format.md).
     channels = {
-        tap: Channel(tap, "pressure", t + 1e-6 * j, values[:, j % values.shape[1]], tap=tap)
+        tap: Channel(tap, "pressure", t + dt * j / 8, values[:, j % values.shape[1]], tap=tap)
         for j, tap in enumerate(LAYOUT.tap_ids)
     }
     channels["gx"] = Channel("gx", "gyro", t, values[:, 0] * 1e-3, axis="x")

@@ -11,7 +11,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL = "pip install -e '.[test]' -c constraints/test.txt"
-CHECKERS = ("mypy", "ruff", "import-linter", "pandas-stubs", "scipy-stubs", "numpy")
+CHECKERS = (
+    "mypy", "ruff", "import-linter", "pandas-stubs", "scipy-stubs", "types-jsonschema", "numpy",
+)  # fmt: skip
 
 
 def _pins() -> dict[str, str]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cevkf.core.types import FloatArray
-from cevkf.shot.model import Channel
+from cevkf.shot.model import PHYSICAL_LIMIT, Channel
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,7 @@ class Rails:
     hi: FloatArray
     tol: FloatArray
     eps: FloatArray
+    limit: FloatArray
 
     @classmethod
     def of(cls, channels: Sequence[Channel]) -> Rails:
@@ -37,7 +38,8 @@ class Rails:
         span = hi - lo
         # Channel._rail_eps: rounding may leave a rail sample a hair inside.
         eps = np.where(np.isfinite(span), 1e-9 * np.where(np.isfinite(span), span, 0.0), 0.0)
-        return cls(lo, hi, tol, eps)
+        limit = np.array([PHYSICAL_LIMIT.get(c.kind, np.inf) for c in channels], dtype=float)
+        return cls(lo, hi, tol, eps, limit)
 
     def saturated(self, v: FloatArray) -> np.ndarray:
         """Samples ``(rows, n)`` at a rail (within the tolerance on either side)."""
@@ -47,8 +49,10 @@ class Rails:
         return out
 
     def out_of_range(self, v: FloatArray) -> np.ndarray:
-        """Samples ``(rows, n)`` beyond a rail by more than the tolerance."""
-        out: np.ndarray = (v < self.lo - self.tol) | (v > self.hi + self.tol)
+        """Samples ``(rows, n)`` beyond a rail by more than the tolerance, or beyond physics."""
+        out: np.ndarray = (
+            (v < self.lo - self.tol) | (v > self.hi + self.tol) | (np.abs(v) > self.limit)
+        )
         return out
 
 

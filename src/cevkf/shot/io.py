@@ -30,7 +30,8 @@ from cevkf.shot.model import (
     TapTruth,
     Truth,
 )
-from cevkf.tables import read_json_object
+from cevkf.shot.schema import validate_document
+from cevkf.tables import load_json
 
 FORMAT_NAME = "cevkf-shot"
 FORMAT_VERSION = 1
@@ -39,6 +40,18 @@ RADAR_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")
 TRUTH_REQUIRED = ("t_s", "mach", "alpha_deg", "beta_deg")
 TRUTH_TAPS_COLUMNS = ("tap", "scale", "bias_pa")
 _FORMATS = ("csv", "parquet")
+# A shot's table has a few dozen columns; the header is read alone first and
+# refused beyond these (a crafted header of 200 000 columns kept the parser busy
+# for minutes).
+MAX_COLUMNS = 2000
+# Times beyond this (s after muzzle exit) when the metadata gives no record window.
+MAX_TIME_S = 3600.0
+# Beyond these no quantity of a shot can lie (radar fixes, truth-tap values).
+MAX_POSITION_M = 1e7
+MAX_SPEED_M_S = 1e5
+MAX_PRESSURE_PA = 1e10
+MAX_SCALE = 100.0
+MAX_HEADER_BYTES = 1_000_000
 # A standard-atmosphere temperature offset beyond this is not weather (ISA +-100 K).
 MAX_DELTA_T_K = 100.0
 # Metadata sections whose fields carry a unit in their name and must then be numbers.
@@ -259,24 +272,110 @@ def _csv_tail(path: Path, n_rows: int) -> str | None:
     return None
 
 
+def _csv_header(path: Path) -> list[str]:
+    """The CSV header's column names, read alone first (bounded in bytes and columns)."""
+    with path.open("rb") as fh:
+        for n_line, line in enumerate(fh, start=1):
+            if len(line) > MAX_HEADER_BYTES:
+                raise InputError(
+                    f"header line {n_line} is longer than {MAX_HEADER_BYTES} bytes", path=path
+                )
+            if not line.strip() or line.lstrip().startswith(b"#"):
+                continue
+            text = _decode(line, path, n_line - 1)
+            names = [c.strip() for c in text.rstrip("\r\n").split(",")]
+            if len(names) > MAX_COLUMNS:
+                raise InputError(
+                    f"the header has {len(names)} columns, more than the {MAX_COLUMNS} a shot's "
+                    "table can have",
+                    path=path,
+                    row=0,
+                )
+            return names
+    raise InputError("file has no header line", path=path)
+
+
+def _decode(raw: bytes, path: Path, row: int) -> str:
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"not UTF-8 text (byte 0x{raw[exc.start]:02x}; a UTF-16 or binary file?)",
+            path=path,
+            row=row,
+        ) from None
+
+
+def _first_bad_utf8_row(path: Path) -> tuple[int, int]:
+    """Data row (1-based, header row 0) and byte of the first line that is not UTF-8."""
+    row = -1
+    with path.open("rb") as fh:
+        for line in fh:
+            if line.strip() and not line.lstrip().startswith(b"#"):
+                row += 1
+            try:
+                line.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                return max(row, 0), line[exc.start]
+    return 0, 0
+
+
+def _read_parquet(path: Path) -> pd.DataFrame:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        schema = pq.read_schema(path)
+    except Exception as exc:  # pyarrow raises several types for damaged files
+        raise InputError(
+            f"not a valid Parquet file, truncated or corrupt ({exc})", path=path
+        ) from None
+    if len(schema.names) > MAX_COLUMNS:
+        raise InputError(
+            f"{len(schema.names)} columns, more than the {MAX_COLUMNS} a shot's table can have",
+            path=path,
+        )
+    for f in schema:
+        t = f.type
+        if not (pa.types.is_floating(t) or pa.types.is_integer(t) or pa.types.is_string(t)
+                or pa.types.is_large_string(t) or pa.types.is_dictionary(t)):  # fmt: skip
+            raise InputError(
+                f"column of type {t}: a shot's columns hold numbers (float or integer)",
+                path=path,
+                column=f.name,
+            )
+    try:
+        df = pd.read_parquet(path, engine="pyarrow")
+    except Exception as exc:  # pyarrow raises several types for damaged files
+        raise InputError(
+            f"not a valid Parquet file, truncated or corrupt ({exc})", path=path
+        ) from None
+    return df
+
+
 def _read_table(path: Path, what: str, notes: list[str] | None = None) -> pd.DataFrame:
     if not path.is_file():
         raise InputError(f"{what} file is missing", path=path)
     if path.stat().st_size == 0:
         raise InputError(f"{what} file is empty", path=path)
     if path.suffix == ".parquet":
-        try:
-            return pd.read_parquet(path, engine="pyarrow")
-        except Exception as exc:  # pyarrow raises several types for damaged files
-            raise InputError(
-                f"not a valid Parquet file, truncated or corrupt ({exc})", path=path
-            ) from None
+        df = _read_parquet(path)
+        if len(df) == 0:
+            raise InputError(f"{what} file has no data rows", path=path)
+        return df
+    header = _csv_header(path)
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if dup:
+        raise InputError("column appears more than once in the header", path=path, column=dup[0])
     try:
-        df = pd.read_csv(path, comment="#")
+        df = pd.read_csv(path, comment="#", encoding="utf-8")
     except pd.errors.EmptyDataError:
         raise InputError(f"{what} file is empty", path=path) from None
     except pd.errors.ParserError as exc:
         raise InputError(f"not valid CSV ({exc})", path=path) from None
+    except UnicodeDecodeError:
+        row, byte = _first_bad_utf8_row(path)
+        raise InputError(f"not UTF-8 text (byte 0x{byte:02x})", path=path, row=row) from None
     if len(df) == 0:
         raise InputError(f"{what} file has a header but no data rows", path=path)
     note = _csv_tail(path, len(df))
@@ -291,9 +390,27 @@ def _numeric_column(df: pd.DataFrame, col: str, path: Path) -> np.ndarray:
             f"missing column (has: {', '.join(map(str, df.columns))})", path=path, column=col
         )
     raw = df[col]
-    if pd.api.types.is_numeric_dtype(raw) and not pd.api.types.is_bool_dtype(raw):
+    if pd.api.types.is_bool_dtype(raw):
+        raise InputError(
+            f"wrong type: {plain(raw.iloc[0])!r} is a boolean, not a number",
+            path=path,
+            column=col,
+            row=1,
+        )
+    if pd.api.types.is_numeric_dtype(raw):
         vals = raw.to_numpy(dtype=float)
     else:
+        kinds = raw.map(type)
+        odd = np.flatnonzero(~kinds.isin([str, int, float]).to_numpy() & raw.notna().to_numpy())
+        if odd.size:
+            i = int(odd[0])
+            raise InputError(
+                f"wrong type: {plain(raw.iloc[i])!r} ({type(raw.iloc[i]).__name__}) is not a "
+                "plain number",
+                path=path,
+                column=col,
+                row=i + 1,
+            )
         coerced = pd.to_numeric(raw, errors="coerce")
         vals = coerced.to_numpy(dtype=float)
         bad = np.flatnonzero(np.isnan(vals) & raw.notna().to_numpy())
@@ -321,6 +438,96 @@ def _check_time(t: np.ndarray, col: str, path: Path) -> None:
         what = "duplicated" if d[bad[0]] == 0 else "unsorted (goes back in time)"
         raise InputError(
             f"time is {what}: {float(t[i - 1])!r} then {float(t[i])!r}",
+            path=path,
+            column=col,
+            row=i + 1,
+        )
+
+
+def _time_window(doc: dict[str, Any]) -> tuple[float, float]:
+    """Times a shot's tables may hold (s after muzzle exit).
+
+    Never before muzzle exit; with ``telemetry.record_start_s`` and
+    ``duration_s``, never later than the record's end by more than its own
+    length (or 1 s); without them, within :data:`MAX_TIME_S`. The radar may
+    start before the telemetry (it tracks from the muzzle).
+    """
+    tel = doc.get("telemetry", {})
+    start, dur = tel.get("record_start_s"), tel.get("duration_s")
+    if is_number(start) and is_number(dur):
+        return 0.0, float(start) + 2.0 * float(dur) + 1.0
+    return 0.0, MAX_TIME_S
+
+
+def _check_time_range(t: np.ndarray, col: str, path: Path, window: tuple[float, float]) -> None:
+    lo, hi = window
+    bad = np.flatnonzero((t < lo) | (t > hi))
+    if bad.size:
+        i = int(bad[0])
+        what = (
+            "before muzzle exit (times count seconds after it)"
+            if t[i] < lo
+            else f"after the record's end (times within [{lo:g}, {hi:g}] s)"
+        )
+        raise InputError(f"time {plain(t[i])!r} s is {what}", path=path, column=col, row=i + 1)
+
+
+def _check_rows_agree(
+    channels: dict[str, Channel], tpaths: dict[str, Path], time_columns: dict[str, str]
+) -> None:
+    """The channels of one table were sampled in one frame per row: their times agree."""
+    by_table: dict[str, list[Channel]] = {}
+    for ch in channels.values():
+        by_table.setdefault(ch.table, []).append(ch)
+    for name, chans in by_table.items():
+        if len(chans) < 2 or chans[0].t_s.shape[0] < 3:
+            continue
+        t = np.stack([c.t_s for c in chans])
+        period = float(np.median(np.diff(t[0])))
+        centre = np.median(t, axis=0)
+        off = np.abs(t - centre)
+        bad = np.flatnonzero(off.max(axis=0) > 2.0 * period + 1e-9)
+        if bad.size:
+            i = int(bad[0])
+            j = int(np.argmax(off[:, i]))
+            raise InputError(
+                f"time {plain(t[j, i])!r} s is {plain(off[j, i])!r} s from the other channels "
+                f"of its row (one frame is {period:.3g} s): a corrupted time",
+                path=tpaths[name],
+                column=time_columns[chans[j].name],
+                row=i + 1,
+            )
+
+
+def _inside(root: Path, name: str, meta_path: Path, field: str) -> Path:
+    """``root / name`` if it stays inside the shot directory (symlinks resolved)."""
+    p = root / name
+    if Path(name).is_absolute():
+        raise InputError(
+            "an absolute path: tables and truth files are named relative to the shot directory",
+            path=meta_path,
+            field=field,
+        )
+    try:
+        inside = p.resolve().is_relative_to(root.resolve())
+    except (OSError, RuntimeError):  # a symlink loop
+        raise InputError("the path cannot be resolved (a symlink loop?)", path=meta_path,
+                         field=field) from None  # fmt: skip
+    if not inside:
+        raise InputError(
+            "names a file outside the shot directory (after resolving '..' and symlinks)",
+            path=meta_path,
+            field=field,
+        )
+    return p
+
+
+def _check_magnitudes(vals: np.ndarray, col: str, path: Path, limit: float, unit: str) -> None:
+    bad = np.flatnonzero(np.abs(vals) > limit)
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(
+            f"{plain(vals[i])!r} {unit} is beyond any physical value (|value| <= {limit:g})",
             path=path,
             column=col,
             row=i + 1,
@@ -446,9 +653,11 @@ def read_shot(
     if document is None:
         if not root.is_dir():
             raise InputError("shot directory not found", path=root)
-        doc = read_json_object(
+        doc = load_json(
             meta_path, what="metadata", missing="missing metadata file (every shot needs shot.json)"
         )
+        if not isinstance(doc, dict):
+            raise InputError("expected a JSON object", path=meta_path)
     else:
         doc = document
     if _require(doc, "format", str, meta_path) != FORMAT_NAME:
@@ -460,6 +669,7 @@ def read_shot(
             path=meta_path,
             field="format_version",
         )
+    validate_document(doc, meta_path)
     layout, calibration = _layout(doc, meta_path)
     _check_metadata_numbers(doc, meta_path)
     tables = _require(doc, "tables", dict, meta_path)
@@ -480,7 +690,7 @@ def read_shot(
                     path=meta_path,
                     field=f"tables.{name}",
                 )
-            p = root / fname
+            p = _inside(root, fname, meta_path, f"tables.{name}")
             if frames is None:
                 loaded[name] = (_read_table(p, f"table {name!r}", notes), p)
             elif name in frames:
@@ -490,6 +700,9 @@ def read_shot(
         return loaded[name]
 
     channels: dict[str, Channel] = {}
+    window = _time_window(doc)
+    tpaths: dict[str, Path] = {}
+    time_columns: dict[str, str] = {}
     for i, c in enumerate(chan_docs):
         where = f"channels[{i}]."
         if not isinstance(c, dict):
@@ -538,6 +751,9 @@ def read_shot(
         t = _numeric_column(df, tcol, tpath)
         v = _numeric_column(df, vcol, tpath)
         _check_time(t, tcol, tpath)
+        _check_time_range(t, tcol, tpath, window)
+        tpaths[tname] = tpath
+        time_columns[name] = tcol
         lo = c.get("range_lo")
         hi = c.get("range_hi")
         for key, val in (("range_lo", lo), ("range_hi", hi)):
@@ -571,9 +787,10 @@ def read_shot(
             resolution=float("nan") if res is None else float(res) * factor,
         )
     _check_consistency(doc, channels, layout, meta_path)
-    radar = _read_radar(doc, root, tables, meta_path, notes, frames)
+    _check_rows_agree(channels, tpaths, time_columns)
+    radar = _read_radar(doc, root, tables, meta_path, notes, frames, window)
     truth, truth_taps = (
-        _read_truth(doc, root, layout, meta_path, notes) if frames is None else (None, None)
+        _read_truth(doc, root, layout, meta_path, notes, window) if frames is None else (None, None)
     )
     meta = ShotMetadata(
         shot_id=str(doc.get("shot_id", root.name)),
@@ -602,6 +819,19 @@ def _check_consistency(
         raise InputError(
             f"tap {sorted(dup)[0]!r} has more than one channel", path=path, field="channels"
         )
+    for kind in ("accel", "gyro", "mag"):
+        seen: dict[str, str] = {}
+        for ch in channels.values():
+            if ch.kind != kind:
+                continue
+            if ch.axis in seen:
+                raise InputError(
+                    f"{kind} channels {seen[ch.axis]!r} and {ch.name!r} both measure axis "
+                    f"{ch.axis!r}: each axis has one channel",
+                    path=path,
+                    field="channels",
+                )
+            seen[str(ch.axis)] = ch.name
     tel = doc.get("telemetry", {})
     rate = tel.get("frame_rate_hz") if isinstance(tel, dict) else None
     if rate is not None:
@@ -629,6 +859,7 @@ def _read_radar(
     meta_path: Path,
     notes: list[str],
     frames: Mapping[str, pd.DataFrame] | None = None,
+    window: tuple[float, float] = (0.0, float("inf")),
 ) -> RadarTrack | None:
     if "radar" not in doc:
         return None
@@ -638,7 +869,10 @@ def _read_radar(
         raise InputError(
             f"radar table {name!r} is not listed in 'tables'", path=meta_path, field="radar.table"
         )
-    p = root / str(tables[name])
+    fname = tables[name]
+    if not isinstance(fname, str):
+        raise InputError("expected a file name", path=meta_path, field=f"tables.{name}")
+    p = _inside(root, fname, meta_path, f"tables.{name}")
     if frames is None:
         df = _read_table(p, "radar", notes)
     elif name in frames:
@@ -647,6 +881,11 @@ def _read_radar(
         raise InputError("the radar table was not received", path=p)
     cols = {c: _numeric_column(df, c, p) for c in RADAR_COLUMNS}
     _check_time(cols["t_s"], "t_s", p)
+    _check_time_range(cols["t_s"], "t_s", p, window)
+    for c in RADAR_COLUMNS[1:4]:
+        _check_magnitudes(cols[c], c, p, MAX_POSITION_M, "m")
+    for c in RADAR_COLUMNS[4:]:
+        _check_magnitudes(cols[c], c, p, MAX_SPEED_M_S, "m/s")
     pos = np.column_stack([cols["x_m"], cols["y_m"], cols["z_m"]])
     vel = np.column_stack([cols["vx_m_s"], cols["vy_m_s"], cols["vz_m_s"]])
     sig = {}
@@ -663,22 +902,28 @@ def _read_radar(
 
 
 def _read_truth(
-    doc: dict[str, Any], root: Path, layout: TapLayout, meta_path: Path, notes: list[str]
+    doc: dict[str, Any],
+    root: Path,
+    layout: TapLayout,
+    meta_path: Path,
+    notes: list[str],
+    window: tuple[float, float] = (0.0, float("inf")),
 ) -> tuple[Truth | None, TapTruth | None]:
     if "truth" not in doc:
         return None, None
     td = _require(doc, "truth", dict, meta_path)
-    p = root / str(td.get("file", "truth.csv"))
+    p = _inside(root, str(td.get("file", "truth.csv")), meta_path, "truth.file")
     df = _read_table(p, "truth", notes)
     for c in df.columns:
         _numeric_column(df, str(c), p)
     for c in TRUTH_REQUIRED:
         _numeric_column(df, c, p)
     _check_time(df["t_s"].to_numpy(dtype=float), "t_s", p)
+    _check_time_range(df["t_s"].to_numpy(dtype=float), "t_s", p, window)
     truth = Truth(df.astype(float))
     taps: TapTruth | None = None
     if "taps_file" in td:
-        tp = root / str(td["taps_file"])
+        tp = _inside(root, str(td["taps_file"]), meta_path, "truth.taps_file")
         tdf = _read_table(tp, "truth taps", notes)
         if "tap" not in tdf.columns:
             raise InputError("missing column", path=tp, column="tap")
@@ -689,7 +934,17 @@ def _read_truth(
         if sorted(ids) != sorted(layout.tap_ids):
             missing = sorted(set(layout.tap_ids) - set(ids))
             raise InputError(f"taps {missing} of the layout are missing", path=tp, column="tap")
-        taps = TapTruth(
-            tuple(ids), _numeric_column(tdf, "scale", tp), _numeric_column(tdf, "bias_pa", tp)
-        )
+        scale = _numeric_column(tdf, "scale", tp)
+        bias = _numeric_column(tdf, "bias_pa", tp)
+        bad = np.flatnonzero(~((scale > 0) & (scale <= MAX_SCALE)))
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(
+                f"scale {plain(scale[i])!r} is not a transducer's (0 < scale <= {MAX_SCALE:g})",
+                path=tp,
+                column="scale",
+                row=i + 1,
+            )
+        _check_magnitudes(bias, "bias_pa", tp, MAX_PRESSURE_PA, "Pa")
+        taps = TapTruth(tuple(ids), scale, bias)
     return truth, taps

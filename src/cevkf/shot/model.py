@@ -32,6 +32,16 @@ CHANNEL_KINDS: dict[str, tuple[str, str, float, str]] = {
     "mag": ("uT", "uT", 1.0, "_ut"),
 }
 
+# Beyond these magnitudes (in-memory units) no sensor of a shot reports a value: a
+# sample there is bad data (a corrupted word) even on a channel without rails.
+PHYSICAL_LIMIT: dict[str, float] = {
+    "pressure": 1e9,  # Pa: 10 kbar
+    "blind_pressure": 1e9,
+    "accel": 1e7,  # m/s^2: a million g
+    "gyro": 1e5,  # rad/s
+    "mag": 1e5,  # uT: 0.1 T
+}
+
 
 @dataclass(frozen=True)
 class Channel:
@@ -62,8 +72,9 @@ class Channel:
 
     Samples are **saturated** when at a rail (within :data:`RANGE_TOLERANCE_LSB`
     LSB of it, on either side: the sensor clipped) and **out of range** when
-    beyond a rail by more than that: a sensor cannot report such a value, so
-    it is bad data (a corrupted word, a wrong unit), counted and warned about.
+    beyond a rail by more than that, or beyond :data:`PHYSICAL_LIMIT` on any
+    channel: a sensor cannot report such a value, so it is bad data (a
+    corrupted word, a wrong unit), counted and warned about.
     Both are unusable for estimation.
     """
 
@@ -115,7 +126,11 @@ class Channel:
     def out_of_range(self) -> np.ndarray:
         """Samples beyond the sensor's range by more than a few LSB: bad data."""
         tol = self.range_tolerance
-        out: np.ndarray = (self.values < self.range_lo - tol) | (self.values > self.range_hi + tol)
+        out: np.ndarray = (
+            (self.values < self.range_lo - tol)
+            | (self.values > self.range_hi + tol)
+            | (np.abs(self.values) > PHYSICAL_LIMIT.get(self.kind, np.inf))
+        )
         return out
 
     def unusable(self) -> np.ndarray:

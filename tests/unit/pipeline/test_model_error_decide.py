@@ -8,10 +8,14 @@ from scipy.stats import chi2 as chi2_dist
 
 from cevkf.pipeline.model_error import (
     OUTCOME_CALIBRATED,
+    OUTCOME_ESTIMATED,
     OUTCOME_NOT_SIGNIFICANT,
     ModelErrorOptions,
     decide,
 )
+
+# The rule of earlier versions: hold what the test does not find (act_on_test).
+ACT = ModelErrorOptions(act_on_test=True)
 
 pytestmark = pytest.mark.unit
 
@@ -30,7 +34,7 @@ def _spread(k: int) -> float:
 
 def test_a_significant_epsilon_with_an_insignificant_shift_holds_the_shift_at_zero() -> None:
     est = np.array([0.06, 0.07, 0.01])  # epsilon far out, the shift at half its sigma
-    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions())
+    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ACT)
     cal = d.calibration
     assert cal.outcome == OUTCOME_CALIBRATED
     # The joint test, by hand (a diagonal case: the chi-square is a sum).
@@ -41,13 +45,26 @@ def test_a_significant_epsilon_with_an_insignificant_shift_holds_the_shift_at_ze
     assert est[2] ** 2 / _spread(2) < chi2_dist.ppf(0.99, 1)
     assert list(d.held) == [2]
     np.testing.assert_array_equal(d.value, [0.0])
-    np.testing.assert_allclose(d.cov, [[POST[2, 2]]])
+    # Held at zero, the error of the held value is kappa - 0: posterior plus estimate squared.
+    np.testing.assert_allclose(d.cov, [[POST[2, 2] + est[2] ** 2]])
     np.testing.assert_allclose(cal.reported, [0.06, 0.07, 0.0])
+
+
+@pytest.mark.parametrize("est", [[0.06, 0.07, 0.01], [0.001, -0.001, 0.01], [0.06, 0.07, 0.1]])
+def test_by_default_every_parameter_stays_estimated_and_the_test_is_reported(est: list) -> None:
+    est_a = np.array(est)
+    d = decide(NAMES, MACH, est_a, POST, PRIOR_SIGMA, ModelErrorOptions())
+    assert d.held.size == 0 and d.cov.size == 0
+    np.testing.assert_allclose(d.calibration.reported, est_a)
+    expected = sum(est_a[k] ** 2 / _spread(k) for k in range(3))
+    assert d.calibration.chi2 == pytest.approx(expected, rel=1e-9)
+    significant = d.calibration.p_value < 0.01
+    assert d.calibration.outcome == (OUTCOME_CALIBRATED if significant else OUTCOME_ESTIMATED)
 
 
 def test_a_significant_shift_is_kept() -> None:
     est = np.array([0.06, 0.07, 0.1])  # the shift at 5 sigma
-    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions())
+    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ACT)
     assert d.calibration.outcome == OUTCOME_CALIBRATED
     assert d.held.size == 0
     np.testing.assert_allclose(d.calibration.reported, est)
@@ -55,7 +72,9 @@ def test_a_significant_shift_is_kept() -> None:
 
 def test_without_consider_the_shift_stays_at_its_estimate() -> None:
     est = np.array([0.06, 0.07, 0.01])
-    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions(consider=False))
+    d = decide(
+        NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions(consider=False, act_on_test=True)
+    )
     np.testing.assert_allclose(d.calibration.reported, est)
     np.testing.assert_allclose(d.value, est)  # everything held at its estimate, no spread
     assert np.all(d.cov == 0.0)
@@ -63,10 +82,10 @@ def test_without_consider_the_shift_stays_at_its_estimate() -> None:
 
 def test_nothing_significant_holds_everything_at_the_table() -> None:
     est = np.array([0.001, -0.001, 0.01])
-    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions())
+    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ACT)
     assert d.calibration.outcome == OUTCOME_NOT_SIGNIFICANT
     assert list(d.held) == [0, 1, 2]
-    np.testing.assert_allclose(d.cov, POST)
+    np.testing.assert_allclose(d.cov, POST + np.outer(est, est))
 
 
 def test_a_noise_factor_scales_the_spread_from_noise_but_not_the_static_errors() -> None:
@@ -80,7 +99,7 @@ def test_a_noise_factor_scales_the_spread_from_noise_but_not_the_static_errors()
     assert "correction chi2" in cal.headline() and "noise spread x4.00" in cal.headline()
     # The same estimate is significant with white noise and not with the factor.
     white = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions(), extra).calibration
-    assert white.outcome == OUTCOME_CALIBRATED and cal.outcome == OUTCOME_NOT_SIGNIFICANT
+    assert white.outcome == OUTCOME_CALIBRATED and cal.outcome == OUTCOME_ESTIMATED
 
 
 def test_quantisation_factor_weights_the_taps_by_their_samples_and_never_goes_below_one() -> None:
