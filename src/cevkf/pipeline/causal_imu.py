@@ -197,7 +197,7 @@ def channel_samples(
     t_tab: FloatArray,
     v_tab: FloatArray,
     col: int,
-    rail: tuple[float, float, float, float],
+    rail: tuple[float, float, float, float, float],
     out_t: FloatArray,
     out_v: FloatArray,
     out_bad: np.ndarray,
@@ -205,10 +205,10 @@ def channel_samples(
 ) -> None:
     """Column ``col`` of table rows into a channel's samples: time, value, bad (non-finite
     or beyond a rail), saturated (at a rail, not bad) — :class:`Rails`' rules."""
-    lo, hi, tol, eps = rail
+    lo, hi, tol, eps, limit = rail
     for r in range(t_tab.shape[0]):
         v = v_tab[r, col]
-        bad = (v < lo - tol or v > hi + tol) or not np.isfinite(v)
+        bad = (v < lo - tol or v > hi + tol or abs(v) > limit) or not np.isfinite(v)
         sat = (v <= lo + eps and v >= lo - tol) or (v >= hi - eps and v <= hi + tol)
         out_t[r] = t_tab[r, col]
         out_v[r] = v
@@ -359,7 +359,13 @@ class CausalImu:
                 t_tab,
                 v_tab,
                 col,
-                (float(rail.lo[0]), float(rail.hi[0]), float(rail.tol[0]), float(rail.eps[0])),
+                (
+                    float(rail.lo[0]),
+                    float(rail.hi[0]),
+                    float(rail.tol[0]),
+                    float(rail.eps[0]),
+                    float(rail.limit[0]),
+                ),
                 st.t.reserve(k)[n : n + k],
                 st.v.reserve(k)[n : n + k],
                 st.bad.reserve(k)[n : n + k],

@@ -144,7 +144,7 @@ def check_batch_equivalence(
 
 
 def check_trajectory_solution(
-    run: SmoothRun, *, epochs: int = 1000, tol_state: float = 1e-6, tol_sigma: float = 1e-4
+    run: SmoothRun, *, epochs: int = 1000, tol_state: float = 1e-6, tol_sigma: float = 1e-3
 ) -> list[CheckResult]:
     """The production model's iterated smoother against the whole-trajectory solution.
 
@@ -155,6 +155,15 @@ def check_trajectory_solution(
     Marquardt over all epochs at once (:mod:`cevkf.estimators.trajectory`), started
     from the first, not iterated, pass. States within ``tol_state`` of their sigma,
     marginal sigmas within ``tol_sigma`` relative.
+
+    The sigma tolerance is the arithmetic's, not the model's: the problem's normal
+    matrix, equilibrated, has a condition number near 2e13 on a default 0.15-s
+    shot (the IMU scale factors and the flow angles' common scale are weakly held),
+    so marginal variances computed two ways -- the RTS recursion and the selected
+    inverse of the normal matrix, or a dense inverse of it -- agree only to
+    ``cond * eps`` at worst; measured 4e-5 to 1.2e-4 relative, a dense inverse of
+    the same matrix 7e-5 from either. The states (a gradient's zero, which does not
+    depend on that accuracy) agree to 1e-10 sigma.
     """
     from cevkf.estimators.ekf import STATUS_USED
     from cevkf.estimators.sequential import initial_prior, trajectory_problem

@@ -57,7 +57,7 @@ def frame_samples(
     times: FloatArray,
     values: FloatArray,
     cols: np.ndarray,
-    rails: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    rails: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     first0: int,
     out_ep: FloatArray,
     out_anchor: FloatArray,
@@ -76,7 +76,7 @@ def frame_samples(
     ``np.argsort(kind="stable")``), unusable ones (non-finite, at or beyond a
     rail: :class:`cevkf.pipeline.rails.Rails`) read as 0 and marked.
     """
-    lo, hi, tol, eps = rails
+    lo, hi, tol, eps, limit = rails
     kk = times.shape[0]
     n = cols.shape[0]
     order = np.empty(n, dtype=np.int64)
@@ -101,7 +101,7 @@ def frame_samples(
             sat = (v <= lo[j] + eps[j] and v >= lo[j] - tol[j]) or (
                 v >= hi[j] - eps[j] and v <= hi[j] + tol[j]
             )
-            oor = v < lo[j] - tol[j] or v > hi[j] + tol[j]
+            oor = v < lo[j] - tol[j] or v > hi[j] + tol[j] or abs(v) > limit[j]
             ok = np.isfinite(v) and not (sat or oor)
             out_t[base + m] = times[r, cols[j]]
             out_tap[base + m] = j
@@ -350,7 +350,7 @@ class CausalStream:
             np.ascontiguousarray(times, dtype=float),
             np.ascontiguousarray(values, dtype=float),
             self._tap_cols,
-            (r.lo, r.hi, r.tol, r.eps),
+            (r.lo, r.hi, r.tol, r.eps, r.limit),
             int(self.first.view[-1]),
             self.ep_t.reserve(kk)[k0 : k0 + kk],
             self.anchor_t.reserve(kk)[k0 : k0 + kk],

@@ -119,6 +119,10 @@ class ModelCalibration:
     p_value: float = float("nan")
     # The noise's low-frequency excess over white that the test allowed (quantisation).
     noise_factor: float = 1.0
+    # Groups of parameters (epsilon, stagnation shift) and the posterior probability of
+    # the model that includes each, when the results are averaged over the models.
+    groups: tuple[str, ...] = ()
+    inclusion: tuple[float, ...] = ()
 
     def notes(self) -> list[str]:
         """Warnings about the parameters: those the shot barely informs."""
@@ -153,8 +157,14 @@ class ModelCalibration:
             if self.noise_factor > 1.005
             else ""
         )
+        averaged = (
+            "; averaged over the models, probability of "
+            + ", ".join(f"{g} {w:.2f}" for g, w in zip(self.groups, self.inclusion, strict=True))
+            if self.inclusion
+            else ""
+        )
         return (f"{self.outcome}, correction chi2 {self.chi2:.1f} for {self.dof} dof "
-                f"(p {self.p_value:.2g}{spread})")  # fmt: skip
+                f"(p {self.p_value:.2g}{spread}{averaged})")  # fmt: skip
 
     def summary(self) -> dict[str, Any]:
         """The ``model_error`` entry of ``summary.json``."""
@@ -169,6 +179,7 @@ class ModelCalibration:
             "correction_chi2": self.chi2,
             "correction_dof": self.dof,
             "correction_p_value": self.p_value,
+            "model_probability": dict(zip(self.groups, self.inclusion, strict=True)),
         }
 
 
@@ -279,6 +290,120 @@ def _insignificant_shift(
     return k if dof > 0 and p_value >= options.significance else None
 
 
+def parameter_groups(names: tuple[str, ...]) -> list[np.ndarray]:
+    """Indices of the parameter groups a model includes or leaves out together.
+
+    The FADS epsilon knots are one group (one departure from the table, in Mach),
+    the stagnation-point shift another.
+    """
+    eps = np.array([i for i, n in enumerate(names) if n != "stagnation_shift"], dtype=int)
+    shift = np.array([i for i, n in enumerate(names) if n == "stagnation_shift"], dtype=int)
+    return [g for g in (eps, shift) if g.size]
+
+
+def _group_names(names: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(
+        "stagnation_shift" if names[g[0]] == "stagnation_shift" else "epsilon"
+        for g in parameter_groups(names)
+    )
+
+
+def _models(n_groups: int) -> list[tuple[bool, ...]]:
+    """Every model: which groups it includes (the first is the table, the last the full one)."""
+    return [tuple(bool(k >> g & 1) for g in range(n_groups)) for k in range(2**n_groups)]
+
+
+def model_weights(
+    est: FloatArray,
+    post: FloatArray,
+    prior: FloatArray,
+    extra: FloatArray,
+    noise_factor: float,
+    groups: list[np.ndarray],
+) -> FloatArray:
+    """Posterior probabilities of the models that include or leave out each group.
+
+    With the data's information ``I = P^-1 - P0^-1`` the estimate is
+    ``theta_hat = A theta + n``, ``A = I - P P0^-1``, ``n ~ N(0, P I P)`` (the
+    noise's part, widened for the quantisation, plus the static error's
+    ``extra``: the correction test's spread). A model that includes the groups
+    ``J`` has ``theta_J ~ N(0, P0_J)`` and the rest zero, so under it
+    ``theta_hat ~ N(0, S + A_J P0_J A_J^T)``: the models' evidence, compared in
+    the directions the data inform (those of the test), with equal a priori
+    probabilities. The Occam factor of a wide a priori favours the table when
+    the estimate is within noise; a real departure, even one the 1 % test does
+    not find, takes most of the weight.
+    """
+    m = est.shape[0]
+    spread = widened(post, prior, noise_factor) - post @ np.linalg.solve(prior, post) + extra
+    spread = 0.5 * (spread + spread.T)
+    w, v = np.linalg.eigh(spread)
+    keep = w > 1e-9 * max(float(w.max()), 0.0)
+    models = _models(len(groups))
+    if not np.any(keep):
+        out = np.zeros(len(models))
+        out[-1] = 1.0
+        return out
+    basis = v[:, keep]
+    z = basis.T @ est
+    a = np.eye(m) - np.linalg.solve(prior, post).T  # I - P P0^-1 (both symmetric)
+    logs = []
+    for inc in models:
+        chosen = [g for g, on in zip(groups, inc, strict=True) if on]
+        sel = np.concatenate(chosen) if chosen else np.zeros(0, dtype=int)
+        c = spread.copy()
+        if sel.size:
+            a_j = a[:, sel]
+            c = c + a_j @ prior[np.ix_(sel, sel)] @ a_j.T
+        cz = basis.T @ c @ basis
+        cz = 0.5 * (cz + cz.T)
+        lower = np.linalg.cholesky(cz)
+        y = np.linalg.solve(lower, z)
+        logs.append(-0.5 * float(y @ y) - float(np.sum(np.log(np.diag(lower)))))
+    lg = np.array(logs)
+    out_w = np.exp(lg - lg.max())
+    res: FloatArray = out_w / out_w.sum()
+    return res
+
+
+def averaged_parameters(
+    est: FloatArray, post: FloatArray, groups: list[np.ndarray], weights: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Mean and covariance of the parameters averaged over the models.
+
+    Under the model that leaves out the groups ``L`` the parameters are the
+    run's posterior conditioned on ``theta_L = 0`` (exact: holding is
+    conditioning), mean ``mu`` and covariance ``Sigma``; the mixture has mean
+    ``sum w mu`` and covariance ``sum w (Sigma + (mu - mean)(mu - mean)^T)``.
+    Held at that mean with that covariance (:class:`~cevkf.estimators.consider.Hold`),
+    the flight is the models' average to second order: the full model alone
+    (weight 1) leaves the run as it is.
+    """
+    m = est.shape[0]
+    means, covs = [], []
+    for inc in _models(len(groups)):
+        out = [g for g, on in zip(groups, inc, strict=True) if not on]
+        if not out:
+            means.append(est.copy())
+            covs.append(post.copy())
+            continue
+        o = np.concatenate(out)
+        gain = np.linalg.solve(post[np.ix_(o, o)], post[o, :]).T  # P[:, o] P[o, o]^-1
+        mu = est - gain @ est[o]
+        sig = post - gain @ post[o, :]
+        mu[o] = 0.0
+        sig[o, :] = 0.0
+        sig[:, o] = 0.0
+        means.append(mu)
+        covs.append(0.5 * (sig + sig.T))
+    mean = np.sum([w * mu for w, mu in zip(weights, means, strict=True)], axis=0)
+    cov = np.zeros((m, m))
+    for w, mu, sig in zip(weights, means, covs, strict=True):
+        d = mu - mean
+        cov += w * (sig + np.outer(d, d))
+    return mean, 0.5 * (cov + cov.T)
+
+
 def decide(
     names: tuple[str, ...],
     mach: FloatArray,
@@ -319,6 +444,7 @@ def decide(
     zero = np.zeros(m)
     every = np.arange(m)
     chi2, dof, p_value = float("nan"), 0, float("nan")
+    inclusion: tuple[float, ...] = ()
     if not options.calibrate:
         outcome = OUTCOME_CONSIDERED if options.consider else OUTCOME_EXACT
         held, value, cov, reported = every, zero, prior if options.consider else 0.0 * prior, zero
@@ -330,10 +456,23 @@ def decide(
         )  # fmt: skip
         significant = dof > 0 and p_value < options.significance
         if not options.act_on_test:
-            # Estimated under their a priori whatever the test says; the test is reported.
+            # Averaged over the models with and without each group of parameters, by
+            # their evidence; the test is reported.
             outcome = OUTCOME_CALIBRATED if significant else OUTCOME_ESTIMATED
-            held, value, reported = every[:0], zero[:0], estimate.copy()
-            cov = np.zeros((0, 0))
+            groups = parameter_groups(names)
+            weights = model_weights(estimate, post, prior, extra_m, noise_factor, groups)
+            value, cov = averaged_parameters(estimate, post, groups, weights)
+            _, cov_w = averaged_parameters(
+                estimate, widened(post, prior, noise_factor), groups, weights
+            )
+            sigma = np.sqrt(np.maximum(np.diag(cov_w + extra_m), 0.0))
+            inclusion = tuple(
+                float(sum(w for w, m in zip(weights, _models(len(groups)), strict=True) if m[g]))
+                for g in range(len(groups))
+            )
+            held, reported = every, value
+            if not options.consider:
+                held, value, cov, reported = every[:0], zero[:0], np.zeros((0, 0)), estimate
         elif significant:
             outcome = OUTCOME_CALIBRATED
             # What the shot does not inform is held at the a priori (its uncertainty
@@ -363,7 +502,8 @@ def decide(
             cov = post + np.outer(estimate, estimate) if options.consider else 0.0 * post
     rep = np.asarray(reported, dtype=float)
     cal = ModelCalibration(outcome, names, mach, estimate.copy(), sigma, prior_sigma, information,
-                           observable, rep, chi2, dof, p_value, noise_factor)  # fmt: skip
+                           observable, rep, chi2, dof, p_value, noise_factor,
+                           _group_names(names) if inclusion else (), inclusion)  # fmt: skip
     return _Decision(held, np.asarray(value, dtype=float), np.asarray(cov, dtype=float), cal)
 
 

@@ -131,7 +131,9 @@ def test_the_compiled_frames_equal_the_vectorised_ones() -> None:
     kk, n, extra = 400, 9, 3
     lo = rng.uniform(-2e4, 0.0, n)
     hi = lo + rng.uniform(1e5, 2e5, n)
-    rails = Rails(lo, hi, np.full(n, 5.0), 1e-9 * (hi - lo))
+    limit = np.full(n, 1e9)
+    limit[7] = 0.5 * (lo[7] + hi[7])  # a physical bound inside the rails: its upper half is bad
+    rails = Rails(lo, hi, np.full(n, 5.0), 1e-9 * (hi - lo), limit)
     times = np.sort(rng.uniform(0.0, 1e-3, (kk, n)), axis=1)[:, rng.permutation(n)]
     times[::7, 3] = times[::7, 5]  # ties keep the tap order
     times[::11, 2] = np.nan  # NaN sorts last
@@ -151,7 +153,7 @@ def test_the_compiled_frames_equal_the_vectorised_ones() -> None:
     i64 = np.int64
     out = (np.empty(kk), np.empty(kk), np.empty(kk, dtype=i64), np.empty(ns),
            np.empty(ns, dtype=i64), np.empty(ns), np.empty(ns, dtype=bool))  # fmt: skip
-    frame_samples(t_tab, v_tab, cols, (rails.lo, rails.hi, rails.tol, rails.eps), 0, *out)
+    frame_samples(t_tab, v_tab, cols, (rails.lo, rails.hi, rails.tol, rails.eps, limit), 0, *out)
     want = _frames_numpy(times, values, rails)
     for got, ref in zip(out, want, strict=True):
         np.testing.assert_array_equal(got, ref)

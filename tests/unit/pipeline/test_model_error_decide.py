@@ -51,15 +51,29 @@ def test_a_significant_epsilon_with_an_insignificant_shift_holds_the_shift_at_ze
 
 
 @pytest.mark.parametrize("est", [[0.06, 0.07, 0.01], [0.001, -0.001, 0.01], [0.06, 0.07, 0.1]])
-def test_by_default_every_parameter_stays_estimated_and_the_test_is_reported(est: list) -> None:
+def test_by_default_the_parameters_are_averaged_over_the_models(est: list) -> None:
+    """Held at the models' average (every one of them), the test reported as it is."""
     est_a = np.array(est)
     d = decide(NAMES, MACH, est_a, POST, PRIOR_SIGMA, ModelErrorOptions())
-    assert d.held.size == 0 and d.cov.size == 0
-    np.testing.assert_allclose(d.calibration.reported, est_a)
+    cal = d.calibration
+    assert list(d.held) == [0, 1, 2]
+    np.testing.assert_allclose(cal.reported, d.value)
     expected = sum(est_a[k] ** 2 / _spread(k) for k in range(3))
-    assert d.calibration.chi2 == pytest.approx(expected, rel=1e-9)
-    significant = d.calibration.p_value < 0.01
-    assert d.calibration.outcome == (OUTCOME_CALIBRATED if significant else OUTCOME_ESTIMATED)
+    assert cal.chi2 == pytest.approx(expected, rel=1e-9)
+    significant = cal.p_value < 0.01
+    assert cal.outcome == (OUTCOME_CALIBRATED if significant else OUTCOME_ESTIMATED)
+    assert cal.groups == ("epsilon", "stagnation_shift") and len(cal.inclusion) == 2
+    z_shift = est_a[2] / np.sqrt(POST[2, 2])
+    if z_shift >= 5:  # a shift at 5 sigma: the full model has all the weight
+        assert cal.inclusion[1] > 0.999
+        np.testing.assert_allclose(d.value, est_a, rtol=1e-3)
+        np.testing.assert_allclose(d.cov, POST, rtol=1e-2, atol=1e-12)
+    if z_shift <= 0.5:  # within noise: the shift shrinks towards the table
+        assert cal.inclusion[1] < 0.5 and abs(d.value[2]) < abs(est_a[2])
+    if abs(est_a[0]) / np.sqrt(POST[0, 0]) > 10:
+        assert cal.inclusion[0] > 0.999
+    else:
+        assert cal.inclusion[0] < 0.5
 
 
 def test_a_significant_shift_is_kept() -> None:
@@ -123,3 +137,74 @@ def test_quantisation_factor_weights_the_taps_by_their_samples_and_never_goes_be
     assert f0 > 2.0  # the slow tap alone: its error repeats for many samples
     assert f == pytest.approx((f0 + 1.0) / 2.0, rel=0.05)  # the fast one counts as white
     assert quantisation_factor(np.full(2, np.nan), sig, ts, tap, vals, pred, ok) == 1.0
+
+
+def _linear_gaussian(seed: int, theta: np.ndarray, noise: float = 1.0):  # type: ignore[no-untyped-def]
+    """y = H theta + e, e ~ N(0, R), theta ~ N(0, P0): the data and the dense posterior."""
+    rng = np.random.default_rng(seed)
+    n, m = 40, theta.shape[0]
+    h = rng.normal(size=(n, m))
+    r = noise**2 * np.eye(n)
+    p0 = np.diag(PRIOR_SIGMA[:m] ** 2) * 400.0
+    y = h @ theta + rng.normal(scale=noise, size=n)
+    info = h.T @ np.linalg.solve(r, h)
+    post = np.linalg.inv(np.linalg.inv(p0) + info)
+    est = post @ h.T @ np.linalg.solve(r, y)
+    return h, r, p0, y, est, post
+
+
+def _log_evidence(y: np.ndarray, h: np.ndarray, r: np.ndarray, p0: np.ndarray, sel: list) -> float:
+    from scipy.stats import multivariate_normal
+
+    c = r + h[:, sel] @ p0[np.ix_(sel, sel)] @ h[:, sel].T if sel else r
+    return float(multivariate_normal(np.zeros(y.shape[0]), c).logpdf(y))
+
+
+@pytest.mark.parametrize(
+    ("seed", "theta"),
+    [(1, [0.0, 0.0, 0.0]), (2, [0.3, -0.2, 0.0]), (3, [0.0, 0.0, 0.4]), (4, [0.05, 0.1, 0.2])],
+)
+def test_model_weights_are_the_evidence_of_the_data_under_each_model(seed: int, theta) -> None:  # type: ignore[no-untyped-def]
+    """Against the dense marginal likelihood of y under each model (theta_hat is sufficient)."""
+    from cevkf.pipeline.model_error import _models, averaged_parameters, model_weights
+
+    h, r, p0, y, est, post = _linear_gaussian(seed, np.array(theta))
+    groups = [np.array([0, 1]), np.array([2])]
+    w = model_weights(est, post, p0, np.zeros((3, 3)), 1.0, groups)
+    logs = []
+    for inc in _models(2):
+        sel = [int(i) for g, on in zip(groups, inc, strict=True) if on for i in g]
+        logs.append(_log_evidence(y, h, r, p0, sel))
+    dense = np.exp(np.array(logs) - max(logs))
+    np.testing.assert_allclose(w, dense / dense.sum(), rtol=1e-8, atol=1e-12)
+    # Each model's posterior is the dense regression on its own columns.
+    mean, cov = averaged_parameters(est, post, groups, w)
+    means, covs = [], []
+    for inc in _models(2):
+        sel = [int(i) for g, on in zip(groups, inc, strict=True) if on for i in g]
+        mu, sig = np.zeros(3), np.zeros((3, 3))
+        if sel:
+            hs = h[:, sel]
+            ps = np.linalg.inv(np.linalg.inv(p0[np.ix_(sel, sel)]) + hs.T @ np.linalg.solve(r, hs))
+            mu[sel] = ps @ hs.T @ np.linalg.solve(r, y)
+            sig[np.ix_(sel, sel)] = ps
+        means.append(mu)
+        covs.append(sig)
+    m_dense = sum(wi * mu for wi, mu in zip(w, means, strict=True))
+    c_dense = sum(
+        wi * (s + np.outer(mu - m_dense, mu - m_dense))
+        for wi, mu, s in zip(w, means, covs, strict=True)
+    )
+    np.testing.assert_allclose(mean, m_dense, atol=1e-10)
+    np.testing.assert_allclose(cov, c_dense, atol=1e-12)
+
+
+def test_the_full_model_alone_leaves_the_posterior_as_it_is() -> None:
+    from cevkf.pipeline.model_error import averaged_parameters
+
+    groups = [np.array([0, 1]), np.array([2])]
+    mean, cov = averaged_parameters(
+        np.array([0.1, 0.2, 0.3]), POST, groups, np.array([0.0, 0.0, 0.0, 1.0])
+    )
+    np.testing.assert_allclose(mean, [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(cov, POST)
