@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -135,6 +136,79 @@ def test_interrupted_batch_keeps_earlier_results(tmp_path: Path) -> None:
     assert proc.returncode in (143, -15), err
     assert _snapshot(out_dir) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long", "out"]
+
+
+# --- issue 20: a run killed with SIGKILL leaves staging the next run removes ------------------
+
+
+def _staged(parent: Path, name: str) -> list[str]:
+    return sorted(p.name for p in parent.iterdir() if p.name.startswith(f".{name}."))
+
+
+@pytest.mark.slow
+def test_run_killed_with_sigkill_leaves_staging_the_next_run_removes(tmp_path: Path) -> None:
+    shot = tmp_path / "shot"
+    r = run_cevkf("simulate", "-o", shot, "--seed", "5", "--duration", "0.12", "--rate", "1500",
+                  "-q")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    out_dir = tmp_path / "runs" / "run"
+    proc = subprocess.Popen(cevkf_command("run", shot, "-o", out_dir, "-q"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        # Wait for the staging (batch and smoother done, their results being written).
+        t_end = time.monotonic() + 300
+        while proc.poll() is None and time.monotonic() < t_end:
+            if out_dir.parent.is_dir() and any(out_dir.parent.glob(".run.*.tmp")):
+                break
+            time.sleep(0.005)
+        assert proc.poll() is None, "the run ended before it could be killed mid-write"
+    finally:
+        proc.kill()  # SIGKILL: nothing runs in the process any more
+        proc.wait(timeout=60)
+    assert proc.returncode == -9
+    left = _staged(out_dir.parent, "run")
+    assert not out_dir.exists() and any(n.endswith(".tmp") for n in left), left
+    assert any(n.endswith(".lock") for n in left), left
+    r = run_cevkf("run", shot, "-o", out_dir, "-q")
+    assert r.returncode == 0, r.stderr
+    assert _staged(out_dir.parent, "run") == []  # the dead run's staging is gone
+    for f in ("run.json", "report.html", "batch/summary.json", "smooth/summary.json"):
+        assert (out_dir / f).is_file(), f
+
+
+# --- issue 20: a full disk names what was being written, and the old results stay -----------
+
+# pyarrow's CSV writer (every table of a result set) pointed at /dev/full: the kernel's own
+# ENOSPC, as pyarrow reports it (an OSError naming no file).
+_FULL_DISK = (
+    "import sys\n"
+    "import pyarrow.csv as pacsv\n"
+    "real = pacsv.write_csv\n"
+    "pacsv.write_csv = lambda table, path, **kw: real(table, '/dev/full', **kw)\n"
+    "from cevkf.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full")
+def test_a_full_disk_is_exit_3_naming_the_output(tmp_path: Path) -> None:
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    (out_dir / "summary.json").write_text('{"previous": true}')
+    (out_dir / "estimates.csv").write_text("t_s\n0\n")
+    before = _snapshot(out_dir)
+    res = subprocess.run([sys.executable, "-c", _FULL_DISK, "batch", str(SAMPLE), "-o",
+                          str(out_dir), "--force", "-q"], capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
+    assert res.returncode == 3, res.stderr
+    assert (
+        f"cevkf batch: error: {out_dir}: cannot write estimates.csv (No space left on device)"
+        in res.stderr
+    ), res.stderr
+    assert "internal error" not in res.stderr and "Traceback" not in res.stderr
+    assert _snapshot(out_dir) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging, no lock left
 
 
 # --- item 7: show never writes into the shot ----------------------------------------------------

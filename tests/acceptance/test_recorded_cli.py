@@ -92,6 +92,23 @@ def test_simulated_calibration_record_to_a_prior_batch_reads(tmp_path: Path) -> 
     res = _run("calibrate", str(rec), "-o", str(prior), "--bias-allowance-pa", "500")
     assert res.returncode == 0, res.stderr
     doc = json.loads(prior.read_text())
+    # Issue 20: the table prints the sigmas the file carries, the fit's own in brackets.
+    rows = {ln.split()[0]: ln.split() for ln in res.stdout.splitlines()[1:11]}
+    fit = doc["calibration"]["transducers"]
+    assert sorted(rows) == sorted(fit)
+    for name, cols in rows.items():
+        # name, scale, +-, sigma, (fit sigma), bias, +-, sigma, (fit sigma), noise, nonlin
+        assert cols[4] == f"({fit[name]['scale_sigma_fit']:.6f})"
+        assert float(cols[8].strip("()")) == round(fit[name]["bias_sigma_fit_pa"])
+        if name not in doc["taps"]:
+            assert cols[3] == cols[7] == "-"
+            continue
+        e = doc["taps"][name]
+        assert cols[1] == f"{e['scale']:.6f}" and cols[3] == f"{e['scale_sigma']:.6f}"
+        assert float(cols[5]) == round(e["bias_pa"])
+        assert float(cols[7]) == round(e["bias_sigma_pa"])
+        assert e["scale_sigma"] > fit[name]["scale_sigma_fit"]  # the two differ
+    assert "not written to the prior file: blind" in res.stdout
     truth = pd.read_csv(SAMPLE / "truth_taps.csv")  # the sample shot is seed 2026
     for _, row in truth.iterrows():
         e = doc["taps"][row["tap"]]

@@ -246,12 +246,42 @@ def test_without_the_shot_the_report_says_what_is_missing(run_dir, tmp_path: Pat
     for f in ("run.json", "batch/summary.json", "smooth/summary.json"):
         doc = json.loads((moved / f).read_text())
         doc["shot_dir"] = str(tmp_path / "gone")
+        if "shot_dir_abs" in doc:
+            doc["shot_dir_abs"] = str(tmp_path / "gone")
         (moved / f).write_text(json.dumps(doc))
     res = _run("report", str(moved), "-o", str(tmp_path / "r.html"), cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "warning: shot not found" in res.stderr
     page = (tmp_path / "r.html").read_text()
     assert "shot not found" in page and "Errors against truth" not in page
+
+
+def test_report_finds_the_shot_from_any_directory(run_dir, shot_dir: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # Issue 20: summary.json's shot_dir is as given (relative to where the command ran);
+    # shot_dir_abs beside it lets cevkf report find the shot from anywhere else.
+    for name in ("batch", "smooth"):
+        doc = json.loads((run_dir[0] / name / "summary.json").read_text())
+        assert doc["shot_dir_abs"] == str(shot_dir.resolve())
+    out = tmp_path / "b"
+    res = _run("batch", "shot", "-o", str(out), "-q", cwd=shot_dir.parent)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["shot_dir"] == "shot" and doc["shot_dir_abs"] == str(shot_dir.resolve())
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    res = _run("report", str(out), "-o", str(tmp_path / "r.html"), "-q", cwd=elsewhere)
+    assert res.returncode == 0, res.stderr
+    assert "shot not found" not in res.stderr
+    page = (tmp_path / "r.html").read_text()
+    assert "Errors against truth" in page and "Mach: nose tap and radar" in page
+    # Without shot_dir_abs (a result set of an earlier cevkf) the relative path still
+    # counts from where it resolves, and only from there.
+    del doc["shot_dir_abs"]
+    (out / "summary.json").write_text(json.dumps(doc))
+    res = _run("report", str(out), "-o", str(tmp_path / "r2.html"), "-q", cwd=elsewhere)
+    assert res.returncode == 0 and "warning: shot not found (shot)" in res.stderr, res.stderr
+    res = _run("report", str(out), "-o", str(tmp_path / "r3.html"), "-q", cwd=shot_dir.parent)
+    assert res.returncode == 0 and "shot not found" not in res.stderr, res.stderr
 
 
 def test_batch_report_flag_writes_the_page_into_the_result_set(shot_dir: Path) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -114,12 +116,22 @@ def test_smooth_needs_an_imu_for_imu(shot_dir: Path, tmp_path: Path) -> None:
     assert json.loads((tmp_path / "y" / "summary.json").read_text())["process_model"] == "ncr"
 
 
+def _no_constant(name: str) -> None:
+    raise AssertionError(f"{name} is not a JSON number")
+
+
 def test_check_passes_on_a_consistent_shot_and_fails_a_wrong_noise_model(
     shot_dir: Path, tmp_path: Path
 ) -> None:
     res = run_cevkf("check", str(shot_dir), "--epochs", "400", "--json", "-q")
+    doc = json.loads(res.stdout, parse_constant=_no_constant)  # strict JSON: no NaN
+    # Every check's figures are JSON numbers (null only where a check has no limit).
+    for c in doc["checks"]:
+        assert type(c["measured"]) in (int, float), c
+        assert c["limit"] is None or type(c["limit"]) in (int, float), c
+        assert type(c["passed"]) is bool, c
+    assert sum(c["limit"] is not None for c in doc["checks"]) >= len(doc["checks"]) - 1
     assert res.returncode == 0, res.stdout + res.stderr
-    doc = json.loads(res.stdout)
     assert doc["passed"] and len(doc["checks"]) >= 10
     # The same shot with the taps' noise sigma understated threefold: NIS fails, exit 5.
     wrong = tmp_path / "wrong"
@@ -132,3 +144,54 @@ def test_check_passes_on_a_consistent_shot_and_fails_a_wrong_noise_model(
     assert res.returncode == 5
     failed = [ln for ln in res.stdout.splitlines() if ln.endswith("FAIL")]
     assert any("NIS" in ln for ln in failed), res.stdout
+
+
+# --- issue 20: --engine filterpy ----------------------------------------------------------------
+
+_NO_FILTERPY = (
+    "import sys\n"
+    "sys.modules['filterpy'] = None  # as if not installed: importing it fails\n"
+    "from cevkf.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
+
+
+def test_filterpy_engine_without_filterpy_is_a_usage_error(shot_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "x"
+    argv = ["smooth", str(shot_dir), "-o", str(out), "--engine", "filterpy", "-q"]
+    res = subprocess.run([sys.executable, "-c", _NO_FILTERPY, *argv], capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    assert "pip install filterpy==2.0.0" in res.stderr and "--engine filterpy" in res.stderr
+    assert "internal error" not in res.stderr and "Traceback" not in res.stderr
+    assert list(tmp_path.iterdir()) == []
+    # The default engine does not need it.
+    res = subprocess.run([sys.executable, "-c", _NO_FILTERPY, *argv[:-3], "--no-consider", "-q"],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+
+
+def test_filterpy_engine_runs_the_one_pass_it_supports(shot_dir: Path, tmp_path: Path) -> None:
+    pytest.importorskip("filterpy")
+    res = run_cevkf("smooth", str(shot_dir), "-o", str(tmp_path / "x"), "--engine", "filterpy",
+                    "--iterations", "3", "-q")  # fmt: skip
+    assert res.returncode == 2 and "supports --iterations 1 only, got 3" in res.stderr
+    assert "internal error" not in res.stderr and list(tmp_path.iterdir()) == []
+    fp = tmp_path / "filterpy"
+    res = run_cevkf("smooth", str(shot_dir), "-o", str(fp), "--engine", "filterpy",
+                    "--no-consider", "-q")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "note: --engine filterpy runs one filter and smoother pass (--iterations 1)" in (
+        res.stderr
+    )
+    summary = json.loads((fp / "summary.json").read_text())
+    assert summary["engine"] == "filterpy" and summary["settings"]["iterations"] == 1
+    assert summary["smoother_iterations"] == 1
+    # The same single pass as the compiled engine's.
+    co = tmp_path / "compiled"
+    res = run_cevkf("smooth", str(shot_dir), "-o", str(co), "--iterations", "1", "--no-consider",
+                    "-q")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    a, b = pd.read_csv(fp / "estimates.csv"), pd.read_csv(co / "estimates.csv")
+    for col in ("mach", "alpha_deg", "beta_deg", "mach_sigma", "alpha_sigma_deg"):
+        np.testing.assert_allclose(a[col], b[col], rtol=1e-6, atol=1e-9, err_msg=col)

@@ -213,6 +213,15 @@ def start_job(args: argparse.Namespace, marker: str, what: str) -> JobStart:
     return JobStart(out_rules, shot, t0, time.perf_counter() - t0)
 
 
+def shot_location(shot: str) -> dict[str, str]:
+    """Where a result set's shot is, for its ``summary.json``: ``shot_dir`` as given on the
+    command line (relative to where the command ran) and ``shot_dir_abs``, absolute (what
+    ``cevkf report`` finds the shot by, from any directory)."""
+    from pathlib import Path
+
+    return {"shot_dir": str(Path(shot)), "shot_dir_abs": str(Path(shot).resolve())}
+
+
 def warn_notes(prog: str, notes: list[str]) -> None:
     """Every note of a job as ``PROG: warning: NOTE`` on standard error."""
     import sys

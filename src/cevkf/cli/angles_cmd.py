@@ -60,10 +60,10 @@ def run(args: argparse.Namespace) -> int:
     """Check the output, read, preprocess, estimate, write the result set as a whole."""
     import sys
     import time
-    from pathlib import Path
 
     import numpy as np
 
+    from cevkf.cli._args import shot_location
     from cevkf.outputs import check_output, output_directory
     from cevkf.pipeline.angles_job import write_angles_outputs
     from cevkf.pipeline.imu_angles import AnglesOptions, imu_radar_angles
@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             res,
             shot,
             out.path,
-            {"shot_dir": str(Path(args.shot)), "total_time_s": time.perf_counter() - t0},
+            {**shot_location(args.shot), "total_time_s": time.perf_counter() - t0},
         )
     med = np.degrees(np.median(res.sigma[:, 1:3], axis=0))
     print(

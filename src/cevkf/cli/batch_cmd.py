@@ -168,10 +168,8 @@ def write(
     args: argparse.Namespace, result: Any, shot: Any, path: Any, timing: dict[str, float]
 ) -> None:
     """Write the result set into ``path`` (a staging directory)."""
-    from pathlib import Path
-
     from cevkf import __version__
-    from cevkf.cli._args import settings_of
+    from cevkf.cli._args import settings_of, shot_location
     from cevkf.pipeline.batch_job import write_outputs
 
     write_outputs(
@@ -179,7 +177,7 @@ def write(
         shot,
         path,
         {
-            "shot_dir": str(Path(args.shot)),
+            **shot_location(args.shot),
             **timing,
             "prior_file": args.prior,
             "cevkf_version": __version__,

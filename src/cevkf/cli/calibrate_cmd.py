@@ -94,12 +94,37 @@ def run(args: argparse.Namespace) -> int:
     )
     with output_file(args.output, force=args.force, inputs=args.records) as out:
         out.path.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"{'transducer':>10} {'scale':>20} {'bias (Pa)':>18} {'noise':>8} {'nonlin':>8}")
-    for name, f in fits.items():
-        print(
-            f"{name:>10} {f.scale:9.6f} +- {f.scale_sigma:.6f} {f.bias_pa:8.0f} +- "
-            f"{f.bias_sigma_pa:5.0f} {f.noise_sigma_pa:8.1f} {f.nonlinearity_pa:8.0f}"
-        )
+    print_table(fits, doc["taps"])
     print(f"{sum(len(r.spans) for r in records)} plateaus in {len(records)} records; "
           f"prior file {args.output}")  # fmt: skip
     return 0
+
+
+def print_table(fits: dict[str, Any], written: dict[str, dict[str, float]]) -> None:
+    """The fits as written to the prior file: its sigmas, and the fit's own in brackets.
+
+    ``written`` is the prior file's ``taps``; a transducer not in it (``blind``, or one
+    ``--taps`` leaves out) shows its fit with ``-`` for the sigmas it would be written with.
+    """
+    print(
+        f"{'transducer':>10} {'scale':>9} {'+- sigma':>11} {'(fit)':>10} {'bias (Pa)':>9} "
+        f"{'+- sigma':>8} {'(fit)':>6} {'noise':>7} {'nonlin':>7}"
+    )
+    for name, f in fits.items():
+        entry = written.get(name)
+        fit = {"scale": f.scale, "bias_pa": f.bias_pa, "noise_sigma_pa": f.noise_sigma_pa,
+               "static_error_pa": f.nonlinearity_pa}  # fmt: skip
+        shown = fit if entry is None else entry
+        s_sig = "-" if entry is None else f"{entry['scale_sigma']:.6f}"
+        b_sig = "-" if entry is None else f"{entry['bias_sigma_pa']:.0f}"
+        b_fit = f"({f.bias_sigma_pa:.0f})"
+        print(
+            f"{name:>10} {shown['scale']:9.6f} +- {s_sig:>8} ({f.scale_sigma:.6f}) "
+            f"{shown['bias_pa']:9.0f} +- {b_sig:>5} {b_fit:>6} "
+            f"{shown['noise_sigma_pa']:7.1f} {shown['static_error_pa']:7.0f}"
+        )
+    print("sigma: as written to the prior file (the fit's, with the non-linearity's effect on")
+    print("a shot's local line and the allowances, in quadrature); (fit): the line fit's own")
+    left_out = [name for name in fits if name not in written]
+    if left_out:
+        print(f"not written to the prior file: {', '.join(left_out)}")

@@ -46,6 +46,16 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run, parser=p)
 
 
+def json_number(value: float | None) -> float | None:
+    """A check's figure as a JSON number: a plain float, or null (none, or not finite)."""
+    import math
+
+    if value is None:
+        return None
+    number = float(value)
+    return number if math.isfinite(number) else None
+
+
 def run(args: argparse.Namespace) -> int:
     """Read, smooth, check, print."""
     import json
@@ -75,14 +85,14 @@ def run(args: argparse.Namespace) -> int:
                     "check": r.name,
                     "value": r.value,
                     "criterion": r.criterion,
-                    "passed": r.passed,
-                    "measured": r.measured,
-                    "limit": r.limit,
+                    "passed": bool(r.passed),
+                    "measured": json_number(r.measured),
+                    "limit": json_number(r.limit),
                 }
                 for r in rows
             ],
         }
-        print(json.dumps(doc, indent=2))
+        print(json.dumps(doc, indent=2, allow_nan=False))
     else:
         w = max(len(r.name) for r in rows) + 2
         wv = max(len(r.value) for r in rows) + 2

@@ -107,8 +107,8 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
     import sys
     import time
-    from pathlib import Path
 
+    from cevkf.cli._args import shot_location
     from cevkf.outputs import check_output, output_directory
     from cevkf.pipeline.coefficients import aero_coefficients, flight_from_angles, read_flight
     from cevkf.pipeline.coefficients_job import write_coefficients_outputs
@@ -157,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
             coef,
             shot,
             out.path,
-            {"shot_dir": str(Path(args.shot)), "total_time_s": time.perf_counter() - t0},
+            {**shot_location(args.shot), "total_time_s": time.perf_counter() - t0},
         )
     d = coef.derivatives
     print(f"flight: {flight.source}; dynamic pressure: {args.dynamic_pressure}")

@@ -37,9 +37,9 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--shot",
         metavar="SHOT",
-        help="the shot the results came from (default: the shot_dir recorded in "
-        "summary.json, if it is there; without a shot there is no truth and no "
-        "nose-tap/radar figure)",
+        help="the shot the results came from (default: the shot recorded in run.json or "
+        "summary.json, shot_dir_abs or shot_dir, if it is there; without a shot there is no "
+        "truth and no nose-tap/radar figure)",
     )
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
@@ -63,12 +63,14 @@ def locate_shot(inputs: Any, explicit: str | None) -> tuple[Any, list[str]]:
         shot = read_shot(explicit)
         where = Path(explicit)
     else:
-        recorded = [r.summary.get("shot_dir") for r in inputs.results]
+        # Absolute paths first (run.json's, each summary's shot_dir_abs), then shot_dir as
+        # given to the command (relative to where it ran: found only from there).
+        recorded = [r.summary.get(k) for k in ("shot_dir_abs", "shot_dir") for r in inputs.results]
         run_doc = inputs.path / "run.json"  # cevkf run records the shot's absolute path
         if run_doc.is_file():
             with contextlib.suppress(json.JSONDecodeError, AttributeError):
                 recorded.insert(0, json.loads(run_doc.read_text()).get("shot_dir"))
-        candidates = [Path(str(c)) for c in recorded if c]
+        candidates = list(dict.fromkeys(Path(str(c)) for c in recorded if c))
         found = [c for c in candidates if (c / "shot.json").is_file()]
         if not found:
             shown = ", ".join(str(c) for c in candidates) or "none recorded"

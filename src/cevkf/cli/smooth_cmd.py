@@ -34,6 +34,8 @@ SMOOTH_SETTINGS = (
     "consider",
     "stagnation_shift",
 )
+# The filterpy release the reference engine is tested with (constraints/test.txt).
+FILTERPY_VERSION = "2.0.0"
 # Defaults of the options ``cevkf run`` does not offer (it smooths with these).
 SMOOTH_DEFAULTS: dict[str, object] = {
     "engine": "compiled",
@@ -68,7 +70,9 @@ def register(sub: Any) -> None:
         "--engine",
         choices=["compiled", "filterpy"],
         default=SMOOTH_DEFAULTS["engine"],
-        help="the compiled engine, or filterpy's filters on the same model (a slow reference)",
+        help="the compiled engine, or filterpy's filters on the same model (a slow reference: "
+        "one filter and smoother pass, --iterations 1; needs filterpy, pip install "
+        f"filterpy=={FILTERPY_VERSION})",
     )
     add_estimation_inputs(p)
     p.add_argument(
@@ -76,7 +80,7 @@ def register(sub: Any) -> None:
         type=positive_int,
         metavar="N",
         help="most linearisations of the iterated EKF smoother (default: 6 IMU-aided, 5 "
-        "pressure-only; the UKF smoother is not iterated)",
+        "pressure-only; the UKF smoother is not iterated; 1 with --engine filterpy)",
     )
     p.add_argument(
         "--gate",
@@ -120,10 +124,8 @@ def write(
     args: argparse.Namespace, result: Any, shot: Any, path: Any, timing: dict[str, float]
 ) -> dict[str, Any]:
     """Write the result set into ``path`` (a staging directory); returns the summary."""
-    from pathlib import Path
-
     from cevkf import __version__
-    from cevkf.cli._args import settings_of
+    from cevkf.cli._args import settings_of, shot_location
     from cevkf.pipeline.smooth_job import write_smooth_outputs
 
     summary: dict[str, Any] = write_smooth_outputs(
@@ -131,7 +133,7 @@ def write(
         shot,
         path,
         {
-            "shot_dir": str(Path(args.shot)),
+            **shot_location(args.shot),
             "prior_file": args.prior,
             **timing,
             "cevkf_version": __version__,
@@ -165,10 +167,50 @@ def print_result(
     )
 
 
+def check_engine(args: argparse.Namespace) -> None:
+    """``--engine filterpy``: filterpy importable, one pass (sets ``args.iterations`` to 1).
+
+    The filterpy engine runs filterpy's filters once and the RTS smoother over them; the
+    iterated smoothers re-linearise about a trajectory, which filterpy's filters do not.
+    Omitted, ``--iterations`` becomes 1 (said on standard error); any other value is a
+    usage error, as is a missing filterpy.
+    """
+    import sys
+
+    from cevkf.errors import UsageError
+
+    if args.engine != "filterpy":
+        return
+    try:
+        import filterpy.kalman  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(
+            f"--engine filterpy needs filterpy, which cannot be imported ({exc}): install it "
+            f"with pip install filterpy=={FILTERPY_VERSION} (it is in cevkf's test extra, "
+            "pip install 'cevkf[test]'), or use --engine compiled"
+        ) from None
+    if args.iterations is None:
+        args.iterations = 1
+        print(
+            "cevkf smooth: note: --engine filterpy runs one filter and smoother pass "
+            "(--iterations 1): the iterated smoothers re-linearise about a trajectory, which "
+            "filterpy's filters do not",
+            file=sys.stderr,
+        )
+    elif args.iterations != 1:
+        raise UsageError(
+            f"--engine filterpy supports --iterations 1 only, got {args.iterations}: it runs "
+            "one filter and smoother pass (the iterated smoothers re-linearise about a "
+            "trajectory, which filterpy's filters do not); leave --iterations out or use "
+            "--engine compiled"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     """Check the output, read, filter and smooth, write the result set as a whole."""
     from cevkf.outputs import output_directory
 
+    check_engine(args)  # before any work
     job = start_job(args, RESULT_MARKER, "smoother result set")
     shot = job.shot
     result = estimate(args, shot)

@@ -89,6 +89,9 @@ from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic
 
 DEFAULT_ITERATIONS = {KIND_IMU: 6, KIND_NCR: 5}
+# The passes an engine supports, where it is limited: filterpy's filters run once (the
+# iterated smoothers re-linearise about a trajectory, which they do not).
+ENGINE_ITERATIONS = {"filterpy": 1}
 # Settled when a whole Gauss-Newton step moves no smoothed state by more than this many of
 # its sigmas (and does not raise the cost): far below anything reported. ``cevkf check``
 # iterates to 1e-9 for its comparison with the whole-trajectory solution.
@@ -280,8 +283,14 @@ def run_smooth(
 
     ``model_error`` (default: calibrate in flight, consider what is not
     estimated) says what to do about the pressure model's error
-    (:mod:`cevkf.pipeline.model_error`).
+    (:mod:`cevkf.pipeline.model_error`). ``iterations`` defaults to
+    :data:`DEFAULT_ITERATIONS`, or to what the engine supports
+    (:data:`ENGINE_ITERATIONS`: one pass for filterpy; more is a ``ValueError``).
     """
+    limit = ENGINE_ITERATIONS.get(engine)
+    if limit is not None and iterations is not None and iterations > limit:
+        raise ValueError(f"the {engine} engine supports at most {limit} iteration(s), "
+                         f"got {iterations}")  # fmt: skip
     mopt = model_error or ModelErrorOptions()
     t0 = time.perf_counter()
     doc = read_prior_file(prior_path)
@@ -304,7 +313,7 @@ def run_smooth(
                          model_cal=mopt.model_states, stagnation_shift=mopt.stagnation_shift,
                          prior_mach=prior_mach, uncertainty=db.uncertainty)  # fmt: skip
     t1 = time.perf_counter()
-    iters = DEFAULT_ITERATIONS[model.state.kind] if iterations is None else iterations
+    iters = iterations if iterations is not None else limit or DEFAULT_ITERATIONS[model.state.kind]
     tol = ITERATION_TOL_SIGMA[model.state.kind]
     filt, sm = smooth(model, build.stream, prior, method=method, engine=engine, iterations=iters,
                       tol_sigma=tol)  # fmt: skip

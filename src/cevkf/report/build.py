@@ -25,6 +25,7 @@ SETTING_KEYS = (
     "mach_prior_source",
     "prior_file",
     "shot_dir",
+    "shot_dir_abs",
     "iterations",
     "converged",
     "smoother_iterations",
