@@ -510,7 +510,7 @@ def _inside(root: Path, name: str, meta_path: Path, field: str) -> Path:
         )
     try:
         inside = p.resolve().is_relative_to(root.resolve())
-    except (OSError, RuntimeError):  # a symlink loop
+    except (OSError, RuntimeError, ValueError):  # a symlink loop; a NUL in the name
         raise InputError("the path cannot be resolved (a symlink loop?)", path=meta_path,
                          field=field) from None  # fmt: skip
     if not inside:

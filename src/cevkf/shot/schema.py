@@ -314,15 +314,30 @@ def validate_document(doc: Any, path: str | Path) -> None:
     raise InputError(message, path=path, field=where or None)
 
 
+def _check_text(text: str, where: str | None, path: Path) -> None:
+    """Text that UTF-8 cannot hold (a lone surrogate from a ``\\ud800`` escape) or a NUL."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise InputError(
+            "text that is not valid Unicode (a lone surrogate escape)", path=path, field=where
+        ) from None
+    if "\x00" in text:
+        raise InputError("text holds a NUL character", path=path, field=where)
+
+
 def _check_numbers(obj: Any, where: str, path: Path, depth: int) -> None:
     if depth > MAX_DEPTH:
         raise InputError(f"nested deeper than {MAX_DEPTH} levels", path=path, field=where or None)
     if isinstance(obj, dict):
         for k, v in obj.items():
+            _check_text(str(k), where or None, path)
             _check_numbers(v, f"{where}.{k}" if where else str(k), path, depth + 1)
     elif isinstance(obj, list):
         for i, v in enumerate(obj):
             _check_numbers(v, f"{where}[{i}]", path, depth + 1)
+    elif isinstance(obj, str):
+        _check_text(obj, where or None, path)
     elif isinstance(obj, float) and not math.isfinite(obj):
         raise InputError(f"{obj!r} is not a finite number", path=path, field=where or None)
     elif isinstance(obj, int) and not isinstance(obj, bool) and abs(obj) > 2**63:
