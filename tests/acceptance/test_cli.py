@@ -240,6 +240,25 @@ def test_batch_uncertainty_on_the_sample_shot(
     assert (coverage >= 0.95) == consistent, coverage
 
 
+@pytest.mark.parametrize("flags", [(), ("--no-model-cal",)], ids=["calibrated", "considered"])
+def test_smooth_uncertainty_on_the_sample_shot(tmp_path: Path, flags: tuple[str, ...]) -> None:
+    # The smoother's calibration sigmas are finite and honest in both modes (with the
+    # model's uncertainty considered they once came out NaN: its consider covariance
+    # exceeds the calibration's a priori, and the quantisation's widening subtracted).
+    from cevkf.resources import data_path
+
+    shot = data_path("sample_shot")
+    out = run_cevkf("smooth", str(shot), "-o", str(tmp_path / "out"), *flags)
+    assert out.returncode == 0, out.stderr
+    taps = pd.read_csv(tmp_path / "out" / "taps.csv")
+    true = pd.read_csv(shot / "truth_taps.csv")
+    for col, sig in (("scale", "scale_sigma"), ("bias_pa", "bias_sigma_pa")):
+        assert np.all(np.isfinite(taps[sig]) & (taps[sig] > 0)), taps[sig]
+        z = (taps[col] - true[col]) / taps[sig]
+        assert np.all(np.abs(z) < 4.0), z  # 18 parameters: |z| > 4 has odds 1e-3
+    assert _flow_angle_coverage(tmp_path / "out", shot) >= 0.95
+
+
 def test_batch_bad_prior_file(tmp_path: Path) -> None:
     from cevkf.resources import data_path
 

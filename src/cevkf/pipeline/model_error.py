@@ -209,13 +209,20 @@ def widened(post: FloatArray, prior_cov: FloatArray, noise_factor: float) -> Flo
     ``I``; the noise reaches the estimate as ``P I P = P - P P0^-1 P``. Noise whose
     low-frequency level exceeds the white one the estimators assume
     (:func:`quantisation_factor`) scales that part: ``P + (f - 1) (P - P P0^-1 P)``.
-    A parameter without a priori (an infinite variance) is all noise part.
+    A parameter without a priori (an infinite variance) is all noise part. Where
+    ``post`` exceeds the a priori (consider covariance added to it) the noise part's
+    negative directions are dropped, so the result is never below ``post``.
     """
     if noise_factor <= 1.0 or post.size == 0:
         return post
     finite = np.all(np.isfinite(prior_cov))
     data = post - post @ np.linalg.solve(prior_cov, post) if finite else post
-    out: FloatArray = post + (noise_factor - 1.0) * 0.5 * (data + data.T)
+    # A covariance beyond its a priori in some direction (a held parameter's uncertainty
+    # considered in it) is not a posterior there: no noise part to widen (the formula's
+    # negative part clipped; it would otherwise subtract).
+    w, v = np.linalg.eigh(0.5 * (data + data.T))
+    data = (v * np.maximum(w, 0.0)) @ v.T
+    out: FloatArray = post + (noise_factor - 1.0) * data
     return out
 
 

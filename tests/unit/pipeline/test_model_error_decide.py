@@ -208,3 +208,21 @@ def test_the_full_model_alone_leaves_the_posterior_as_it_is() -> None:
     )
     np.testing.assert_allclose(mean, [0.1, 0.2, 0.3])
     np.testing.assert_allclose(cov, POST)
+
+
+def test_widening_scales_the_noise_part_and_never_shrinks_a_covariance() -> None:
+    from cevkf.pipeline.model_error import widened
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(4, 4))
+    p0 = a @ a.T + 4 * np.eye(4)
+    h = rng.normal(size=(30, 4))
+    post = np.linalg.inv(np.linalg.inv(p0) + h.T @ h)  # a true posterior: P <= P0
+    info = h.T @ h
+    # The noise's part of a posterior is P I P (closed form); f scales it.
+    np.testing.assert_allclose(widened(post, p0, 3.0), post + 2.0 * post @ info @ post, atol=1e-12)
+    # Beyond the a priori (a held parameter's uncertainty considered in it) no part is removed.
+    big = post + 10.0 * np.outer(a[0], a[0])
+    out = widened(big, p0, 3.0)
+    assert np.all(np.isfinite(out))
+    assert np.linalg.eigvalsh(out - big).min() >= -1e-12
