@@ -52,7 +52,8 @@ def run_shot(spec: dict[str, Any], epochs: int) -> list[dict[str, Any]]:
         return [{**spec, **err, "value": repr(exc)[:200], "trace": traceback.format_exc()}]
     dt = time.perf_counter() - t0
     return [{**spec, "check": r.name, "passed": bool(r.passed), "measured": r.measured,
-             "limit": r.limit, "value": r.value, "seconds": dt} for r in rows]  # fmt: skip
+             "limit": r.limit, "value": r.value, "criterion": r.criterion, "seconds": dt}
+            for r in rows]  # fmt: skip
 
 
 def _name(spec: dict[str, Any]) -> str:
@@ -101,8 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, rs in by.items():
         ok = sum(r["passed"] for r in rs)
         finite = [r for r in rs if r["limit"] is not None and r["measured"] == r["measured"]]
-        worst = max(finite, key=lambda r: r["measured"] / r["limit"] if r["limit"] else 0.0,
-                    default=None)  # fmt: skip
+        # The worst is the largest for an upper bound ("<="), the smallest for a lower one.
+        lower = any(">=" in str(r.get("criterion", "")) for r in finite)
+        pick = min if lower else max
+        worst = pick(finite, key=lambda r: r["measured"], default=None)
         failed = [r for r in rs if not r["passed"]]
         shot = _name(failed[0]) if failed else (_name(worst) if worst else "")
         wm = f"{worst['measured']:.3g}" if worst else "-"

@@ -88,7 +88,11 @@ from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic
 
-DEFAULT_ITERATIONS = {KIND_IMU: 6, KIND_NCR: 5}
+# Pass limits: most shots settle in 4-6 IMU-aided passes; the pressure-only model starts
+# far off (no kinematics) and took 10-18 on 0.15-0.3-s shots (5 left every one of 48 grid
+# shots unsettled, with 34-62 % of alpha within 3 sigma on the worst; settled, three of
+# the four worst had every instant within 3 sigma).
+DEFAULT_ITERATIONS = {KIND_IMU: 12, KIND_NCR: 30}
 # The passes an engine supports, where it is limited: filterpy's filters run once (the
 # iterated smoothers re-linearise about a trajectory, which they do not).
 ENGINE_ITERATIONS = {"filterpy": 1}
