@@ -107,7 +107,8 @@ def test_the_in_flight_model_calibration_makes_the_sigmas_honest(replayed, tmp_p
     off = tmp_path / "off.csv"
     rep_off = str(tmp_path / "off.json")
     args = ["--asap", "--rate", "0", "-o", str(off), "--no-model-cal", "--report", rep_off]
-    assert _run("replay", white_sample_shot(), *args).returncode == 0
+    res_off = _run("replay", white_sample_shot(), *args)
+    assert res_off.returncode == 0
     assert json.loads((tmp_path / "off.json").read_text())["model_error"] is None
     truth = pd.read_csv(Path(white_sample_shot()) / "truth.csv")
     z_rms = {}
@@ -121,6 +122,23 @@ def test_the_in_flight_model_calibration_makes_the_sigmas_honest(replayed, tmp_p
     for q in ("mach", "alpha_deg", "beta_deg"):
         assert z_rms["cal", q] < 1.5, z_rms
         assert z_rms["cal", q] < z_rms["off", q], z_rms
+    # The report scores every line against the truth, as computed here from the lines
+    # written, and the user is told when too few are within 3 sigma (issue 19.7).
+    for path, report, stderr_run in ((d / "est.csv", d / "report.json", stderr),
+                                     (off, tmp_path / "off.json", res_off.stderr)):  # fmt: skip
+        est = pd.read_csv(path)
+        est = est[(est.t_s >= truth.t_s.iloc[0]) & (est.t_s <= truth.t_s.iloc[-1])]
+        tr = json.loads(report.read_text())["truth"]
+        assert tr["instants"] == len(est)
+        low = []
+        for q, s, key in (("mach", "mach_sigma", "mach"), ("alpha_deg", "alpha_sigma_deg", "alpha"),
+                          ("beta_deg", "beta_sigma_deg", "beta")):  # fmt: skip
+            err = est[q] - np.interp(est["t_s"], truth["t_s"], truth[q])
+            share = float(np.mean(np.abs(err) <= 3.0 * est[s]))
+            assert tr["within_3sigma"][key] == pytest.approx(share, abs=1e-12)
+            if share < 0.9:
+                low.append(key)
+        assert ("within 3 sigma only for" in stderr_run) == bool(low), (low, stderr_run)
 
 
 @pytest.mark.slow

@@ -351,8 +351,21 @@ def print_report(rep: dict[str, Any], name: str, *, file: Any = None) -> None:
         print(f"{name}: pressure model estimated in flight, at the end: {vals}", file=out)
     if rep.get("filter_restarts"):
         print(f"{name}: the filter restarted {rep['filter_restarts']} times", file=out)
+    tr = rep.get("truth")
+    if tr:
+        w3 = tr["within_3sigma"]
+        print(f"{name}: against the shot's truth ({tr['instants']} lines): RMS Mach "
+              f"{tr['mach_rms']:.4f}, alpha {tr['alpha_rms_deg']:.3f} deg, beta "
+              f"{tr['beta_rms_deg']:.3f} deg; within 3 sigma {w3['mach']:.0%}, {w3['alpha']:.0%}, "
+              f"{w3['beta']:.0%}; mean NEES {tr['mean_nees']:.3g} (diagonal, 3 when consistent)",
+              file=out)  # fmt: skip
     for w in rep.get("warnings", []):
         print(f"{name}: warning: {w}", file=out)
+
+
+# The estimate columns scored against a shot's truth.
+_SCORED = ("t_s", "mach", "mach_sigma", "alpha_deg", "alpha_sigma_deg", "beta_deg",
+           "beta_sigma_deg")  # fmt: skip
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -365,6 +378,7 @@ def _replay(args: argparse.Namespace) -> int:
     from cevkf.errors import EXIT_NOT_CONVERGED
     from cevkf.estimators.sequential import FilterDivergenceError
     from cevkf.outputs import output_file
+    from cevkf.pipeline.consistency import row_truth_scores, truth_notes
     from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
     from cevkf.pipeline.realtime import RealtimeEstimator
     from cevkf.pipeline.replay_job import replay, warm_up
@@ -392,12 +406,15 @@ def _replay(args: argparse.Namespace) -> int:
             else stack.enter_context(Path(args.output).open("w", encoding="utf-8"))
         )
         writer: EstimateWriter | None = None
+        scored: list[dict[str, Any]] = []  # the flight columns of every row, against truth
 
         def emit(row: dict[str, Any]) -> None:
             nonlocal writer
             if writer is None:
                 writer = EstimateWriter(fh, fmt, holder[0].columns())
             writer.write(row)
+            if shot.truth is not None:
+                scored.append({k: row.get(k) for k in _SCORED})
 
         try:
             with progress(f"replay ({args.filter})", total=None, quiet=args.quiet) as task:
@@ -420,6 +437,11 @@ def _replay(args: argparse.Namespace) -> int:
             restore()
     rep["warm_up_s"] = t_warm
     rep["interrupted"] = bool(flag)
+    truth = row_truth_scores(scored, shot)
+    if truth is not None:
+        # Where the shot carries its truth (simulated shots): is the filter honest?
+        rep["truth"] = truth
+        rep["warnings"] = [*rep.get("warnings", []), *truth_notes({"causal filter": truth})]
     print_report(rep, NAME)
     if args.report is not None:
         with output_file(args.report, force=args.force) as out:

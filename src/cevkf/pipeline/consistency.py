@@ -143,6 +143,38 @@ def truth_notes(scores: dict[str, dict[str, Any]]) -> list[str]:
     return notes
 
 
+def row_truth_scores(rows: list[dict[str, Any]], shot: Shot) -> dict[str, Any] | None:
+    """:func:`truth_scores` of estimate rows (``cevkf replay``'s lines) against the shot's truth.
+
+    A row holds Mach, alpha, beta and their sigmas but not their correlations, so
+    the NEES is that of the diagonal covariance (``sum (e / sigma)^2``, 3 when
+    consistent and the errors uncorrelated). Rows outside the truth's time span,
+    or without finite estimates, are left out; None when none is left or the
+    shot has no truth.
+    """
+    if shot.truth is None or not rows:
+        return None
+    keys = (("mach", "mach_sigma", 1.0), ("alpha_deg", "alpha_sigma_deg", np.pi / 180.0),
+            ("beta_deg", "beta_sigma_deg", np.pi / 180.0))  # fmt: skip
+    t = np.array([float(r.get("t_s", np.nan)) for r in rows])
+    x = np.array([[float(r.get(k, np.nan)) * f for k, _, f in keys] for r in rows])
+    sig = np.array([[float(r.get(k, np.nan)) * f for _, k, f in keys] for r in rows])
+    tt = shot.truth.t_s
+    ok = (
+        np.isfinite(t) & (t >= tt[0]) & (t <= tt[-1])
+        & np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(sig) & (sig > 0), axis=1)
+    )  # fmt: skip
+    if not ok.any():
+        return None
+    cov = np.einsum("ki,ij->kij", sig[ok] ** 2, np.eye(3))
+    est = FlightEstimate(x[ok], cov)
+    from cevkf.pipeline.metrics import truth_flight
+
+    out = truth_scores({"causal filter": est}, truth_flight(shot, t[ok]))["causal filter"]
+    out["instants"] = int(ok.sum())
+    return out
+
+
 def nis_notes(nis: dict[str, Any], lo: float, hi: float, label: str = "causal filter") -> list[str]:
     """Warnings for innovations that leave the band the noise model allows."""
     notes = []
@@ -171,6 +203,7 @@ __all__ = [
     "nis_allowed_interval",
     "nis_notes",
     "nis_statistics",
+    "row_truth_scores",
     "static_nis_excess",
     "truth_notes",
     "truth_scores",
