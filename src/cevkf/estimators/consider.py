@@ -48,16 +48,32 @@ class Hold:
         Values to hold them at.
     cov : ndarray (m, m)
         Uncertainty of those values (zero: exact).
+    response : ndarray (m, m) or None
+        How the values move with the run's estimates of the same parameters,
+        ``d value = response @ d estimate`` (a value that is a function of the
+        estimate, as the models' average is); None: the values are fixed. A
+        consider pass that perturbs the data moves the estimates, and so the
+        values it is held at (:meth:`moved`).
     """
 
     index: np.ndarray
     value: FloatArray
     cov: FloatArray
+    response: FloatArray | None = None
 
     def __post_init__(self) -> None:
         m = self.index.shape[0]
         if self.value.shape != (m,) or self.cov.shape != (m, m):
             raise ValueError("one value and one covariance row per held parameter")
+        if self.response is not None and self.response.shape != (m, m):
+            raise ValueError("one response row and column per held parameter")
+
+    def moved(self, d_estimate: FloatArray) -> Hold:
+        """The hold of a run whose estimates of the held parameters moved by ``d_estimate``."""
+        if self.response is None:
+            return self
+        value = self.value + self.response @ np.asarray(d_estimate, dtype=float)
+        return Hold(self.index, value, self.cov, self.response)
 
 
 @numba.njit(cache=True)

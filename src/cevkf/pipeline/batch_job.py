@@ -482,8 +482,9 @@ def run_batch(
                    noise)  # fmt: skip
 
         def held(x: FloatArray, g: FloatArray, theta: FloatArray) -> tuple[FloatArray, ...]:
+            # A response's estimate moves the values it is held at (the models' average).
             return hold_batch(x, sol.x_cov, sol.x_theta_cov, g, sol.g_cov, sol.g_theta_cov,
-                              theta, sol.theta_cov, d)  # fmt: skip
+                              theta, sol.theta_cov, d.moved(theta - sol.theta))  # fmt: skip
 
         x, x_cov, g, g_cov = held(sol.x, sol.g, sol.theta)
         moved = [held(r.x, r.g, r.theta) for r in responses]

@@ -25,6 +25,7 @@ database's uncertainty model. One run then serves every mode
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -272,6 +273,15 @@ class _Decision:
     value: FloatArray
     cov: FloatArray
     calibration: ModelCalibration
+    # How the held values move with the estimate (the models' average); None: fixed.
+    response: FloatArray | None = None
+
+    def moved(self, d_estimate: FloatArray) -> _Decision:
+        """The decision for a run whose estimate moved by ``d_estimate`` (all m)."""
+        if self.response is None:
+            return self
+        value = self.value + (self.response @ np.asarray(d_estimate, dtype=float))[self.held]
+        return dataclasses.replace(self, value=value)
 
 
 def _insignificant_shift(
@@ -411,6 +421,27 @@ def averaged_parameters(
     return mean, 0.5 * (cov + cov.T)
 
 
+def averaged_response(
+    post: FloatArray, groups: list[np.ndarray], weights: FloatArray
+) -> FloatArray:
+    """``d mean / d estimate`` of :func:`averaged_parameters` with the weights fixed.
+
+    Each model's mean is linear in the estimate, ``mu = (I - P[:, o] P[o, o]^-1 E_o^T)
+    theta_hat`` with its rows ``o`` zero, so the average's is ``sum w`` of those maps.
+    """
+    m = post.shape[0]
+    out = np.zeros((m, m))
+    for w, inc in zip(weights, _models(len(groups)), strict=True):
+        left = [g for g, on in zip(groups, inc, strict=True) if not on]
+        a = np.eye(m)
+        if left:
+            o = np.concatenate(left)
+            a[:, o] -= np.linalg.solve(post[np.ix_(o, o)], post[o, :]).T
+            a[o, :] = 0.0
+        out += w * a
+    return out
+
+
 def decide(
     names: tuple[str, ...],
     mach: FloatArray,
@@ -452,6 +483,7 @@ def decide(
     every = np.arange(m)
     chi2, dof, p_value = float("nan"), 0, float("nan")
     inclusion: tuple[float, ...] = ()
+    response: FloatArray | None = None
     if not options.calibrate:
         outcome = OUTCOME_CONSIDERED if options.consider else OUTCOME_EXACT
         held, value, cov, reported = every, zero, prior if options.consider else 0.0 * prior, zero
@@ -469,6 +501,7 @@ def decide(
             groups = parameter_groups(names)
             weights = model_weights(estimate, post, prior, extra_m, noise_factor, groups)
             value, cov = averaged_parameters(estimate, post, groups, weights)
+            response = averaged_response(post, groups, weights)
             _, cov_w = averaged_parameters(
                 estimate, widened(post, prior, noise_factor), groups, weights
             )
@@ -480,6 +513,7 @@ def decide(
             held, reported = every, value
             if not options.consider:
                 held, value, cov, reported = every[:0], zero[:0], np.zeros((0, 0)), estimate
+                response = None
         elif significant:
             outcome = OUTCOME_CALIBRATED
             # What the shot does not inform is held at the a priori (its uncertainty
@@ -511,7 +545,8 @@ def decide(
     cal = ModelCalibration(outcome, names, mach, estimate.copy(), sigma, prior_sigma, information,
                            observable, rep, chi2, dof, p_value, noise_factor,
                            _group_names(names) if inclusion else (), inclusion)  # fmt: skip
-    return _Decision(held, np.asarray(value, dtype=float), np.asarray(cov, dtype=float), cal)
+    return _Decision(held, np.asarray(value, dtype=float), np.asarray(cov, dtype=float), cal,
+                     response)  # fmt: skip
 
 
 def model_error_hold(
@@ -559,7 +594,8 @@ def model_error_hold(
     ex = None if extra is None else extra[np.ix_(idx, idx)]
     d = decide(names, mach, x_theta, p_full[np.ix_(idx, idx)], prior_sigma, options, ex,
                noise_factor)  # fmt: skip
-    return Hold(idx[d.held], d.value, d.cov), d.calibration
+    response = None if d.response is None else d.response[np.ix_(d.held, d.held)]
+    return Hold(idx[d.held], d.value, d.cov, response), d.calibration
 
 
 def off_calibration() -> ModelCalibration:

@@ -442,8 +442,10 @@ def _static_consider(
     f0, s0 = flight(filt_h.x), flight(sm_h.x)
     d_f, d_s, d_g = [], [], []
     for fx, sx in responses:
+        # Held where this response's own estimate puts the values (the models' average).
+        moved = hold.moved(sx[0, hold.index] - sm.x[0, hold.index])
         fh, shh = hold_parameters(
-            dataclasses.replace(filt, x=fx), dataclasses.replace(sm, x=sx), hold
+            dataclasses.replace(filt, x=fx), dataclasses.replace(sm, x=sx), moved
         )
         assert shh is not None
         d_f.append(flight(fh.x) - f0)

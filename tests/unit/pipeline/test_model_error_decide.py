@@ -226,3 +226,22 @@ def test_widening_scales_the_noise_part_and_never_shrinks_a_covariance() -> None
     out = widened(big, p0, 3.0)
     assert np.all(np.isfinite(out))
     assert np.linalg.eigvalsh(out - big).min() >= -1e-12
+
+
+def test_the_averaged_values_move_with_the_estimate_as_a_finite_difference_says() -> None:
+    from cevkf.pipeline.model_error import averaged_parameters, averaged_response
+
+    groups = [np.array([0, 1]), np.array([2])]
+    w = np.array([0.1, 0.2, 0.3, 0.4])
+    est = np.array([0.01, -0.02, 0.03])
+    m = averaged_response(POST, groups, w)
+    h = 1e-6
+    fd = np.column_stack([
+        (averaged_parameters(est + h * e, POST, groups, w)[0]
+         - averaged_parameters(est - h * e, POST, groups, w)[0]) / (2 * h)
+        for e in np.eye(3)
+    ])  # fmt: skip
+    np.testing.assert_allclose(m, fd, atol=1e-8)
+    # The full model alone: the values are the estimate itself, and move with it.
+    np.testing.assert_allclose(averaged_response(POST, groups, np.array([0, 0, 0, 1.0])),
+                               np.eye(3))  # fmt: skip
