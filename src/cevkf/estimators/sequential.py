@@ -790,6 +790,25 @@ def trajectory_problem(
                              np.asarray(used, dtype=bool), q)  # fmt: skip
 
 
+def converged_problem(
+    model: FilterModel, stream: SampleStream, prior: Prior, filt: FilterResult
+) -> tuple[Any, FloatArray]:
+    """The whole-trajectory problem a converged smoother's last pass ``filt`` solves, and
+    the first (not iterated) filter-smoother pass's trajectory to start its solution from.
+
+    The problem has the samples that pass used (its gating fixed, no gate of its own)
+    and that pass's process noise.
+    """
+    from cevkf.estimators.ekf import STATUS_USED
+
+    used = filt.sample_status == STATUS_USED
+    start = initial_prior(model, stream, prior)
+    frozen = replace(model, gate_nis=0.0)
+    problem = trajectory_problem(frozen, replace(stream, ok=used), prior, start, used, filt.q)
+    first = run_smoother(model, stream, prior, run_filter(model, stream, prior, start=start))
+    return problem, first.x
+
+
 def _converge(
     model: FilterModel,
     stream: SampleStream,

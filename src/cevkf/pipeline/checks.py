@@ -165,20 +165,14 @@ def check_trajectory_solution(
     the same matrix 7e-5 from either. The states (a gradient's zero, which does not
     depend on that accuracy) agree to 1e-10 sigma.
     """
-    from cevkf.estimators.ekf import STATUS_USED
-    from cevkf.estimators.sequential import initial_prior, trajectory_problem
+    from cevkf.estimators.sequential import converged_problem
     from cevkf.estimators.trajectory import solve_trajectory
 
     stream, prior = _window(run, epochs)
     model = run.model
     filt, sm = smooth(model, stream, prior, iterations=40, tol_sigma=1e-9)
-    used = filt.sample_status == STATUS_USED
-    start = initial_prior(model, stream, prior)
-    frozen = dataclasses.replace(model, gate_nis=0.0)
-    problem = trajectory_problem(frozen, dataclasses.replace(stream, ok=used), prior, start,
-                                 used, filt.q)  # fmt: skip
-    first = run_smoother(model, stream, prior, run_filter(model, stream, prior, start=start))
-    sol = solve_trajectory(problem, first.x, tol_sigma=1e-10)
+    problem, first_x = converged_problem(model, stream, prior, filt)
+    sol = solve_trajectory(problem, first_x, tol_sigma=1e-10)
     lead = model.state.lead
     sig = np.sqrt(np.maximum(np.einsum("kii->ki", sm.p_lead), 1e-300))
     sig_t = np.sqrt(np.maximum(np.diag(sm.p_first)[lead:], 1e-300))

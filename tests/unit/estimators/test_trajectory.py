@@ -16,8 +16,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cevkf.estimators.ekf import STATUS_USED
 from cevkf.estimators.sequential import (
+    converged_problem,
     initial_prior,
     run_filter,
     run_smoother,
@@ -136,13 +136,8 @@ def test_iterated_smoother_reaches_the_trajectory_solution(  # type: ignore[no-u
     # No pass went uphill on its own cost (each pass's process noise is its own), beyond
     # the evaluation's rounding.
     assert all(h.cost_after <= h.cost * (1 + 1e-12) for h in sm.history)
-    used = filt.sample_status == STATUS_USED
-    start = initial_prior(model, stream, prior)
-    frozen = dataclasses.replace(model, gate_nis=0.0)
-    problem = trajectory_problem(frozen, dataclasses.replace(stream, ok=used), prior, start,
-                                 used, filt.q)  # fmt: skip
-    first = run_smoother(model, stream, prior, run_filter(model, stream, prior, start=start))
-    sol = solve_trajectory(problem, first.x, tol_sigma=1e-10)
+    problem, first_x = converged_problem(model, stream, prior, filt)
+    sol = solve_trajectory(problem, first_x, tol_sigma=1e-10)
     assert sol.converged, sol.criterion
     lead = model.state.lead
     sig = np.sqrt(np.einsum("kii->ki", sm.p_lead))
