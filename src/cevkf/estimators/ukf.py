@@ -210,6 +210,22 @@ def _process_noise(
 
 
 @numba.njit(cache=True)
+def _kept(keep: np.ndarray) -> np.ndarray:
+    """Indices of the ``True`` entries of ``keep``, in order."""
+    mk = 0
+    for q in range(keep.shape[0]):
+        if keep[q]:
+            mk += 1
+    idx = np.empty(mk, dtype=np.int64)
+    c = 0
+    for q in range(keep.shape[0]):
+        if keep[q]:
+            idx[c] = q
+            c += 1
+    return idx
+
+
+@numba.njit(cache=True)
 def _moments(
     sig: FloatArray, wm: FloatArray, wc: FloatArray, mean: FloatArray, cov: FloatArray
 ) -> None:
@@ -336,18 +352,10 @@ def _vector_update(
     innovation covariance is not positive definite.
     """
     n = x.shape[0]
-    mk = 0
-    for q in range(keep.shape[0]):
-        if keep[q]:
-            mk += 1
+    idx = _kept(keep)
+    mk = idx.shape[0]
     if mk == 0:
         return 0.0, 0, True
-    idx = np.empty(mk, dtype=np.int64)
-    c2 = 0
-    for q in range(keep.shape[0]):
-        if keep[q]:
-            idx[c2] = q
-            c2 += 1
     sk = np.empty((mk, mk))
     for a in range(mk):
         for b in range(mk):
@@ -417,18 +425,10 @@ def deleted_worst(
     (``which < 0``) is never excluded. Updates ``keep``, ``excluded`` (samples
     ``a0 ..``) and the excluded sample's ``s_nis``; returns True when one was excluded.
     """
-    mk = 0
-    for q in range(keep.shape[0]):
-        if keep[q]:
-            mk += 1
+    idx = _kept(keep)
+    mk = idx.shape[0]
     if mk < 2:
         return False
-    idx = np.empty(mk, dtype=np.int64)
-    c = 0
-    for q in range(keep.shape[0]):
-        if keep[q]:
-            idx[c] = q
-            c += 1
     sk = np.empty((mk, mk))
     rhs = np.zeros((mk, mk + 1))  # [S^-1 | S^-1 nu] from [I | nu]
     for a in range(mk):
