@@ -14,8 +14,8 @@ import numpy as np
 from cevkf.atmosphere import Ambient, AtmosphereModel, StandardAtmosphere, read_sounding
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError, is_number
-from cevkf.shot.io import MAX_DELTA_T_K
 from cevkf.shot.model import Shot
+from cevkf.shot.schema import MAX_DELTA_T_K
 
 
 def shot_atmosphere(shot: Shot, base: Path | None = None) -> AtmosphereModel:

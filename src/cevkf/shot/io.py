@@ -52,19 +52,11 @@ MAX_SPEED_M_S = 1e5
 MAX_PRESSURE_PA = 1e10
 MAX_SCALE = 100.0
 MAX_HEADER_BYTES = 1_000_000
-# A standard-atmosphere temperature offset beyond this is not weather (ISA +-100 K).
-MAX_DELTA_T_K = 100.0
 # Metadata sections whose fields carry a unit in their name and must then be numbers.
 _NUMERIC_SECTIONS = ("vehicle", "launch", "atmosphere", "telemetry", "magnetic_field")
 _UNIT_TOKENS = {
     "kg", "m", "m2", "s", "hz", "deg", "k", "pa", "ut", "rad", "rad2", "rts", "rthz", "frames",
 }  # fmt: skip
-# Fields that must be positive where present (a capsule has mass and size).
-_POSITIVE_FIELDS = {
-    "vehicle": ("mass_kg", "diameter_m", "ix_kg_m2", "it_kg_m2"),
-    "telemetry": ("frame_rate_hz", "duration_s"),
-    "magnetic_field": ("field_ut",),
-}
 
 
 # --- writing ----------------------------------------------------------------------------------
@@ -571,15 +563,8 @@ def _layout(doc: dict[str, Any], path: Path) -> tuple[TapLayout, Calibration]:
         col("bias_sigma_pa", 0.005 * float(np.max(layout.full_scale_pa))),
         col("static_error_pa", 0.0) if "static_error_pa" in frame.columns else None,
     )
-    for name, arr in (("scale_sigma", cal.scale_sigma), ("bias_sigma_pa", cal.bias_sigma_pa)):
-        if np.any(arr <= 0):
-            i = int(np.flatnonzero(arr <= 0)[0])
-            raise InputError("must be positive", path=path, field=f"layout.taps[{i}].{name}")
-    if cal.static_error_pa is not None and np.any(cal.static_error_pa < 0):
-        i = int(np.flatnonzero(cal.static_error_pa < 0)[0])
-        raise InputError(
-            "must be zero or positive", path=path, field=f"layout.taps[{i}].static_error_pa"
-        )
+    # Signs and ranges are the schema's (cevkf.shot.schema); a column some taps lack is
+    # NaN above and refused there.
     return layout, cal
 
 
@@ -607,20 +592,6 @@ def _check_metadata_numbers(doc: dict[str, Any], path: Path) -> None:
                         path=path,
                         field=where,
                     )
-        for key in _POSITIVE_FIELDS.get(section, ()):
-            if key in sec and not sec[key] > 0:
-                raise InputError(
-                    f"must be positive, got {sec[key]!r}", path=path, field=f"{section}.{key}"
-                )
-    atm = doc.get("atmosphere", {})
-    dt = atm.get("delta_t_k", 0.0)
-    if not abs(dt) <= MAX_DELTA_T_K:
-        raise InputError(
-            f"temperature offset {dt!r} K from the standard atmosphere is not weather "
-            f"(expected within +-{MAX_DELTA_T_K:g} K)",
-            path=path,
-            field="atmosphere.delta_t_k",
-        )
 
 
 def read_shot(

@@ -27,6 +27,8 @@ from typing import Any
 from cevkf.errors import InputError, plain
 from cevkf.tables import MAX_JSON_DEPTH as MAX_DEPTH
 
+# A standard-atmosphere temperature offset beyond this is not weather (ISA +-100 K).
+MAX_DELTA_T_K = 100.0
 # Magnitudes beyond any physical quantity of a shot, in any SI unit used here.
 _HUGE = 1e12
 
@@ -111,7 +113,7 @@ SHOT_SCHEMA: dict[str, Any] = {
             "type": "object",
             "properties": {
                 "model": {"type": "string"},
-                "delta_t_k": _num(-100.0, 100.0),
+                "delta_t_k": _num(-MAX_DELTA_T_K, MAX_DELTA_T_K),
                 "sounding": {"type": "string"},
             },
         },
