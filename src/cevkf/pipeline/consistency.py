@@ -20,6 +20,7 @@ the report:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,47 @@ MIN_SHARE = 0.90
 MIN_MEAN_NEES = 1.0 / 3.0
 
 
+@dataclass
+class NisTally:
+    """Running innovation statistics over epochs: the sums :func:`nis_statistics` reports.
+
+    Constant memory, so that the live filter can keep them over a reception of any
+    length; :func:`nis_statistics` is one tally over a whole filter run.
+    """
+
+    total: float = 0.0
+    dof: int = 0
+    epochs: int = 0
+    in_bounds: int = 0
+
+    def add(self, epoch_nis: FloatArray, epoch_m: np.ndarray) -> None:
+        """Count epochs with their NIS sums and numbers of measurements (0: no data)."""
+        m = np.asarray(epoch_m)
+        use = m > 0
+        if not use.any():
+            return
+        nis = np.asarray(epoch_nis, dtype=float)[use]
+        dof = m[use]
+        inside = (nis >= chi2_ppf(0.025, dof)) & (nis <= chi2_ppf(0.975, dof))
+        self.total += float(nis.sum())
+        self.dof += int(dof.sum())
+        self.epochs += int(use.sum())
+        self.in_bounds += int(np.sum(inside))
+
+    def statistics(self) -> dict[str, Any]:
+        """NIS / dof with its chi-square 95 % interval, and the share of epochs in bounds."""
+        dof = max(self.dof, 1)
+        return {
+            "epochs": self.epochs,
+            "nis_per_dof": self.total / dof,
+            "nis_per_dof_95_interval": [
+                float(chi2_ppf(0.025, self.dof) / dof),
+                float(chi2_ppf(0.975, self.dof) / dof),
+            ],
+            "fraction_of_epochs_in_95_bounds": self.in_bounds / max(self.epochs, 1),
+        }
+
+
 def nis_statistics(filt: FilterResult) -> dict[str, Any]:
     """The filter's innovation consistency: NIS against its chi-square distribution.
 
@@ -49,23 +91,9 @@ def nis_statistics(filt: FilterResult) -> dict[str, Any]:
     should be about 0.95, and the total over the shot, divided by its
     degrees of freedom, about 1 (with its own 95 % interval).
     """
-    m = filt.epoch_m
-    use = m > 0
-    nis = filt.epoch_nis[use]
-    dof = m[use]
-    lo = chi2_ppf(0.025, dof)
-    hi = chi2_ppf(0.975, dof)
-    total_dof = int(dof.sum())
-    total = float(nis.sum())
-    return {
-        "epochs": int(use.sum()),
-        "nis_per_dof": total / max(total_dof, 1),
-        "nis_per_dof_95_interval": [
-            float(chi2_ppf(0.025, total_dof) / max(total_dof, 1)),
-            float(chi2_ppf(0.975, total_dof) / max(total_dof, 1)),
-        ],
-        "fraction_of_epochs_in_95_bounds": float(np.mean((nis >= lo) & (nis <= hi))),
-    }
+    tally = NisTally()
+    tally.add(filt.epoch_nis, filt.epoch_m)
+    return tally.statistics()
 
 
 def static_nis_excess(instants: PressureData, shot: Shot) -> float:
@@ -97,10 +125,20 @@ def nis_allowed_interval(
     ``nis``: the filter's :func:`nis_statistics`. The chi-square 95 % interval,
     widened by ``NOISE_TOLERANCE`` and at the top by :func:`static_nis_excess`.
     """
+    excess = static_nis_excess(instants, shot)
+    lo, hi = allowed_interval(nis, excess)
+    return lo, hi, excess
+
+
+def allowed_interval(nis: dict[str, Any], excess: float) -> tuple[float, float]:
+    """The chi-square 95 % interval of NIS / dof widened for the noise figure and ``excess``.
+
+    ``excess``: the static error's expected relative rise of NIS / dof
+    (:func:`static_nis_excess`).
+    """
     lo, hi = nis["nis_per_dof_95_interval"]
     lo, hi = lo * (1.0 - NOISE_TOLERANCE), hi * (1.0 + NOISE_TOLERANCE)
-    excess = static_nis_excess(instants, shot)
-    return float(lo), float(hi * (1.0 + excess)), float(excess)
+    return float(lo), float(hi * (1.0 + excess))
 
 
 def truth_scores(
@@ -200,6 +238,8 @@ __all__ = [
     "MIN_MEAN_NEES",
     "MIN_SHARE",
     "NOISE_TOLERANCE",
+    "NisTally",
+    "allowed_interval",
     "nis_allowed_interval",
     "nis_notes",
     "nis_statistics",

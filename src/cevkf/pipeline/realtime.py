@@ -64,6 +64,7 @@ from cevkf.estimators.statespace import KIND_IMU, StateLayout, flight_batch
 from cevkf.estimators.stream import SampleStream
 from cevkf.layouts import TapLayout
 from cevkf.pipeline.batch_job import DEFAULT_LOCAL_PRIOR, build_prior
+from cevkf.pipeline.consistency import NisTally, allowed_interval, nis_notes, static_nis_excess
 from cevkf.pipeline.live_stream import CausalStream
 from cevkf.pipeline.smooth_job import filter_model
 from cevkf.pipeline.stream_build import build_stream
@@ -348,6 +349,10 @@ class RealtimeEstimator:
         }
         self.epochs_processed = 0
         self.frames_skipped = 0
+        # The innovations of every estimated epoch against the noise model (cevkf.pipeline
+        # .consistency), and the static error's expected share in them (set with the model).
+        self.nis = NisTally()
+        self.static_excess = 0.0
         self.start_skipped = 0
         self.restarts = 0
         self.rows_written = 0
@@ -434,6 +439,7 @@ class RealtimeEstimator:
         self.ab_mean = np.asarray(prior.x_mean[0, 1:], dtype=float)
         self.ab_sigma = np.asarray(xs[1:], dtype=float)
         self.notes += build.notes
+        self.static_excess = static_nis_excess(build.instants, head)
         st.release_head()
         lay = self.model.state
         n, lead = lay.n, lay.lead
@@ -711,6 +717,7 @@ class RealtimeEstimator:
             var = res.p_packed[-1, self._idx_diag[lay.lead : lay.cal]]
             self.theta_sigma = np.sqrt(np.maximum(var, 0.0))
         self.epochs_processed += int(sel.size)
+        self.nis.add(res.epoch_nis, res.epoch_m)
         status = res.sample_status
         taps = win.tap[int(win.first[0 if first_block else 1]) :]
         for key, code in (
@@ -873,6 +880,11 @@ class RealtimeEstimator:
         lag = float(lat[steady].max()) / 1e3 if steady.any() else 0.0
         start = lat[~steady]
         kept_up = bool(lag <= self.opt.max_lag_s)
+        nis = self.nis.statistics()
+        lo, hi = allowed_interval(nis, self.static_excess)
+        # Innovations outside the band the noise model allows: warned, as offline.
+        label = f"causal {self.opt.method.upper()}"
+        warnings = [*self.warnings, *(nis_notes(nis, lo, hi, label) if self.nis.epochs else [])]
         first = (
             None
             if self.first_estimate_wall is None or self.ready_wall.view.size == 0
@@ -925,7 +937,12 @@ class RealtimeEstimator:
             "frame_step_final": self.step,
             "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},
             "step_changes": [dataclasses.asdict(c) for c in self.changes],
-            "warnings": self.warnings,
+            "nis": nis,
+            "nis_allowed": {
+                "nis_per_dof_interval": [lo, hi],
+                "static_error_share": self.static_excess,
+            },
+            "warnings": warnings,
             "notes": self.notes,
         }
 

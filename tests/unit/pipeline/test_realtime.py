@@ -312,3 +312,41 @@ def test_an_unstartable_first_frame_is_skipped(faulty_shot) -> None:  # type: ig
     rep = replay(shot, RealtimeOptions(output_rate_hz=0.0), emit=rows.append, imu_warmup=128)
     assert rep["start_frames_skipped"] == 1 and rows[0]["frame"] == 1
     assert "fewer than 3 usable taps" in rep["warnings"][0]
+
+
+def test_the_report_tallies_the_innovations_of_every_epoch(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    # Every epoch's row carries its NIS sum and taps used: the report's NIS / dof and share
+    # of epochs inside their chi-square 95 % bounds (scipy's quantiles) are theirs.
+    from scipy.stats import chi2
+
+    rows: list[dict] = []  # type: ignore[type-arg]
+    rep = replay(faulty_shot, RealtimeOptions(output_rate_hz=0.0), emit=rows.append,
+                 imu_warmup=128)  # fmt: skip
+    m = np.array([r["taps_used"] for r in rows])
+    nis = np.array([r["nis"] for r in rows], dtype=float)
+    use = m > 0
+    assert rep["nis"]["epochs"] == int(use.sum()) == rep["epochs_processed"]
+    assert rep["nis"]["nis_per_dof"] == pytest.approx(nis[use].sum() / m[use].sum(), rel=1e-12)
+    inside = (nis[use] >= chi2.ppf(0.025, m[use])) & (nis[use] <= chi2.ppf(0.975, m[use]))
+    assert rep["nis"]["fraction_of_epochs_in_95_bounds"] == pytest.approx(inside.mean())
+    lo, hi = rep["nis_allowed"]["nis_per_dof_interval"]
+    dof = int(m[use].sum())
+    assert lo < chi2.ppf(0.025, dof) / dof and hi > chi2.ppf(0.975, dof) / dof
+
+
+def test_innovations_outside_their_band_are_warned(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    # A filter told the taps are 5x noisier than they are: NIS / dof far below its band.
+    rep = replay(faulty_shot, RealtimeOptions(tap_noise_scale=5.0), imu_warmup=128)
+    lo, _hi = rep["nis_allowed"]["nis_per_dof_interval"]
+    ratio = rep["nis"]["nis_per_dof"]
+    assert ratio < lo
+    assert any(f"NIS / dof over the shot is {ratio:.3f}, below" in w for w in rep["warnings"])
+    # Told they are 5x quieter: this short shot's static error allows NIS / dof up to ~27
+    # (its shape is 24x the white noise's variance), but few epochs keep their NIS in bounds.
+    rep = replay(faulty_shot, RealtimeOptions(tap_noise_scale=0.2), imu_warmup=128)
+    frac = rep["nis"]["fraction_of_epochs_in_95_bounds"]
+    assert frac < 0.5
+    assert any(f"only {frac:.0%} of the instants" in w for w in rep["warnings"])
+    # At the shot's own noise, neither.
+    rep = replay(faulty_shot, RealtimeOptions(), imu_warmup=128)
+    assert not any("NIS" in w for w in rep["warnings"])
