@@ -33,7 +33,7 @@ BATCH_SETTINGS = (
     "consider",
 )
 # Their defaults, shared with ``cevkf run`` (which runs batch with them).
-BATCH_DEFAULTS = {"max_iter": 50, "tol": 1e-4, "outlier_sigma": 6.0, "no_scale_bias": False}
+BATCH_DEFAULTS = {"max_iter": 200, "tol": 1e-4, "outlier_sigma": 6.0, "no_scale_bias": False}
 
 
 def register(sub: Any) -> None:

@@ -45,6 +45,9 @@ MACH_MIN = 0.05
 # Rounding of the cost: sum of w |r| dh with dh ~ this many ulp of the predicted pressure
 # (both the current and the trial point carry it).
 COST_ROUNDING_ULPS = 32.0
+# Standard deviations of (M, alpha rad, beta rad) beyond which an instant's flight is not
+# determined by its taps at all (a Mach of +-1, angles of +-57 deg): left out of the solve.
+UNDETERMINED_SIGMA = np.array([1.0, 1.0, 1.0])
 # Per-instant starts. Every SEED_STRIDE-th instant of a contiguous run is fitted from
 # the cold start; the others start from the seeds that bracket them and stop when
 # their step is below LOCAL_TOL sigma, after WARM_ITER iterations at most; a fit whose
@@ -149,7 +152,7 @@ class BatchOptions:
     at rounding level (``1e-10`` relative to the parameter).
     """
 
-    max_iter: int = 50
+    max_iter: int = 200
     tol: float = 1e-4
     cost_rtol: float = 1e-12
     local_iter: int = 40
@@ -1226,6 +1229,7 @@ def solve_batch(
             x_info[~valid] = 1.0
     x = fits.x.copy()
     history: list[float] = []
+    n_loose = 0
     converged = False
     criterion = "max_iter"
     iterations = 0
@@ -1286,6 +1290,20 @@ def solve_batch(
                     "separable from these data without a prior: use method 'minvar'"
                 ) from None
             sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
+            loose = valid & np.any(sx > UNDETERMINED_SIGMA, axis=1)
+            if loose.any():
+                # Instants whose taps leave (M, alpha, beta) undetermined (three taps in a
+                # degenerate pattern, say, after lost frames): their Gauss-Newton step is
+                # meaningless (tens of radians) and no fraction of the whole step then
+                # lowers the cost. Not estimated, as instants with too few taps are not.
+                valid &= ~loose
+                w[loose] = 0.0
+                x_info[loose] = 1.0
+                n_loose += int(loose.sum())
+                cost = total_cost(r, x, g, theta)
+                history[-1] = cost
+                step = normal_step(lin, r, x, g, theta)
+                sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
             sg = np.sqrt(np.maximum(np.diag(step.cov_g), 1e-300))
             st = np.sqrt(np.maximum(np.diag(step.cov_t), 1e-300))
             # The line search on the total cost keeps Gauss-Newton from overshooting. A
@@ -1388,6 +1406,12 @@ def solve_batch(
     n_used = np.sum(w > 0, axis=1)
     if n_outliers:
         notes.append(f"{n_outliers} samples rejected as outliers (> {opt.outlier_sigma:g} sigma)")
+    if n_loose:
+        notes.append(
+            f"{n_loose} instants not estimated: their taps leave Mach, alpha or beta "
+            f"undetermined (sigma above {UNDETERMINED_SIGMA[0]:g} in Mach or "
+            f"{np.degrees(UNDETERMINED_SIGMA[1]):.0f} deg in alpha or beta)"
+        )
     notes += _weak_direction_notes(final.cov_g, lin.p, w, free_g, n, use_prior, names)
     for note in notes:
         warnings.warn(note, EstimationWarning, stacklevel=2)

@@ -749,3 +749,36 @@ def test_angle_aliases_map_to_the_canonical_range_with_the_same_pressures() -> N
     p0 = tap_pressures(model, before[:, 0], before[:, 1], before[:, 2], 1e5).p_pa
     p1 = tap_pressures(model, out[:, 0], out[:, 1], out[:, 2], 1e5).p_pa
     np.testing.assert_allclose(p1, p0, rtol=1e-12)
+
+
+def test_an_instant_its_taps_leave_undetermined_is_left_out() -> None:
+    # Instant 77 keeps the nose and the two taps of one meridian plane, and its flight has
+    # no angle across that plane: the pressures there are even in that angle, so its
+    # derivative vanishes and the three readings do not determine it (sigma unbounded).
+    # The solve leaves the instant out, says so, and reaches the solution of the problem
+    # without it.
+    model, data, (xt, gt), prior = _synthetic(200, 3)
+    n, k = model.layout.n_taps, 77
+    x = xt.copy()
+    x[k, 1] = 0.0
+    p = tap_pressures(model, x[:, 0], x[:, 1], x[:, 2], data.p_inf_pa).p_pa
+    rng = np.random.default_rng(5)
+    y = gt[:n] * p + gt[n:] + model.layout.noise_sigma_pa * rng.standard_normal(p.shape)
+    w = data.weight.copy()
+    w[k, :] = 0.0
+    w[k, [0, 1, 3]] = data.weight[k, [0, 1, 3]]
+    without = w.copy()
+    without[k, :] = 0.0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", EstimationWarning)
+        sol = solve_batch(model, PressureData(data.t_s, y, w, data.p_inf_pa), method="minvar",
+                          prior=prior)  # fmt: skip
+        ref = solve_batch(model, PressureData(data.t_s, y, without, data.p_inf_pa),
+                          method="minvar", prior=prior)  # fmt: skip
+    assert sol.converged and ref.converged
+    assert any("1 instants not estimated: their taps leave" in str(c.message) for c in caught)
+    assert not sol.valid[k] and np.isnan(sol.x[k]).all()
+    np.testing.assert_array_equal(sol.valid, ref.valid)
+    ok = ref.valid
+    assert np.max(np.abs(sol.x[ok] - ref.x[ok]) / ref.x_sigma[ok]) < 1e-3
+    assert np.max(np.abs(sol.g - ref.g) / ref.g_sigma) < 1e-3
