@@ -3,6 +3,7 @@
 
     python tools/model_error.py [--seeds 3] [--duration 1.0] [--truths table,newtonian,fads,shifted]
                                 [--database default] [--record-start S] [--rate HZ] [--workers 2]
+                                [--modes cal+consider,cal,consider,exact]
 
 For every pressure truth and seed, simulates a default full-rate 9-tap shot and
 runs ``cevkf batch`` (minvar) and ``cevkf smooth`` (EKF) through the same code
@@ -67,7 +68,8 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
     cfg = dataclasses.replace(cfg, telemetry=tel, pressure=pc)
     shot = simulate_shot(load_layout("9tap"), cfg, seed, pressure_truth=truth).shot
     rows = []
-    for mode, (cal, cons) in MODES.items():
+    for mode in args.modes.split(","):
+        cal, cons = MODES[mode]
         opt = ModelErrorOptions(calibrate=cal, consider=cons)
         b = run_batch(shot, database=args.database, model_error=opt)
         sc = score_batch(b, shot)
@@ -118,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--truths", default="table,newtonian,fads,shifted")
     ap.add_argument("--database", default="default")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--modes", default=",".join(MODES),
+                    help="comma-separated subset of " + ", ".join(MODES))  # fmt: skip
     ap.add_argument("--no-static-error", action="store_true",
                     help="simulate without the transducers' static error curve (white noise of "
                     "the layout's sigma, 1379 Pa)")  # fmt: skip
@@ -143,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         groups[(r["truth"], r["estimator"], r["mode"])].append(r)
     for (truth, est, mode), rs in groups.items():
         rms = pooled_rms([r["rms"] for r in rs])
-        ref = pooled_rms([r["rms"] for r in groups[(truth, est, "exact")]])
+        exact = groups.get((truth, est, "exact"))
+        ref = pooled_rms([r["rms"] for r in exact]) if exact else np.full(3, np.nan)
         in3 = np.mean([r["in3"] for r in rs], axis=0)
         nees = np.mean([r["cal_nees"] for r in rs])
         chi2 = np.nanmean([r["chi2"] for r in rs]) if mode.startswith("cal") else np.nan

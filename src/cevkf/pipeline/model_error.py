@@ -500,11 +500,17 @@ def decide(
             outcome = OUTCOME_CALIBRATED if significant else OUTCOME_ESTIMATED
             groups = parameter_groups(names)
             weights = model_weights(estimate, post, prior, extra_m, noise_factor, groups)
-            value, cov = averaged_parameters(estimate, post, groups, weights)
+            value, _mixture = averaged_parameters(estimate, post, groups, weights)
             response = averaged_response(post, groups, weights)
-            _, cov_w = averaged_parameters(
-                estimate, widened(post, prior, noise_factor), groups, weights
-            )
+            # Held at the average, the parameters' error given the data is the full
+            # model's posterior about its own estimate, offset by the average's move:
+            # P + d d^T. The mixture's own covariance is smaller where a model without
+            # a group wins (it takes that group as exactly zero), and on a shot that
+            # barely informs a real epsilon that left the batch flight's alpha 3x its
+            # sigma (5-tap 0.3-s fads shot: 23 % within 3 sigma).
+            d = estimate - value
+            cov = post + np.outer(d, d)
+            cov_w = widened(post, prior, noise_factor) + np.outer(d, d)
             sigma = np.sqrt(np.maximum(np.diag(cov_w + extra_m), 0.0))
             inclusion = tuple(
                 float(sum(w for w, m in zip(weights, _models(len(groups)), strict=True) if m[g]))

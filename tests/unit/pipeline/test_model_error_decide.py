@@ -74,6 +74,14 @@ def test_by_default_the_parameters_are_averaged_over_the_models(est: list) -> No
         assert cal.inclusion[0] > 0.999
     else:
         assert cal.inclusion[0] < 0.5
+    # Held at the average, the error is theta - value with theta ~ N(est, POST) given the
+    # data: its second moment POST + (est - value)(est - value)^T, never below the full
+    # model's posterior (the models without a group take it as exactly zero, which the
+    # a priori does not say).
+    off = est_a - d.value
+    np.testing.assert_allclose(d.cov, POST + np.outer(off, off), rtol=1e-12, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(d.cov - POST) > -1e-15)
+    np.testing.assert_allclose(cal.sigma, np.sqrt(np.diag(POST) + off**2), rtol=1e-12)
 
 
 def test_a_significant_shift_is_kept() -> None:
