@@ -16,7 +16,7 @@ from cevkf.cli._args import (
 )
 from cevkf.cli._args import subparser as _subparser
 
-TRUTHS = ("table", "newtonian", "fads", "shifted")  # cevkf.sim.names.PRESSURE_TRUTHS
+TRUTHS = ("table", "newtonian", "fads", "shifted", "perturbed")  # cevkf.sim.names.PRESSURE_TRUTHS
 ESTIMATORS = ("batch", "filter", "smoother")  # cevkf.campaign.plan.ESTIMATORS
 VARIABLES = ("mach", "tip_off_angle_deg", "tip_off_rate_deg_s", "roll_rate_deg_s", "altitude_m",
              "delta_t_k")  # fmt: skip

@@ -71,7 +71,16 @@ def register(sub: Any) -> None:
         help="true tap pressures from: table (the estimators' default database: no model "
         "error), newtonian (exact modified Newtonian), fads (epsilon-Newtonian, model error "
         "as in flight), shifted (Newtonian with the stagnation point 10 %% further than the "
-        "flow direction)",
+        "flow direction), perturbed (the table plus a smooth departure of random form in the "
+        "impact angle and Mach, drawn from the seed; its size --model-error-pct)",
+    )
+    p.add_argument(
+        "--model-error-pct",
+        type=float,
+        metavar="PCT",
+        default=None,
+        help="size of the perturbed truth's departure: its largest |dCp| in %% of Cp_max "
+        "(default: the configuration's pressure.model_error_pct_cp_max, 2)",
     )
     p.add_argument(
         "--config",
@@ -137,6 +146,9 @@ def run(args: argparse.Namespace) -> int:
         if value is not None:
             overrides[key] = value
     cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, **overrides))
+    if args.model_error_pct is not None:
+        cfg = dataclasses.replace(cfg, pressure=dataclasses.replace(
+            cfg.pressure, model_error_pct_cp_max=args.model_error_pct))  # fmt: skip
     validate_config(cfg, Path(args.config) if args.config else None)
     layout = load_layout(args.layout)
     t0 = time.perf_counter()

@@ -161,6 +161,10 @@ class PressureSensorConfig:
     ``noise_density_pa_per_rthz`` (quantisation is the ADC's own). Off: no curve,
     and white noise of the layout's ``noise_sigma_pa`` per sample (the
     estimators' assumption). See ``docs/simulator.md`` for the numbers.
+
+    ``model_error_pct_cp_max``: the size of the ``perturbed`` pressure truth's
+    random departure from the table (its largest ``|dCp|`` in % of ``Cp_max``;
+    :mod:`cevkf.sim.departure`).
     """
 
     scale_sigma: float = 0.01
@@ -172,6 +176,7 @@ class PressureSensorConfig:
     static_error: bool = True
     static_error_pct_fso: float = 0.1
     noise_density_pa_per_rthz: float = 0.136
+    model_error_pct_cp_max: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -396,6 +401,7 @@ _BOUNDS: dict[tuple[str, str], tuple[float | None, float | None, bool, bool]] = 
     ("pressure", "accel_sensitivity_pct_fs_per_g"): (0.0, None, True, True),
     ("pressure", "static_error_pct_fso"): (0.0, 10.0, True, True),
     ("pressure", "noise_density_pa_per_rthz"): (0.0, None, True, True),
+    ("pressure", "model_error_pct_cp_max"): (0.0, 50.0, True, True),
     ("magnetic_field", "field_ut"): (0.0, None, False, True),
     ("magnetic_field", "inclination_deg"): (-90.0, 90.0, True, True),
     ("radar", "rate_hz"): (0.0, None, False, True),

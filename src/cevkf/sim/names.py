@@ -2,5 +2,5 @@
 
 from __future__ import annotations
 
-PRESSURE_TRUTHS = ("table", "newtonian", "fads", "shifted")
+PRESSURE_TRUTHS = ("table", "newtonian", "fads", "shifted", "perturbed")
 SHOT_FORMATS = ("csv", "parquet")

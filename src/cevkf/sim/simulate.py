@@ -33,6 +33,7 @@ from cevkf.progress import NULL_TASK, Task
 from cevkf.shot.model import Calibration, Channel, RadarTrack, Shot, ShotMetadata, TapTruth, Truth
 from cevkf.sim.aero import AeroModel
 from cevkf.sim.config import LaunchConfig, SimConfig, config_to_dict, validate_config
+from cevkf.sim.departure import Departure, PerturbedPressureModel, draw_departure
 from cevkf.sim.flight import FlightModel, Trajectory, fly, initial_state
 from cevkf.sim.names import PRESSURE_TRUTHS
 from cevkf.sim.sensors import (
@@ -65,6 +66,7 @@ _STREAMS = {
     "launch": 9,
     "static_error": 10,
     "calibration_record": 11,  # cevkf.sim.calibration: the vessel record's noise
+    "model_error": 12,  # the perturbed pressure truth's random form
 }
 
 
@@ -155,11 +157,18 @@ def atmosphere_from_config(cfg: SimConfig, base_dir: Path | None = None) -> Atmo
     )
 
 
-def truth_pressure_model(kind: str, layout: TapLayout) -> PressureModel:
-    """Where true tap pressures come from: ``table``, ``newtonian``, ``fads`` (default) or
-    ``shifted`` (Newtonian, stagnation point :data:`SHIFTED_TRUTH_KAPPA` further)."""
+def truth_pressure_model(
+    kind: str, layout: TapLayout, departure: Departure | None = None
+) -> PressureModel:
+    """Where true tap pressures come from: ``table``, ``newtonian``, ``fads`` (default),
+    ``shifted`` (Newtonian, stagnation point :data:`SHIFTED_TRUTH_KAPPA` further) or
+    ``perturbed`` (the table plus ``departure``, a random form: :mod:`cevkf.sim.departure`)."""
     if kind == "table":
         return bind(default_database(), layout)
+    if kind == "perturbed":
+        if departure is None:
+            raise ValueError("the perturbed truth needs its departure (draw_departure)")
+        return PerturbedPressureModel(bind(default_database(), layout), departure)
     if kind == "newtonian":
         return NewtonianPressureModel(layout)
     if kind == "fads":
@@ -313,7 +322,7 @@ def simulate_shot(
         Vehicle, aerodynamics, launch, sensors and telemetry.
     seed : int
         Reproduces the shot bit for bit.
-    pressure_truth : {"fads", "newtonian", "table"}
+    pressure_truth : {"fads", "newtonian", "table", "shifted", "perturbed"}
         Model the true tap pressures come from (see ``docs/simulator.md``).
     config_dir : Path, optional
         Folder relative file names in the configuration (a sounding) are taken from.
@@ -331,6 +340,11 @@ def simulate_shot(
     if pressure_truth not in PRESSURE_TRUTHS:  # raises the named error before the flight
         truth_pressure_model(pressure_truth, layout)
     validate_config(cfg)
+    departure = (
+        draw_departure(cfg.pressure.model_error_pct_cp_max, _rng(seed, "model_error"))
+        if pressure_truth == "perturbed"
+        else None
+    )
     tel = cfg.telemetry
     if tel.duration_s <= 0 or tel.frame_rate_hz <= 0:
         raise InputError(
@@ -413,7 +427,7 @@ def simulate_shot(
         t = channel_times(fl, t_frames, tap)
         d = traj.air_data(t)
         # Each tap has its own sample instants: evaluate a one-tap model there.
-        single = truth_pressure_model(pressure_truth, layout.subset([tap]))
+        single = truth_pressure_model(pressure_truth, layout.subset([tap]), departure)
         p_true = tap_pressures(
             single, d["mach"], d["alpha_rad"], d["beta_rad"], d["p_inf_pa"]
         ).p_pa[:, 0]
@@ -550,6 +564,8 @@ def simulate_shot(
         simulation={
             "seed": seed,
             "pressure_truth": pressure_truth,
+            # The perturbed truth's random form (None for the others).
+            "pressure_departure": None if departure is None else departure.as_dict(),
             "cevkf_version": __version__,
             "config": conf,
             "integrator_steps": traj.n_steps,
