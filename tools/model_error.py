@@ -3,7 +3,7 @@
 
     python tools/model_error.py [--seeds 3] [--duration 1.0] [--truths table,newtonian,fads,shifted]
                                 [--database default] [--record-start S] [--rate HZ] [--workers 2]
-                                [--modes cal+consider,cal,consider,exact]
+                                [--modes cal+consider,cal,consider,exact] [--model-error-pct 2]
 
 For every pressure truth and seed, simulates a default full-rate 9-tap shot and
 runs ``cevkf batch`` (minvar) and ``cevkf smooth`` (EKF) through the same code
@@ -64,7 +64,8 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
         record_start_s=tel.record_start_s if args.record_start is None else args.record_start,
         frame_rate_hz=tel.frame_rate_hz if args.rate is None else args.rate,
     )
-    pc = dataclasses.replace(cfg.pressure, static_error=not args.no_static_error)
+    pc = dataclasses.replace(cfg.pressure, static_error=not args.no_static_error,
+                             model_error_pct_cp_max=args.model_error_pct)  # fmt: skip
     cfg = dataclasses.replace(cfg, telemetry=tel, pressure=pc)
     shot = simulate_shot(load_layout("9tap"), cfg, seed, pressure_truth=truth).shot
     rows = []
@@ -117,9 +118,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--record-start", type=float, default=None, help="default: the simulator's")
     ap.add_argument("--rate", type=float, default=None,
                     help="telemetry frame rate (Hz); default: the simulator's")  # fmt: skip
-    ap.add_argument("--truths", default="table,newtonian,fads,shifted")
+    ap.add_argument(
+        "--truths",
+        default="table,newtonian,fads,shifted",
+        help="comma-separated; also perturbed (random form, --model-error-pct)",
+    )
     ap.add_argument("--database", default="default")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--model-error-pct", type=float, default=2.0,
+                    help="size of the perturbed truth's departure (%% of Cp_max)")  # fmt: skip
     ap.add_argument("--modes", default=",".join(MODES),
                     help="comma-separated subset of " + ", ".join(MODES))  # fmt: skip
     ap.add_argument("--no-static-error", action="store_true",
@@ -135,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [r for res in results for r in res]
     bound = float(chi2_ppf(0.99, 18))
     print(f"{args.seeds} seeds x {args.duration:g} s, 9 taps, database {args.database}, "
-          f"static error {'off' if args.no_static_error else 'on'}; "
+          f"static error {'off' if args.no_static_error else 'on'}; perturbed departure "
+          f"{args.model_error_pct:g} % of Cp_max; "
           f"calibration NEES 99 % bound {bound:.1f} (18 dof)")  # fmt: skip
     head = (f"{'truth':<10}{'estimator':<10}{'mode':<14}{'M rms':>8}{'a rms':>8}{'b rms':>8}"
             f"{'M in3':>7}{'a in3':>7}{'b in3':>7}{'calNEES':>9}{'chi2':>8}{'kept':>6}"
