@@ -734,6 +734,24 @@ class _Step:
         return out
 
 
+def _undetermined(b: FloatArray, w: FloatArray, x_info: FloatArray) -> np.ndarray:
+    """Instants whose own data leave (M, alpha, beta) undetermined, (N,) bool.
+
+    The local information ``N_t = B_t^T W_t B_t + Gamma_t^-1`` with the calibration
+    known: a standard deviation ``sqrt(diag N_t^-1)`` above :data:`UNDETERMINED_SIGMA`
+    in any of the three (an eigen-decomposition of the symmetric 3 x 3 block, which a
+    singular ``N_t`` does not break). The calibration's own uncertainty is left out:
+    a shot whose scales and biases the data barely separate is not an instant's fault.
+    """
+    info = np.einsum("ti,tij,tik->tjk", w, b, b)
+    info[:, [0, 1, 2], [0, 1, 2]] += x_info
+    lam, vec = np.linalg.eigh(info)
+    tiny = np.finfo(float).tiny
+    var = np.einsum("tjk,tk->tj", vec * vec, 1.0 / np.maximum(lam, tiny))
+    out: np.ndarray = np.any(var > UNDETERMINED_SIGMA**2, axis=1)
+    return out
+
+
 # Instants per chunk of the compiled block-arrow kernels: the chunks (not the
 # threads) fix the order of the sums, so results do not depend on the thread count.
 _CHUNK = 256
@@ -1290,7 +1308,7 @@ def solve_batch(
                     "separable from these data without a prior: use method 'minvar'"
                 ) from None
             sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
-            loose = valid & np.any(sx > UNDETERMINED_SIGMA, axis=1)
+            loose = valid & _undetermined(lin.b, w, x_info)
             if loose.any():
                 # Instants whose taps leave (M, alpha, beta) undetermined (three taps in a
                 # degenerate pattern, say, after lost frames): their Gauss-Newton step is
