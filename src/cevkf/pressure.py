@@ -95,8 +95,9 @@ class NewtonianPressureModel:
         )
 
 
-class _OverBase:
-    """A model built on another: its taps and gas are the base model's."""
+class OverBase:
+    """A model built on another: its taps and gas are the base model's (subclasses are
+    frozen dataclasses with a ``base`` field)."""
 
     base: PressureModel
 
@@ -112,7 +113,7 @@ class _OverBase:
 
 
 @dataclass(frozen=True)
-class EpsilonCorrectedModel(_OverBase):
+class EpsilonCorrectedModel(OverBase):
     """A model plus the in-flight FADS epsilon: ``Cp + eps(M) Cp_max(M) sin^2 eta``.
 
     ``eps(M)`` passes through ``theta`` at the Mach ``knots``, a continuously
@@ -156,7 +157,7 @@ class EpsilonCorrectedModel(_OverBase):
 
 
 @dataclass(frozen=True)
-class ShiftedPressureModel(_OverBase):
+class ShiftedPressureModel(OverBase):
     """A model whose stagnation point lies ``kappa`` further than the flow direction.
 
     ``Cp(M, alpha, beta) = base.Cp(M, (1 + kappa) alpha, (1 + kappa) beta)``: the

@@ -46,6 +46,28 @@ def zero_epsilon(mach: ArrayLike) -> tuple[FloatArray, FloatArray]:
     return z, z.copy()
 
 
+def impact_cosine(
+    alpha_rad: ArrayLike, beta_rad: ArrayLike, cone_rad: ArrayLike, clock_rad: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Each tap's Newtonian impact cosine ``cos eta = n . V/|V|`` and its alpha, beta partials.
+
+    ``alpha_rad, beta_rad`` broadcast to ``S``; ``cone_rad, clock_rad`` (n_taps,); the
+    results have shape ``S + (n_taps,)``.
+    """
+    a = np.asarray(alpha_rad, dtype=float)[..., None]
+    b = np.asarray(beta_rad, dtype=float)[..., None]
+    lam = np.asarray(cone_rad, dtype=float).reshape(-1)
+    phi = np.asarray(clock_rad, dtype=float).reshape(-1)
+    cl, sl = np.cos(lam), np.sin(lam)
+    cf, sf = np.cos(phi), np.sin(phi)
+    ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
+    # n . V/|V| with V/|V| = (ca cb, sb, sa cb)
+    ce = cl * ca * cb + sl * (cf * sb + sf * sa * cb)
+    ce_a = cl * (-sa * cb) + sl * sf * ca * cb
+    ce_b = cl * (-ca * sb) + sl * (cf * cb - sf * sa * sb)
+    return ce, ce_a, ce_b
+
+
 def newtonian_cp(
     mach: ArrayLike,
     alpha_rad: ArrayLike,
@@ -74,18 +96,8 @@ def newtonian_cp(
     cp, dcp_dmach, dcp_dalpha, dcp_dbeta : ndarray, shape S + (n_taps,)
     """
     m = np.asarray(mach, dtype=float)[..., None]
-    a = np.asarray(alpha_rad, dtype=float)[..., None]
-    b = np.asarray(beta_rad, dtype=float)[..., None]
     g = np.asarray(gamma, dtype=float)[..., None]
-    lam = np.asarray(cone_rad, dtype=float).reshape(-1)
-    phi = np.asarray(clock_rad, dtype=float).reshape(-1)
-    cl, sl = np.cos(lam), np.sin(lam)
-    cf, sf = np.cos(phi), np.sin(phi)
-    ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
-    # n . V/|V| with V/|V| = (ca cb, sb, sa cb)
-    ce = cl * ca * cb + sl * (cf * sb + sf * sa * cb)
-    ce_a = cl * (-sa * cb) + sl * sf * ca * cb
-    ce_b = cl * (-ca * sb) + sl * (cf * cb - sf * sa * sb)
+    ce, ce_a, ce_b = impact_cosine(alpha_rad, beta_rad, cone_rad, clock_rad)
     cmax, dcmax = cp_max_and_derivative(m, g)
     eps, deps = epsilon(np.asarray(m, dtype=float))
     pos = np.maximum(ce, 0.0)

@@ -33,9 +33,9 @@ from numpy.polynomial import chebyshev as cheb
 from numpy.typing import ArrayLike
 
 from cevkf.core.flow import cp_max_and_derivative
+from cevkf.core.newtonian import impact_cosine
 from cevkf.core.types import FloatArray
-from cevkf.layouts import TapLayout
-from cevkf.pressure import CpTuple, PressureModel
+from cevkf.pressure import CpTuple, OverBase, PressureModel
 
 DEGREE_U = 8
 DEGREE_MACH = 3
@@ -95,36 +95,18 @@ def draw_departure(pct_cp_max: float, rng: np.random.Generator) -> Departure:
 
 
 @dataclass(frozen=True)
-class PerturbedPressureModel:
+class PerturbedPressureModel(OverBase):
     """A pressure model plus a :class:`Departure` of random form (the ``perturbed`` truth)."""
 
     base: PressureModel
     departure: Departure
 
-    @property
-    def layout(self) -> TapLayout:
-        """The base model's taps."""
-        return self.base.layout
-
-    @property
-    def gamma(self) -> float:
-        """The base model's ratio of specific heats."""
-        return self.base.gamma
-
     def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
         """The base model's ``Cp`` and partials plus ``Cp_max d(cos eta, M)``'s."""
         cp, dm, da, db = self.base.cp(mach, alpha_rad, beta_rad)
         m = np.asarray(mach, dtype=float)[..., None]
-        a = np.asarray(alpha_rad, dtype=float)[..., None]
-        b = np.asarray(beta_rad, dtype=float)[..., None]
         lay = self.layout
-        lam, phi = np.asarray(lay.cone_rad), np.asarray(lay.clock_rad)
-        cl, sl, cf, sf = np.cos(lam), np.sin(lam), np.cos(phi), np.sin(phi)
-        ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
-        # The Newtonian impact cosine n . V/|V| and its partials (as cevkf.core.newtonian).
-        ce = cl * ca * cb + sl * (cf * sb + sf * sa * cb)
-        ce_a = cl * (-sa * cb) + sl * sf * ca * cb
-        ce_b = cl * (-ca * sb) + sl * (cf * cb - sf * sa * sb)
+        ce, ce_a, ce_b = impact_cosine(alpha_rad, beta_rad, lay.cone_rad, lay.clock_rad)
         inside = ce > 0.0
         u = np.clip(ce, 0.0, 1.0)
         d, d_u, d_m = self.departure.value(u, m)

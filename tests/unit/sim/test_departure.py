@@ -30,7 +30,7 @@ def test_partials_are_the_finite_differences(seed: int) -> None:
     m = rng.uniform(0.5, 2.8, 40)
     a = np.radians(rng.uniform(-25, 25, 40))
     b = np.radians(rng.uniform(-20, 20, 40))
-    cp, dm, da, db = model.cp(m, a, b)
+    _cp, dm, da, db = model.cp(m, a, b)
     for arr, d, args in (
         (dm, 1e-6, lambda h: (m + h, a, b)),
         (da, 1e-7, lambda h: (m, a + h, b)),
