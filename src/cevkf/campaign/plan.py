@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from cevkf.sim.config import SimConfig, config_from_dict, config_to_dict, validate_config
-from cevkf.sim.names import PRESSURE_TRUTHS
+from cevkf.sim.names import KNOWN_FORM_TRUTHS, PRESSURE_TRUTHS
 
 # The campaign's own random stream of a seed (the simulator's are 0..11).
 CAMPAIGN_STREAM = 1000
@@ -84,7 +84,7 @@ class CampaignSettings:
 
     first_seed: int = 1
     layout: str = "9tap"
-    truths: tuple[str, ...] = PRESSURE_TRUTHS
+    truths: tuple[str, ...] = KNOWN_FORM_TRUTHS
     duration_s: float = 0.3
     rate_hz: float = 2000.0
     record_start_s: float = 0.2

@@ -17,6 +17,7 @@ from cevkf.cli._args import (
 from cevkf.cli._args import subparser as _subparser
 
 TRUTHS = ("table", "newtonian", "fads", "shifted", "perturbed")  # cevkf.sim.names.PRESSURE_TRUTHS
+DEFAULT_TRUTHS = TRUTHS[:4]  # cevkf.sim.names.KNOWN_FORM_TRUTHS
 ESTIMATORS = ("batch", "filter", "smoother")  # cevkf.campaign.plan.ESTIMATORS
 VARIABLES = ("mach", "tip_off_angle_deg", "tip_off_rate_deg_s", "roll_rate_deg_s", "altitude_m",
              "delta_t_k")  # fmt: skip
@@ -107,9 +108,10 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--truths",
         type=_names(TRUTHS, "pressure truths"),
-        default=TRUTHS,
+        default=DEFAULT_TRUTHS,
         metavar="LIST",
-        help="pressure truths taken in turn by the runs (default: table,newtonian,fads,shifted)",
+        help="pressure truths taken in turn by the runs (default: table,newtonian,fads,shifted; "
+        "also perturbed, of random form)",
     )
     p.add_argument(
         "--duration", type=positive_float, default=0.3, metavar="S", help="record length (s)"

@@ -2,5 +2,8 @@
 
 from __future__ import annotations
 
-PRESSURE_TRUTHS = ("table", "newtonian", "fads", "shifted", "perturbed")
+# The truths of the forms the estimators know (and no model error): a campaign's default.
+KNOWN_FORM_TRUTHS = ("table", "newtonian", "fads", "shifted")
+# ``perturbed``: a departure of random form (cevkf.sim.departure).
+PRESSURE_TRUTHS = (*KNOWN_FORM_TRUTHS, "perturbed")
 SHOT_FORMATS = ("csv", "parquet")
