@@ -109,6 +109,25 @@ def frame_samples(
             out_ok[base + m] = ok
 
 
+def in_time_order(t_s: FloatArray, last: FloatArray | None) -> np.ndarray:
+    """Which rows (R, C) to take: every time finite and after the last row taken's.
+
+    ``last`` (C,): the times of the row taken before these (None: none yet). A row
+    that is dropped does not move the reference, so one corrupted row never blocks
+    the rows after it.
+    """
+    finite: np.ndarray = np.all(np.isfinite(t_s), axis=1)
+    prev = np.full(t_s.shape[1], -np.inf) if last is None else last
+    if finite.all() and np.all(t_s[0] > prev) and np.all(np.diff(t_s, axis=0) > 0):
+        return finite  # the usual case: all in order
+    keep = np.zeros(t_s.shape[0], dtype=bool)
+    for r in range(t_s.shape[0]):
+        if finite[r] and np.all(t_s[r] > prev):
+            keep[r] = True
+            prev = t_s[r]
+    return keep
+
+
 @dataclass(frozen=True)
 class TableLayout:
     """The channels a table holds, in the order a row gives them.
@@ -250,6 +269,10 @@ class CausalStream:
         self.atmosphere = atmosphere
         self.layout = skeleton.meta.layout
         self.tables = table_layouts(skeleton)
+        # Per table: the times of the last row taken, and the rows dropped because some
+        # time of theirs was not after it (or not finite): a corrupted or foreign row.
+        self._last_t: dict[str, FloatArray] = {}
+        self.rows_out_of_order: dict[str, int] = {}
         taps = tap_channels(skeleton)
         tap_tables = {c.table for c in taps}
         if len(tap_tables) != 1:
@@ -326,9 +349,23 @@ class CausalStream:
     # --- input ---------------------------------------------------------------------------
 
     def add_rows(self, table: str, t_s: FloatArray, values: FloatArray) -> None:
-        """Rows of ``table`` in row order: times and values ``(rows, channels)``, memory units."""
+        """Rows of ``table`` in row order: times and values ``(rows, channels)``, memory units.
+
+        A row some of whose times are not finite or not after the same column's time in
+        the last row taken is dropped and counted (:attr:`rows_out_of_order`): every
+        channel's times, and so the epochs, stay strictly increasing whatever arrives.
+        """
         if t_s.shape[0] == 0:
             return
+        keep = in_time_order(t_s, self._last_t.get(table))
+        if not keep.all():
+            self.rows_out_of_order[table] = self.rows_out_of_order.get(table, 0) + int(
+                np.sum(~keep)
+            )
+            t_s, values = t_s[keep], values[keep]
+            if t_s.shape[0] == 0:
+                return
+        self._last_t[table] = t_s[-1].copy()
         if self._head is not None:
             self._head[table].append((t_s.copy(), values.copy()))
         imu = self._imu_cols.get(table)

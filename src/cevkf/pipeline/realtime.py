@@ -885,6 +885,12 @@ class RealtimeEstimator:
         # Innovations outside the band the noise model allows: warned, as offline.
         label = f"causal {self.opt.method.upper()}"
         warnings = [*self.warnings, *(nis_notes(nis, lo, hi, label) if self.nis.epochs else [])]
+        dropped = self.stream.rows_out_of_order
+        warnings += [
+            f"{n} rows of table {table} dropped: some of their times were not after the row "
+            "before (times running backwards, or not finite)"
+            for table, n in sorted(dropped.items())
+        ]
         first = (
             None
             if self.first_estimate_wall is None or self.ready_wall.view.size == 0
@@ -937,6 +943,7 @@ class RealtimeEstimator:
             "frame_step_final": self.step,
             "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},
             "step_changes": [dataclasses.asdict(c) for c in self.changes],
+            "rows_out_of_time_order": dict(sorted(dropped.items())),
             "nis": nis,
             "nis_allowed": {
                 "nis_per_dof_interval": [lo, hi],

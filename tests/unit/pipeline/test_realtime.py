@@ -350,3 +350,55 @@ def test_innovations_outside_their_band_are_warned(faulty_shot) -> None:  # type
     # At the shot's own noise, neither.
     rep = replay(faulty_shot, RealtimeOptions(), imu_warmup=128)
     assert not any("NIS" in w for w in rep["warnings"])
+
+
+def test_rows_whose_times_run_backwards_are_dropped_as_if_never_received(
+    faulty_shot, monkeypatch
+) -> None:  # type: ignore[no-untyped-def]
+    # A tenth of the rows of every table arrive with times 0.3 s too early (a corrupted
+    # or foreign sender): the reception goes on, says how many it dropped, and estimates
+    # exactly what it estimates when those rows never arrive.
+    import cevkf.pipeline.replay_job as replay_job
+    from cevkf.pipeline.live_stream import RADAR, TableRows, in_time_order, shot_rows
+
+    rows = shot_rows(faulty_shot)
+    rng = np.random.default_rng(11)
+    bad = {k: rng.random(r.t_s.shape[0]) < 0.1 for k, r in rows.items() if k != RADAR}
+    for k in bad:
+        bad[k][0] = False  # the first row of each table is good (else none is "before")
+    shifted = {
+        k: r
+        if k not in bad
+        else TableRows(r.name, np.where(bad[k][:, None], r.t_s - 0.3, r.t_s), r.values, r.arrival_s)
+        for k, r in rows.items()
+    }
+    without = {
+        k: r
+        if k not in bad
+        else TableRows(r.name, r.t_s[~bad[k]], r.values[~bad[k]], r.arrival_s[~bad[k]])
+        for k, r in rows.items()
+    }
+    out = []
+    for table_rows in (shifted, without):
+        monkeypatch.setattr(replay_job, "shot_rows", lambda shot, tr=table_rows: tr)
+        emitted: list[dict] = []  # type: ignore[type-arg]
+        rep = replay(faulty_shot, RealtimeOptions(output_rate_hz=0.0), emit=emitted.append,
+                     imu_warmup=128)  # fmt: skip
+        out.append((rep, emitted))
+    (rep_s, rows_s), (rep_w, rows_w) = out
+    assert rep_s["rows_out_of_time_order"] == {k: int(v.sum()) for k, v in bad.items() if v.any()}
+    assert rep_w["rows_out_of_time_order"] == {}
+    assert any("dropped: some of their times were not after" in w for w in rep_s["warnings"])
+    assert len(rows_s) == len(rows_w) > 100
+    for a, b in zip(rows_s, rows_w, strict=True):
+        assert a["t_s"] == b["t_s"]
+        np.testing.assert_allclose(
+            [a["mach"], a["alpha_deg"], a["beta_deg"]],
+            [b["mach"], b["alpha_deg"], b["beta_deg"]],
+            rtol=0,
+            atol=1e-12,
+        )
+    # The row test alone: a dropped row does not move the reference, a NaN time is dropped.
+    t = np.array([[1.0, 1.1], [2.0, 2.1], [0.5, 2.2], [3.0, np.nan], [3.1, 3.2]])
+    np.testing.assert_array_equal(in_time_order(t, None), [True, True, False, False, True])
+    np.testing.assert_array_equal(in_time_order(t[:2], np.array([1.5, 0.0])), [False, True])
