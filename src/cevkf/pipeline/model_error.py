@@ -392,9 +392,12 @@ def averaged_parameters(
     run's posterior conditioned on ``theta_L = 0`` (exact: holding is
     conditioning), mean ``mu`` and covariance ``Sigma``; the mixture has mean
     ``sum w mu`` and covariance ``sum w (Sigma + (mu - mean)(mu - mean)^T)``.
-    Held at that mean with that covariance (:class:`~cevkf.estimators.consider.Hold`),
-    the flight is the models' average to second order: the full model alone
-    (weight 1) leaves the run as it is.
+    :func:`decide` holds the parameters at that mean (the flight is then the
+    models' average, to first order in the parameters), but with the full model's
+    posterior about its estimate, offset by the average's move, as the held
+    value's covariance: the mixture's own covariance takes a left-out group as
+    exactly zero, which the a priori does not say. The full model alone (weight
+    1) leaves the run as it is either way.
     """
     m = est.shape[0]
     means, covs = [], []
