@@ -45,6 +45,10 @@ from cevkf.pipeline.rails import Rails
 from cevkf.shot.model import Channel, RadarTrack, Shot
 from cevkf.telemetry.buffers import GrowingArray
 
+# Rows of a table the stream makes room for at the start, at most (about 1.5 minutes at
+# full rate); beyond, its arrays grow as rows arrive.
+MAX_RESERVED_ROWS = 1 << 20
+
 
 @numba.njit(cache=True)
 def _before(a: float, b: float) -> bool:
@@ -311,14 +315,21 @@ class CausalStream:
                 )
             expected = None
             if expected_rows is not None:
-                expected = [int(expected_rows.get(ch.table, 0)) for ch in chans]
+                expected = [min(int(expected_rows.get(ch.table, 0)), MAX_RESERVED_ROWS)
+                            for ch in chans]  # fmt: skip
             self.imu = CausalImu(chans, r, warmup=imu_warmup, expected=expected)
             for i, ch in enumerate(chans):
                 col = self.tables[ch.table].channels.index(ch.name)
                 self._imu_cols.setdefault(ch.table, []).append((i, col))
         # Frames (all tap rows received, in order) and their samples.
         n = self.layout.n_taps
-        kk = 1024 if expected_rows is None else int(expected_rows.get(self.tap_table, 0)) + 16
+        # Room for the rows the sender declares, up to a bound: past it the arrays grow as
+        # rows arrive (a document declaring 1e9 rows must not take the memory at once).
+        kk = (
+            1024
+            if expected_rows is None
+            else min(int(expected_rows.get(self.tap_table, 0)), MAX_RESERVED_ROWS) + 16
+        )
         self.ep_t = GrowingArray(capacity=kk)
         self.anchor_t = GrowingArray(capacity=kk)
         self.first = GrowingArray(dtype=np.int64, capacity=kk + 1)

@@ -36,6 +36,11 @@ class GrowingArray:
         return self._n
 
     @property
+    def capacity(self) -> int:
+        """Rows allocated."""
+        return int(self._data.shape[0])
+
+    @property
     def view(self) -> np.ndarray:
         """The filled rows (a view: valid until the next append)."""
         return self._data[: self._n]

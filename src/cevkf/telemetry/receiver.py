@@ -50,6 +50,11 @@ from cevkf.telemetry.packets import (
 from cevkf.telemetry.reorder import TableBuffer
 from cevkf.telemetry.sender import DOCUMENT_FORMAT, DOCUMENT_VERSION
 
+# What a metadata document may declare: as many columns as a shot's table may hold
+# (cevkf.shot.io.MAX_COLUMNS), and rows for 2.4 hours at full rate (11 500 a second).
+MAX_DECLARED_COLUMNS = 2000
+MAX_DECLARED_ROWS = 100_000_000
+
 
 class MetadataError(ValueError):
     """The metadata document is whole and intact but not a telemetry document we read."""
@@ -123,6 +128,18 @@ def parse_document(data: bytes) -> tuple[dict[str, Any], list[TableInfo]]:
         ):
             raise MetadataError(f"metadata tables[{i}] needs 'name' and 'columns' (strings)")
         rows = t.get("rows")
+        if len(t["columns"]) > MAX_DECLARED_COLUMNS:
+            raise MetadataError(
+                f"metadata tables[{i}] ({t['name']!r}) declares {len(t['columns'])} columns "
+                f"(at most {MAX_DECLARED_COLUMNS}, as a shot's table)"
+            )
+        if isinstance(rows, bool) or (rows is not None and not isinstance(rows, int)):
+            raise MetadataError(f"metadata tables[{i}] ({t['name']!r}): rows must be an integer")
+        if isinstance(rows, int) and not 0 <= rows <= MAX_DECLARED_ROWS:
+            raise MetadataError(
+                f"metadata tables[{i}] ({t['name']!r}) declares {rows} rows "
+                f"(0 to {MAX_DECLARED_ROWS})"
+            )
         out.append(
             TableInfo(t["name"], tuple(t["columns"]), rows if isinstance(rows, int) else None)
         )

@@ -177,3 +177,35 @@ def test_received_tables_keep_their_file_columns(plan) -> None:  # type: ignore[
     for pk in packets:
         rx.handle(pk.data, 0.0)
     assert {t.name: t.columns for t in rx.tables} == {t.name: t.columns for t in tables}
+
+
+@pytest.mark.parametrize(
+    ("table", "match"),
+    [
+        (
+            {"name": "frames", "columns": [f"c{i}" for i in range(60036)], "rows": 10},
+            "declares 60036 columns",
+        ),
+        ({"name": "frames", "columns": ["t", "v"], "rows": 10**9}, "declares 1000000000 rows"),
+        ({"name": "frames", "columns": ["t", "v"], "rows": -1}, "declares -1 rows"),
+        ({"name": "frames", "columns": ["t", "v"], "rows": 2.5}, "rows must be an integer"),
+    ],
+)
+def test_a_document_declaring_an_impossible_table_is_refused(table, match) -> None:  # type: ignore[no-untyped-def]
+    # Before, 60 036 columns and 1e9 rows went on to a MemoryError (exit 1).
+    doc = {"format": "cevkf-telemetry", "format_version": 1, "shot": {}, "tables": [table]}
+    with pytest.raises(MetadataError, match=match):
+        parse_document(json.dumps(doc).encode())
+
+
+def test_the_stream_makes_room_for_declared_rows_up_to_a_bound(short_sim, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # A sender declaring a huge record does not get its memory at once: the arrays start
+    # at the bound (made small here) and grow as rows arrive.
+    import cevkf.pipeline.live_stream as live_stream
+    from cevkf.pipeline.ambient import shot_atmosphere
+
+    monkeypatch.setattr(live_stream, "MAX_RESERVED_ROWS", 4096)
+    shot = short_sim.shot
+    rows = {c.table: 10**6 for c in shot.channels.values()}
+    cs = live_stream.CausalStream(shot, shot_atmosphere(shot), expected_rows=rows)
+    assert cs.ep_t.capacity <= 4096 + 16 and cs.s_t.capacity <= 9 * (4096 + 16)
