@@ -19,8 +19,6 @@ printed beside the 1 % a two-sided 99 % band allows.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import itertools
 import sys
 import time
 import traceback
@@ -29,21 +27,16 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
+from _grid import add_grid_arguments, grid_shot, grid_specs
+
 
 def run_shot(spec: dict[str, Any], epochs: int) -> list[dict[str, Any]]:
     """The checks on one simulated shot: one row per check."""
-    from cevkf.layouts import load_layout
     from cevkf.pipeline.checks import run_checks
     from cevkf.pipeline.smooth_job import run_smooth
-    from cevkf.sim.config import SimConfig
-    from cevkf.sim.simulate import simulate_shot
 
     warnings.simplefilter("ignore")
-    cfg = SimConfig()
-    tel = dataclasses.replace(cfg.telemetry, duration_s=spec["duration"],
-                              frame_rate_hz=spec["rate"])  # fmt: skip
-    shot = simulate_shot(load_layout(spec["layout"]), dataclasses.replace(cfg, telemetry=tel),
-                         spec["seed"], pressure_truth=spec["truth"]).shot  # fmt: skip
+    shot = grid_shot(spec)
     t0 = time.perf_counter()
     try:
         rows = run_checks(run_smooth(shot), shot, epochs=epochs)
@@ -64,26 +57,12 @@ def _name(spec: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--durations", default="0.15,0.3")
-    ap.add_argument("--rates", default="2300,11500")
-    ap.add_argument("--layouts", default="5tap,9tap")
-    ap.add_argument("--truths", default="table,fads,shifted")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--first-seed", type=int, default=1)
+    add_grid_arguments(ap, first_seed=1)
     ap.add_argument("--epochs", type=int, default=1000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--csv", default=None, help="also write every row here")
     args = ap.parse_args(argv)
-    specs = [
-        {"duration": d, "rate": r, "layout": lay, "truth": tr, "seed": s}
-        for d, r, lay, tr, s in itertools.product(
-            [float(v) for v in args.durations.split(",")],
-            [float(v) for v in args.rates.split(",")],
-            args.layouts.split(","),
-            args.truths.split(","),
-            range(args.first_seed, args.first_seed + args.seeds),
-        )
-    ]
+    specs = grid_specs(args)
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(args.workers) as pool:
         futures = [pool.submit(run_shot, s, args.epochs) for s in specs]

@@ -31,7 +31,6 @@ costs O(n^3) a sample); say which in the closing note.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import itertools
 import math
 import sys
@@ -43,6 +42,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 import numpy as np
+
+from _grid import add_grid_arguments, grid_shot, grid_specs
 
 BATCH = ("batch-ls", "batch-minvar")
 
@@ -57,31 +58,14 @@ def smooth_variants() -> list[str]:
 def run_shot(spec: dict[str, Any], variants: list[str], ukf_max_epochs: int) -> list[dict]:
     """Every asked variant on one simulated shot: one row per (variant, estimator)."""
     from cevkf.estimators.batch import EstimationWarning
-    from cevkf.layouts import load_layout
     from cevkf.pipeline.batch_job import run_batch
     from cevkf.pipeline.model_error import ModelErrorOptions
     from cevkf.pipeline.scoring import score_batch, score_filter, score_smoother
     from cevkf.pipeline.smooth_job import run_smooth
-    from cevkf.sim.config import SimConfig
-    from cevkf.sim.simulate import simulate_shot
 
     warnings.simplefilter("ignore", EstimationWarning)
     warnings.simplefilter("ignore", RuntimeWarning)
-    cfg = SimConfig()
-    tel = dataclasses.replace(
-        cfg.telemetry, duration_s=spec["duration"], frame_rate_hz=spec["rate"]
-    )
-    if spec.get("faults"):
-        # 3 % of the frames lost in bursts of 50 on average, a bit flipped in 0.05 % of
-        # the words.
-        tel = dataclasses.replace(tel, dropout_rate_per_s=0.03 * spec["rate"] / 50.0,
-                                  dropout_mean_frames=50.0, bit_error_probability=5e-4)  # fmt: skip
-    shot = simulate_shot(
-        load_layout(spec["layout"]),
-        dataclasses.replace(cfg, telemetry=tel),
-        spec["seed"],
-        pressure_truth=spec["truth"],
-    ).shot
+    shot = grid_shot(spec)
     n_epochs = round(spec["duration"] * spec["rate"])
     rows: list[dict] = []
 
@@ -217,12 +201,7 @@ def table(rows: list[dict]) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--durations", default="0.15,0.3")
-    ap.add_argument("--rates", default="2300,11500")
-    ap.add_argument("--layouts", default="5tap,9tap")
-    ap.add_argument("--truths", default="table,fads,shifted")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--first-seed", type=int, default=0)
+    add_grid_arguments(ap, first_seed=0)
     ap.add_argument("--variants", default="all")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ukf-max-epochs", type=int, default=1000)
@@ -237,21 +216,7 @@ def main() -> int:
     variants = [*BATCH, *smooth_variants()] if args.variants == "all" else args.variants.split(",")
     if "batch-minvar" not in variants:
         variants = ["batch-minvar", *variants]  # the reference of the accuracy ratio
-    specs = [
-        {
-            "duration": float(d),
-            "rate": float(r),
-            "layout": lay,
-            "truth": t,
-            "seed": s,
-            "faults": args.faults,
-        }
-        for d in args.durations.split(",")
-        for r in args.rates.split(",")
-        for lay in args.layouts.split(",")
-        for t in args.truths.split(",")
-        for s in range(args.first_seed, args.first_seed + args.seeds)
-    ]
+    specs = grid_specs(args, faults=args.faults)
     t0 = time.perf_counter()
     rows: list[dict] = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
