@@ -28,7 +28,7 @@ import numpy as np
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import PressureData
 from cevkf.estimators.sequential import FilterResult, FlightEstimate
-from cevkf.pipeline.metrics import chi2_ppf, score_flight
+from cevkf.pipeline.metrics import chi2_ppf, score_flight, truth_flight
 from cevkf.pipeline.static_error import instant_readings, shape_terms
 from cevkf.shot.model import Shot
 
@@ -206,8 +206,6 @@ def row_truth_scores(rows: list[dict[str, Any]], shot: Shot) -> dict[str, Any] |
         return None
     cov = np.einsum("ki,ij->kij", sig[ok] ** 2, np.eye(3))
     est = FlightEstimate(x[ok], cov)
-    from cevkf.pipeline.metrics import truth_flight
-
     out = truth_scores({"causal filter": est}, truth_flight(shot, t[ok]))["causal filter"]
     out["instants"] = int(ok.sum())
     return out

@@ -113,6 +113,13 @@ def frame_samples(
             out_ok[base + m] = ok
 
 
+def _room(expected_rows: dict[str, int], table: str) -> int:
+    """Rows to make room for in ``table``: those the sender declares, up to a bound past
+    which the arrays grow as rows arrive (a document declaring 1e9 rows must not take the
+    memory at once)."""
+    return min(int(expected_rows.get(table, 0)), MAX_RESERVED_ROWS)
+
+
 def in_time_order(t_s: FloatArray, last: FloatArray | None) -> np.ndarray:
     """Which rows (R, C) to take: every time finite and after the last row taken's.
 
@@ -315,21 +322,14 @@ class CausalStream:
                 )
             expected = None
             if expected_rows is not None:
-                expected = [min(int(expected_rows.get(ch.table, 0)), MAX_RESERVED_ROWS)
-                            for ch in chans]  # fmt: skip
+                expected = [_room(expected_rows, ch.table) for ch in chans]
             self.imu = CausalImu(chans, r, warmup=imu_warmup, expected=expected)
             for i, ch in enumerate(chans):
                 col = self.tables[ch.table].channels.index(ch.name)
                 self._imu_cols.setdefault(ch.table, []).append((i, col))
         # Frames (all tap rows received, in order) and their samples.
         n = self.layout.n_taps
-        # Room for the rows the sender declares, up to a bound: past it the arrays grow as
-        # rows arrive (a document declaring 1e9 rows must not take the memory at once).
-        kk = (
-            1024
-            if expected_rows is None
-            else min(int(expected_rows.get(self.tap_table, 0)), MAX_RESERVED_ROWS) + 16
-        )
+        kk = 1024 if expected_rows is None else _room(expected_rows, self.tap_table) + 16
         self.ep_t = GrowingArray(capacity=kk)
         self.anchor_t = GrowingArray(capacity=kk)
         self.first = GrowingArray(dtype=np.int64, capacity=kk + 1)

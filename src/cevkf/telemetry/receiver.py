@@ -140,9 +140,7 @@ def parse_document(data: bytes) -> tuple[dict[str, Any], list[TableInfo]]:
                 f"metadata tables[{i}] ({t['name']!r}) declares {rows} rows "
                 f"(0 to {MAX_DECLARED_ROWS})"
             )
-        out.append(
-            TableInfo(t["name"], tuple(t["columns"]), rows if isinstance(rows, int) else None)
-        )
+        out.append(TableInfo(t["name"], tuple(t["columns"]), rows))
     return shot, out
 
 
