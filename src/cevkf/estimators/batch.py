@@ -1307,7 +1307,6 @@ def solve_batch(
                     f"normal equations are singular ({exc}); scale and bias may not be "
                     "separable from these data without a prior: use method 'minvar'"
                 ) from None
-            sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
             loose = valid & _undetermined(lin.b, w, x_info)
             if loose.any():
                 # Instants whose taps leave (M, alpha, beta) undetermined (three taps in a
@@ -1321,7 +1320,7 @@ def solve_batch(
                 cost = total_cost(r, x, g, theta)
                 history[-1] = cost
                 step = normal_step(lin, r, x, g, theta)
-                sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
+            sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
             sg = np.sqrt(np.maximum(np.diag(step.cov_g), 1e-300))
             st = np.sqrt(np.maximum(np.diag(step.cov_t), 1e-300))
             # The line search on the total cost keeps Gauss-Newton from overshooting. A
