@@ -15,9 +15,8 @@ from cevkf.cli._args import (
     positive_int,
 )
 from cevkf.cli._args import subparser as _subparser
+from cevkf.sim.names import KNOWN_FORM_TRUTHS, PRESSURE_TRUTHS
 
-TRUTHS = ("table", "newtonian", "fads", "shifted", "perturbed")  # cevkf.sim.names.PRESSURE_TRUTHS
-DEFAULT_TRUTHS = TRUTHS[:4]  # cevkf.sim.names.KNOWN_FORM_TRUTHS
 ESTIMATORS = ("batch", "filter", "smoother")  # cevkf.campaign.plan.ESTIMATORS
 VARIABLES = ("mach", "tip_off_angle_deg", "tip_off_rate_deg_s", "roll_rate_deg_s", "altitude_m",
              "delta_t_k")  # fmt: skip
@@ -107,8 +106,8 @@ def register(sub: Any) -> None:
     p.add_argument("--layout", default="9tap", help="5tap, 9tap or a layout CSV file")
     p.add_argument(
         "--truths",
-        type=_names(TRUTHS, "pressure truths"),
-        default=DEFAULT_TRUTHS,
+        type=_names(PRESSURE_TRUTHS, "pressure truths"),
+        default=KNOWN_FORM_TRUTHS,
         metavar="LIST",
         help="pressure truths taken in turn by the runs (default: table,newtonian,fads,shifted; "
         "also perturbed, of random form)",
