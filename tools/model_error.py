@@ -4,6 +4,7 @@
     python tools/model_error.py [--seeds 3] [--duration 1.0] [--truths table,newtonian,fads,shifted]
                                 [--database default] [--record-start S] [--rate HZ] [--workers 2]
                                 [--modes cal+consider,cal,consider,exact] [--model-error-pct 2]
+                                [--shapes 0,3] [--estimators batch,smoother]
 
 For every pressure truth and seed, simulates a default full-rate 9-tap shot and
 runs ``cevkf batch`` (minvar) and ``cevkf smooth`` (EKF) through the same code
@@ -19,8 +20,10 @@ Prints per (truth, estimator, mode) the RMS error of Mach, alpha, beta over ever
 instant of every seed, the fraction of instants with the truth within +-3 sigma
 (Mach, alpha, beta), the mean calibration NEES (2n = 18 when consistent; its 99 %
 bound is printed), the mean correction chi-square and how often calibration was
-kept, and the RMS factor against ``exact``. Then, per truth, the estimated epsilon
-at each knot against the simulator's.
+kept, the RMS factor against ``--reference`` (default ``exact``), the worst draw's
+coverage (the least of M, alpha, beta) and the share of draws whose alpha and beta
+RMS are no larger than the reference's on the same draw. Then, per truth, the
+estimated epsilon at each knot against the simulator's (``--no-eps-table`` omits it).
 """
 
 from __future__ import annotations
@@ -69,17 +72,26 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
     cfg = dataclasses.replace(cfg, telemetry=tel, pressure=pc)
     shot = simulate_shot(load_layout("9tap"), cfg, seed, pressure_truth=truth).shot
     rows = []
+    shapes = [int(k) for k in args.shapes.split(",")]
     for mode in args.modes.split(","):
         cal, cons = MODES[mode]
-        opt = ModelErrorOptions(calibrate=cal, consider=cons)
-        b = run_batch(shot, database=args.database, model_error=opt)
-        sc = score_batch(b, shot)
-        rows.append(_row(truth, seed, "batch", mode, sc.flight, sc.calibration_nees,
-                         b.model_calibration, OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
-        s = run_smooth(shot, database=args.database, model_error=opt)
-        sc = score_smoother(s, shot)
-        rows.append(_row(truth, seed, "smoother", mode, sc.flight, sc.calibration_nees,
-                         s.model_calibration, OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
+        for k in shapes if cal or cons else shapes[:1]:
+            # Without model states the shape count changes nothing: "exact" runs once.
+            label = mode if len(shapes) == 1 or not (cal or cons) else f"{mode}:K{k}"
+            opt = ModelErrorOptions(calibrate=cal, consider=cons, shapes=k)
+            for est in args.estimators.split(","):
+                if args.runs and f"{est}:{mode}" not in args.runs.split(","):
+                    continue
+                if est == "batch":
+                    b = run_batch(shot, database=args.database, model_error=opt)
+                    sc = score_batch(b, shot)
+                    mc = b.model_calibration
+                else:
+                    s = run_smooth(shot, database=args.database, model_error=opt)
+                    sc = score_smoother(s, shot)
+                    mc = s.model_calibration
+                rows.append(_row(truth, seed, est, label, sc.flight, sc.calibration_nees,
+                                 mc, OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
     return rows
 
 
@@ -96,7 +108,7 @@ def _row(truth, seed, est, mode, sc, cal_nees, mc, calibrated, fads_epsilon):  #
         "kept": mc is not None and mc.outcome == calibrated,
         "eps": None,
     }
-    if mc is not None and mc.names and mode == "cal+consider":
+    if mc is not None and mc.names and mode.startswith("cal+consider"):
         from cevkf.pressure import SHIFTED_TRUTH_KAPPA
 
         # The simulator's value of each parameter: epsilon at a knot, or the shift (NaN Mach).
@@ -129,6 +141,24 @@ def main(argv: list[str] | None = None) -> int:
                     help="size of the perturbed truth's departure (%% of Cp_max)")  # fmt: skip
     ap.add_argument("--modes", default=",".join(MODES),
                     help="comma-separated subset of " + ", ".join(MODES))  # fmt: skip
+    ap.add_argument(
+        "--shapes",
+        default="4",
+        help="comma-separated model-error shape counts (--model-shapes) to compare",
+    )
+    ap.add_argument(
+        "--reference",
+        default="exact",
+        help="mode the RMS factor and the per-draw comparison are against "
+        "(consider: the table taken as exact, its uncertainty considered)",
+    )
+    ap.add_argument("--estimators", default="batch,smoother", help="batch, smoother or both")
+    ap.add_argument("--no-eps-table", action="store_true", help="omit the per-parameter table")
+    ap.add_argument(
+        "--runs",
+        default="",
+        help="only these estimator:mode pairs (e.g. smoother:consider); default all",
+    )
     ap.add_argument("--no-static-error", action="store_true",
                     help="simulate without the transducers' static error curve (white noise of "
                     "the layout's sigma, 1379 Pa)")  # fmt: skip
@@ -147,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
           f"calibration NEES 99 % bound {bound:.1f} (18 dof)")  # fmt: skip
     head = (f"{'truth':<10}{'estimator':<10}{'mode':<14}{'M rms':>8}{'a rms':>8}{'b rms':>8}"
             f"{'M in3':>7}{'a in3':>7}{'b in3':>7}{'calNEES':>9}{'chi2':>8}{'kept':>6}"
-            f"{'a x':>6}{'b x':>6}")  # fmt: skip
+            f"{'a x':>6}{'b x':>6}{'worst':>7}{'wins':>6}")  # fmt: skip
     print(head)
     print("-" * len(head))
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
@@ -155,8 +185,15 @@ def main(argv: list[str] | None = None) -> int:
         groups[(r["truth"], r["estimator"], r["mode"])].append(r)
     for (truth, est, mode), rs in groups.items():
         rms = pooled_rms([r["rms"] for r in rs])
-        exact = groups.get((truth, est, "exact"))
+        exact = groups.get((truth, est, args.reference))
         ref = pooled_rms([r["rms"] for r in exact]) if exact else np.full(3, np.nan)
+        # The worst draw's coverage (the least of M, alpha, beta), and the share of draws
+        # whose alpha and beta RMS are no larger than the reference mode's on that draw.
+        worst = min(float(np.min(r["in3"])) for r in rs)
+        by_seed = {r["seed"]: r["rms"] for r in exact} if exact else {}
+        wins = [bool(np.all(r["rms"][1:] <= by_seed[r["seed"]][1:] * (1 + 1e-12)))
+                for r in rs if r["seed"] in by_seed]  # fmt: skip
+        win = float(np.mean(wins)) if wins else float("nan")
         in3 = np.mean([r["in3"] for r in rs], axis=0)
         nees = np.mean([r["cal_nees"] for r in rs])
         chi2 = np.nanmean([r["chi2"] for r in rs]) if mode.startswith("cal") else np.nan
@@ -164,7 +201,10 @@ def main(argv: list[str] | None = None) -> int:
         gain = ref / rms
         print(f"{truth:<10}{est:<10}{mode:<14}{rms[0]:8.4f}{np.degrees(rms[1]):8.3f}"
               f"{np.degrees(rms[2]):8.3f}{in3[0]:7.3f}{in3[1]:7.3f}{in3[2]:7.3f}{nees:9.1f}"
-              f"{chi2:8.1f}{kept:>4}/{len(rs)}{gain[1]:6.1f}{gain[2]:6.1f}")  # fmt: skip
+              f"{chi2:8.1f}{kept:>4}/{len(rs)}{gain[1]:6.2f}{gain[2]:6.2f}{worst:7.3f}"
+              f"{win:6.2f}")  # fmt: skip
+    if args.no_eps_table:
+        return 0
     print("\nepsilon at the knots and the stagnation shift kappa (cal+consider; estimate +- sigma,"
           " simulator's value, |z|):")  # fmt: skip
     for r in rows:

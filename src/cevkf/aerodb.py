@@ -63,6 +63,7 @@ def db_columns(form: str) -> tuple[str, ...]:
 UNCERTAINTY_KEYS = {
     "uncertainty_epsilon_sigma": 0.05,
     "uncertainty_stagnation_shift_sigma": 0.05,
+    "uncertainty_shape_sigma": 0.02,
 }
 
 
@@ -78,10 +79,19 @@ class ModelUncertainty:
     stagnation_shift_sigma : float
         One-sigma of the stagnation-point shift (the table evaluated at
         ``(1 + kappa)(alpha, beta)``), about zero.
+    shape_sigma : float
+        One-sigma of every model-error shape coefficient (``Cp = Cp_table +
+        Cp_max sum_k c_k phi_k(cos eta)``, :mod:`cevkf.core.modelerror`) at each of its
+        Mach knots, about zero. The default, 0.02, is for a table from Newtonian
+        theory or a fit to it: real blunt-body forebody pressures depart from it by
+        a few per cent of ``Cp_max`` (shoulder expansion, sonic-line movement), and
+        the four terms give a one-sigma departure of 2 % at the stagnation point (the
+        nose level alone) and 1.4 % at an impact angle of 37 deg.
     """
 
     epsilon_sigma: float = UNCERTAINTY_KEYS["uncertainty_epsilon_sigma"]
     stagnation_shift_sigma: float = UNCERTAINTY_KEYS["uncertainty_stagnation_shift_sigma"]
+    shape_sigma: float = UNCERTAINTY_KEYS["uncertainty_shape_sigma"]
 
 
 @dataclass(frozen=True)
@@ -133,7 +143,9 @@ class AeroDatabase:
         """The uncertainty model from the metadata (defaults where it is silent)."""
         vals = {k: float(self.metadata.get(k, v)) for k, v in UNCERTAINTY_KEYS.items()}
         return ModelUncertainty(
-            vals["uncertainty_epsilon_sigma"], vals["uncertainty_stagnation_shift_sigma"]
+            vals["uncertainty_epsilon_sigma"],
+            vals["uncertainty_stagnation_shift_sigma"],
+            vals["uncertainty_shape_sigma"],
         )
 
     @property

@@ -72,6 +72,8 @@ class AnchorReport:
     uncorrected: tuple[tuple[int, ...], ...] = ()  # per wind-tunnel Mach: terms left alone
     # The table's discrepancy from the wind tunnel in units of the FADS epsilon's shape.
     epsilon_sigma: float = float("nan")
+    # ... and in units of Cp_max: the size of the model-error shape coefficients.
+    shape_sigma: float = float("nan")
 
 
 def epsilon_equivalent(
@@ -89,6 +91,13 @@ def epsilon_equivalent(
     t = cp_max(mach, gamma) * (1.0 - cos_eta**2)
     den = float(np.sum(t * t))
     return float(np.sqrt(np.sum(resid * resid) / den)) if den > 0.0 else float("nan")
+
+
+def shape_equivalent(resid: FloatArray, mach: FloatArray, gamma: float) -> float:
+    """RMS of a Cp discrepancy in units of ``Cp_max``: the size of the model-error shape
+    coefficients (:mod:`cevkf.core.modelerror`) that spreads as much pressure error."""
+    r = np.asarray(resid, dtype=float) / cp_max(mach, gamma)
+    return float(np.sqrt(np.mean(r * r))) if r.size else float("nan")
 
 
 THESIS_CLOCK_COLUMNS = ("clock_thesis_deg", "psi_thesis_deg")
@@ -259,8 +268,8 @@ def anchor(
     entry = f"cone {np.degrees(lam):g} deg at Mach {', '.join(f'{x:g}' for x in wt_mach)}"
     meta["anchored"] = f"{prev}; {entry}" if prev else entry
     # The uncertainty model: the tables at the cone angles not anchored are as wrong as
-    # this one was, so the discrepancy found here becomes the epsilon sigma (the largest
-    # over the anchorings), unless the table's author gave one.
+    # this one was, so the discrepancy found here becomes the epsilon sigma and the shape
+    # sigma (the largest over the anchorings), unless the table's author gave them.
     eps_sigma = epsilon_equivalent(before, points.mach, lam, points.alpha_t_rad,
                                    points.clock_rad, db.gamma)  # fmt: skip
     given = "uncertainty_epsilon_sigma" in db.metadata
@@ -269,9 +278,18 @@ def anchor(
         new_sigma = max(old_sigma, eps_sigma, MIN_ANCHORED_EPSILON_SIGMA)
         meta["uncertainty_epsilon_sigma_anchoring"] = f"{new_sigma:.6g}"
         meta["uncertainty_epsilon_sigma"] = f"{new_sigma:.6g}"
+    # The shape coefficients' a priori likewise, in units of Cp_max.
+    shape_sigma = shape_equivalent(before, points.mach, db.gamma)
+    if "uncertainty_shape_sigma" not in db.metadata or (
+        "uncertainty_shape_sigma_anchoring" in db.metadata
+    ):
+        old_shape = float(meta.get("uncertainty_shape_sigma_anchoring", 0.0))
+        new_shape = max(old_shape, shape_sigma, MIN_ANCHORED_EPSILON_SIGMA)
+        meta["uncertainty_shape_sigma_anchoring"] = f"{new_shape:.6g}"
+        meta["uncertainty_shape_sigma"] = f"{new_shape:.6g}"
     anchored = AeroDatabase(m.copy(), cone.copy(), coeffs, db.gamma, meta, form=db.form)
     return anchored, AnchorReport(
-        wt_mach, corrections, rms_before, rms_after, tuple(uncorrected), eps_sigma
+        wt_mach, corrections, rms_before, rms_after, tuple(uncorrected), eps_sigma, shape_sigma
     )
 
 

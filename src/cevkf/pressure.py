@@ -114,46 +114,73 @@ class OverBase:
 
 @dataclass(frozen=True)
 class EpsilonCorrectedModel(OverBase):
-    """A model plus the in-flight FADS epsilon: ``Cp + eps(M) Cp_max(M) sin^2 eta``.
+    """A model plus the in-flight model-error terms of :mod:`cevkf.core.modelerror`.
 
-    ``eps(M)`` passes through ``theta`` at the Mach ``knots``, a continuously
-    differentiable interpolant between them (:func:`cevkf.core.modelerror.band_weight`)
-    (constant beyond the end knots; :mod:`cevkf.core.modelerror`); ``eta`` is
-    each tap's Newtonian impact angle. The streaming estimators' model states
-    are the same parameters, evaluated the same way.
+    ``Cp + Cp_max(M) (eps(M) sin^2 eta + sum_k c_k(M) phi_k(cos eta))``: ``eps(M)``
+    passes through ``theta[:m]`` at the Mach ``knots``, a continuously differentiable
+    interpolant between them (:func:`cevkf.core.modelerror.band_weight`, constant
+    beyond the end knots); each of the ``n_shapes`` shape coefficients ``c_k(M)``
+    passes through the next ``len(shape_knots)`` entries of ``theta`` at the
+    ``shape_knots`` (shape-major) the same way; ``eta`` is each tap's Newtonian impact
+    angle. The streaming estimators' model states are the same parameters, evaluated
+    the same way.
     """
 
     base: PressureModel
     knots: FloatArray
     theta: FloatArray
+    shape_knots: FloatArray = field(default_factory=lambda: np.zeros(0))
+    n_shapes: int = 0
 
-    def _term(
+    @property
+    def n_theta(self) -> int:
+        """Number of parameters: epsilon knots, then shape coefficients."""
+        return int(self.knots.shape[0] + self.n_shapes * self.shape_knots.shape[0])
+
+    def _columns(
         self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """``Cp_max sin^2 eta`` (S, n) with its partials, and the knot weights (S, m) twice."""
-        from cevkf.core.modelerror import band_weights
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``dCp/dtheta`` (S, n, m) and its Mach, alpha and beta partials."""
+        from cevkf.core.flow import cp_max_and_derivative
+        from cevkf.core.modelerror import band_weights, shape_values
+        from cevkf.core.newtonian import impact_cosine
 
         lay = self.layout
+        m = np.asarray(mach, dtype=float)
         g1 = newtonian_cp(mach, alpha_rad, beta_rad, lay.cone_rad, lay.clock_rad,
                           gamma=self.gamma, epsilon=_unit_epsilon)  # fmt: skip
         g0 = newtonian_cp(mach, alpha_rad, beta_rad, lay.cone_rad, lay.clock_rad,
                           gamma=self.gamma)  # fmt: skip
-        w, dw = band_weights(self.knots, np.asarray(mach, dtype=float))
-        return g1[0] - g0[0], g1[1] - g0[1], g1[2] - g0[2], g1[3] - g0[3], w, dw
+        t, tm, ta, tb = (g1[i] - g0[i] for i in range(4))
+        w, dw = band_weights(self.knots, m)
+        cols = [t[..., None] * w[..., None, :]]
+        cm = [tm[..., None] * w[..., None, :] + t[..., None] * dw[..., None, :]]
+        ca = [ta[..., None] * w[..., None, :]]
+        cb = [tb[..., None] * w[..., None, :]]
+        if self.n_shapes and self.shape_knots.shape[0]:
+            ce, ce_a, ce_b = impact_cosine(alpha_rad, beta_rad, lay.cone_rad, lay.clock_rad)
+            cmax, dcmax = cp_max_and_derivative(m[..., None], self.gamma)
+            sw, sdw = band_weights(self.shape_knots, m)
+            for k in range(self.n_shapes):
+                phi, dphi = shape_values(k, ce)
+                cols.append((cmax * phi)[..., None] * sw[..., None, :])
+                cm.append((dcmax * phi)[..., None] * sw[..., None, :]
+                          + (cmax * phi)[..., None] * sdw[..., None, :])  # fmt: skip
+                ca.append((cmax * dphi * ce_a)[..., None] * sw[..., None, :])
+                cb.append((cmax * dphi * ce_b)[..., None] * sw[..., None, :])
+        return (np.concatenate(cols, axis=-1), np.concatenate(cm, axis=-1),
+                np.concatenate(ca, axis=-1), np.concatenate(cb, axis=-1))  # fmt: skip
 
     def cp(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> CpTuple:
-        """The base model's ``Cp`` and partials plus the epsilon term's."""
+        """The base model's ``Cp`` and partials plus the model-error terms'."""
         cp, dm, da, db = self.base.cp(mach, alpha_rad, beta_rad)
-        t, tm, ta, tb, w, dw = self._term(mach, alpha_rad, beta_rad)
-        eps = (w @ self.theta)[..., None]
-        deps = (dw @ self.theta)[..., None]
-        return cp + eps * t, dm + eps * tm + deps * t, da + eps * ta, db + eps * tb
+        e, em, ea, eb = self._columns(mach, alpha_rad, beta_rad)
+        th = np.asarray(self.theta, dtype=float)
+        return cp + e @ th, dm + em @ th, da + ea @ th, db + eb @ th
 
     def cp_theta(self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike) -> FloatArray:
         """``dCp/dtheta``, shape ``S + (n_taps, m)``."""
-        t, _, _, _, w, _ = self._term(mach, alpha_rad, beta_rad)
-        out: FloatArray = t[..., :, None] * w[..., None, :]
-        return out
+        return self._columns(mach, alpha_rad, beta_rad)[0]
 
 
 @dataclass(frozen=True)

@@ -193,6 +193,28 @@ def test_page_numbers_match_the_summaries(run_dir) -> None:  # type: ignore[no-u
             assert html.escape(w) in page
 
 
+def test_the_model_error_table_is_the_summaries(run_dir) -> None:  # type: ignore[no-untyped-def]
+    """The page's pressure-model section: each estimator's outcome and the correction's
+    effect on the flight as summary.json has them."""
+    d = run_dir[0]
+    rows = _tables((d / "report.html").read_text())["pressure-model-error"][0]
+    got = {r[0]: r for r in rows[1:]}
+    for name in ("batch", "smooth"):
+        me = json.loads((d / name / "summary.json").read_text())["model_error"]
+        row = next(
+            r for k, r in got.items() if k.startswith("batch" if name == "batch" else "smoother")
+        )
+        assert row[1] == me["outcome"]
+        fe = me["flight_effect"]
+        assert set(fe) == {"mach_rms", "alpha_rms_deg", "beta_rms_deg", "mach_max",
+                           "alpha_max_deg", "beta_max_deg"}  # fmt: skip
+        m, a, b = (float(v) for v in row[4].split(" / "))
+        assert m == pytest.approx(fe["mach_rms"], abs=5e-5)
+        assert a == pytest.approx(fe["alpha_rms_deg"], abs=5e-4)
+        assert b == pytest.approx(fe["beta_rms_deg"], abs=5e-4)
+        assert fe["alpha_max_deg"] >= fe["alpha_rms_deg"]
+
+
 def test_report_of_a_single_result_set_and_the_output_rules(run_dir, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     d = run_dir[0]
     single = tmp_path / "batch"

@@ -173,3 +173,26 @@ def test_anchoring_turns_the_wind_tunnel_discrepancy_into_the_epsilon_sigma(
     write_database(anchored, tmp_path / "anchored.csv")
     back = load_database(str(tmp_path / "anchored.csv"))
     assert back.uncertainty.epsilon_sigma == pytest.approx(0.04, rel=1e-5)
+
+
+def test_anchoring_sets_the_shape_sigma_as_the_discrepancy_in_units_of_cp_max() -> None:
+    """A tunnel whose Cp is the table's plus a constant 0.015 Cp_max: the shape sigma is
+    0.015 exactly (closed form), and a table that matches keeps the repeatability floor."""
+    from cevkf.core.flow import cp_max
+    from cevkf.core.newtonian import newtonian_cp
+
+    db = builtin_database("harmonic")
+    lam = float(db.cone_rad[8])
+    at = np.radians([0.0, 6.0, 12.0, 18.0])
+    clock = np.radians(np.arange(0.0, 360.0, 45.0))
+    M, A = (g.ravel() for g in np.meshgrid(WT_MACH, at, indexing="ij"))
+    n = clock.shape[0]
+    cp = newtonian_cp(M, A, 0.0 * A, np.full(clock.shape, lam), clock)[0].ravel()
+    mach = np.repeat(M, n)
+    rel = np.tile(clock - np.pi / 2, M.shape[0])
+    matched, _ = anchor(db, WindTunnelPoints(mach, lam, np.repeat(A, n), rel, cp))
+    assert matched.uncertainty.shape_sigma == pytest.approx(0.005)
+    off = cp + 0.015 * cp_max(mach, db.gamma)
+    anchored, rep = anchor(db, WindTunnelPoints(mach, lam, np.repeat(A, n), rel, off))
+    assert rep.shape_sigma == pytest.approx(0.015, rel=1e-6)
+    assert anchored.uncertainty.shape_sigma == pytest.approx(0.015, rel=1e-5)

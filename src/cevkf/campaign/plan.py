@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from cevkf.core.modelerror import DEFAULT_SHAPES
 from cevkf.sim.config import SimConfig, config_from_dict, config_to_dict, validate_config
 from cevkf.sim.names import KNOWN_FORM_TRUTHS, PRESSURE_TRUTHS
 
@@ -78,6 +79,8 @@ class CampaignSettings:
         ``ekf`` or ``ukf`` for the filter and smoother.
     model_cal, consider : bool
         The estimators' in-flight model calibration and consider covariance.
+    model_shapes : int
+        Model-error shape functions the estimators carry (``--model-shapes``).
     base_config : dict
         The simulator configuration the runs start from (``config_to_dict``).
     """
@@ -93,6 +96,7 @@ class CampaignSettings:
     method: str = "ekf"
     model_cal: bool = True
     consider: bool = True
+    model_shapes: int = DEFAULT_SHAPES
     base_config: dict[str, Any] = field(default_factory=lambda: config_document(SimConfig()))
 
     def to_dict(self) -> dict[str, Any]:
@@ -118,6 +122,8 @@ class CampaignSettings:
             method=str(d["method"]),
             model_cal=bool(d["model_cal"]),
             consider=bool(d["consider"]),
+            # Campaigns from before the shape terms ran without them.
+            model_shapes=int(d.get("model_shapes", 0)),
             base_config=d["base_config"],
         )
 
@@ -161,6 +167,8 @@ class RunSpec:
         Filter method.
     model_cal, consider : bool
         Estimator model-error options.
+    model_shapes : int
+        Model-error shape functions the estimators carry.
     """
 
     index: int
@@ -173,6 +181,7 @@ class RunSpec:
     method: str
     model_cal: bool
     consider: bool
+    model_shapes: int = 0
 
     def sim_config(self) -> SimConfig:
         """The simulator configuration of the run."""
@@ -198,6 +207,7 @@ class RunSpec:
             method=str(d["method"]),
             model_cal=bool(d["model_cal"]),
             consider=bool(d["consider"]),
+            model_shapes=int(d.get("model_shapes", 0)),
         )
 
 
@@ -276,6 +286,7 @@ def plan_run(settings: CampaignSettings, index: int) -> RunSpec:
         method=settings.method,
         model_cal=settings.model_cal,
         consider=settings.consider,
+        model_shapes=settings.model_shapes,
     )
 
 

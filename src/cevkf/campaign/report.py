@@ -93,7 +93,15 @@ def write_products(
         f"{s.rate_hz:g} Hz from {s.record_start_s:g} s after muzzle exit; pressure truths "
         f"{', '.join(s.truths)} in turn; estimators {', '.join(s.estimators)} ({s.method}, "
         f"model calibration {'on' if s.model_cal else 'off'}, consider "
-        f"{'on' if s.consider else 'off'}). Randomised (uniform): "
+        f"{'on' if s.consider else 'off'}, {s.model_shapes} model-error shape terms)"
+        + (
+            f"; the perturbed truth's departure "
+            f"{s.base_config.get('pressure', {}).get('model_error_pct_cp_max', float('nan')):g} "
+            "% of Cp_max"
+            if "perturbed" in s.truths
+            else ""
+        )
+        + ". Randomised (uniform): "
         + (", ".join(f"{k} {lo:g} to {hi:g}" for k, (lo, hi) in s.ranges.items()) or "nothing")
         + ". Files: results.csv (one row per run and estimator), summary.csv, campaign.json."
     )

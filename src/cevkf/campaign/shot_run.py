@@ -141,7 +141,8 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
         load_layout(spec.layout), spec.sim_config(), spec.seed, pressure_truth=spec.truth
     ).shot
     t_sim = time.perf_counter() - t0
-    opt = ModelErrorOptions(calibrate=spec.model_cal, consider=spec.consider)
+    opt = ModelErrorOptions(calibrate=spec.model_cal, consider=spec.consider,
+                            shapes=spec.model_shapes)  # fmt: skip
     rows: list[dict[str, Any]] = []
     epochs: dict[str, dict[str, list[float]]] = {}
     failures = (CevkfError, np.linalg.LinAlgError, ValueError)

@@ -276,6 +276,18 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
         "shape component, about two per tap) are "
         "carried as consider covariance (docs/model_error.md)",
     )
+    p.add_argument(
+        "--model-shapes",
+        type=int,
+        choices=range(0, 5),
+        default=4,
+        metavar="K",
+        help="model-error terms in the impact angle eta, each with a coefficient at Mach knots "
+        "0.6 apart: the nose level (a Cp_max scale, considered: the pressures cannot tell it "
+        "from Mach), then up to three shapes u^2 (1 - u^2) P_k(2u^2 - 1), u = cos eta, "
+        "estimated with the epsilon where the shot informs them (0 to 4; default 4; 0: epsilon "
+        "and the stagnation-point shift alone; docs/model_error.md)",
+    )
     if stagnation_shift:
         p.add_argument(
             "--no-stagnation-shift",

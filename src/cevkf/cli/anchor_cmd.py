@@ -77,7 +77,10 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"cevkf anchor: uncertainty model: FADS epsilon sigma {unc.epsilon_sigma:.4g}"
         + (" (the table's discrepancy from the wind tunnel)"
-           if "uncertainty_epsilon_sigma_anchoring" in db.metadata else " (the table's own)"),
+           if "uncertainty_epsilon_sigma_anchoring" in db.metadata else " (the table's own)")
+        + f", model-error shape sigma {unc.shape_sigma:.4g}"
+        + (" (the same discrepancy in units of Cp_max)"
+           if "uncertainty_shape_sigma_anchoring" in db.metadata else " (the table's own)"),
         file=sys.stderr,
     )  # fmt: skip
     return 0

@@ -156,8 +156,26 @@ def register(sub: Any) -> None:
     )
     add_filter(p, help_text="the filter and its RTS smoother")
     add_model_error(p, stagnation_shift=False)
+    p.add_argument(
+        "--model-error-pct",
+        type=_model_error_pct,
+        metavar="PCT",
+        help="size of the perturbed truth's random departure, %% of Cp_max (0 to 50; default: "
+        "the configuration's pressure.model_error_pct_cp_max, 2)",
+    )
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
+
+
+def _model_error_pct(text: str) -> float:
+    """``--model-error-pct``: a size in [0, 50] % of Cp_max (the configuration's bounds)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= v <= 50.0:
+        raise argparse.ArgumentTypeError(f"{text}: must be in 0..50 (% of Cp_max)")
+    return v
 
 
 def run(args: argparse.Namespace) -> int:
@@ -188,6 +206,9 @@ def run(args: argparse.Namespace) -> int:
     # directory is checked against its manifest by open_campaign.
     check_output(args.output, force=True, inputs=inputs)
     cfg = load_config(args.config)
+    if args.model_error_pct is not None:
+        cfg = dataclasses.replace(cfg, pressure=dataclasses.replace(
+            cfg.pressure, model_error_pct_cp_max=args.model_error_pct))  # fmt: skip
     load_layout(args.layout)  # a bad layout is reported now (exit 3), not by every worker
     ranges = {} if args.no_randomise else dict(DEFAULT_RANGES)
     for name, lo, hi in args.vary:
@@ -205,6 +226,7 @@ def run(args: argparse.Namespace) -> int:
         method=args.filter,
         model_cal=args.model_cal,
         consider=args.consider,
+        model_shapes=args.model_shapes,
         base_config=config_document(cfg),
     )
     try:

@@ -116,6 +116,7 @@ def estimate(args: argparse.Namespace, shot: Any) -> Any:
                 calibrate=args.model_cal,
                 consider=args.consider,
                 stagnation_shift=args.stagnation_shift,
+                shapes=args.model_shapes,
             ),
         )
 

@@ -13,8 +13,21 @@ practice, Whitmore et al.):
 * **Stagnation-point shift** ``kappa``: the pressures are those of flow angles
   ``(1 + kappa) (alpha, beta)``: the stagnation point lies ``kappa`` times further
   from the axis than the flow direction says.
+* **Shape terms** of no preferred form: ``Cp -> Cp + Cp_max(M) sum_k c_k(M) phi_k(cos eta)``,
+  each ``c_k(M)`` the same Hermite interpolant through its values at Mach knots
+  of its own (coarser than epsilon's). ``phi_0(u) = u^2`` is the **nose level**:
+  a scale of ``Cp_max`` (Newtonian ``Cp`` is ``Cp_max u^2``), the departure at the
+  stagnation point, which the pressures cannot tell from Mach (the estimators
+  consider it, :mod:`cevkf.pipeline.model_error`). ``phi_k(u) = u^2 (1 - u^2)
+  P_(k-1)(2 u^2 - 1)`` for ``k >= 1`` (Legendre polynomials in ``cos^2 eta``) are
+  shapes that vanish at the stagnation point and towards the shadow; with
+  epsilon's ``sin^2 eta`` and the level they span ``1, cos^2 eta, ...,
+  cos^(2K) eta``: a smooth departure of the table's dependence on the impact
+  angle, with an a priori from the database's uncertainty
+  (:class:`cevkf.aerodb.ModelUncertainty`). Nothing on the lee side (``u <= 0``).
 
-Everything here is a scalar function for the filter loops.
+Everything here is a scalar function for the filter loops, with vectorised
+twins for the batch method.
 """
 
 from __future__ import annotations
@@ -144,7 +157,7 @@ def band_weights(knots: FloatArray, mach: FloatArray) -> tuple[FloatArray, Float
     k = kn.shape[0]
     w = np.zeros((*m.shape, k))
     dw = np.zeros_like(w)
-    if k == 1:
+    if k <= 1:
         w[...] = 1.0
         return w, dw
     inside = (m > kn[0]) & (m < kn[-1])
@@ -172,24 +185,67 @@ def band_weights(knots: FloatArray, mach: FloatArray) -> tuple[FloatArray, Float
         w[..., b] = np.where(inside, wb, np.where(m <= kn[0], b == 0, b == k - 1) * 1.0)
         dw[..., b] = np.where(inside, db, 0.0)
     return w, dw
-    mc = np.clip(m, kn[0], kn[-1])
-    i = np.clip(np.searchsorted(kn, mc, side="right") - 1, 0, k - 2)
-    h = kn[i + 1] - kn[i]
-    t = (mc - kn[i]) / h
-    s = t * t * (3.0 - 2.0 * t)
-    ds = 6.0 * t * (1.0 - t) / h  # zero beyond the end knots (t clipped to 0 or 1)
-    np.put_along_axis(w, i[..., None], (1.0 - s)[..., None], axis=-1)
-    np.put_along_axis(w, (i + 1)[..., None], s[..., None], axis=-1)
-    np.put_along_axis(dw, i[..., None], (-ds)[..., None], axis=-1)
-    np.put_along_axis(dw, (i + 1)[..., None], ds[..., None], axis=-1)
-    return w, dw
-    mc = np.clip(m, kn[0], kn[-1])
-    i = np.clip(np.searchsorted(kn, mc, side="right") - 1, 0, k - 2)
-    h = kn[i + 1] - kn[i]
-    t = (mc - kn[i]) / h
-    inside = (m > kn[0]) & (m < kn[-1])
-    np.put_along_axis(w, i[..., None], (1.0 - t)[..., None], axis=-1)
-    np.put_along_axis(w, (i + 1)[..., None], t[..., None], axis=-1)
-    np.put_along_axis(dw, i[..., None], np.where(inside, -1.0 / h, 0.0)[..., None], axis=-1)
-    np.put_along_axis(dw, (i + 1)[..., None], np.where(inside, 1.0 / h, 0.0)[..., None], axis=-1)
-    return w, dw
+
+
+def shape_names(n_shapes: int, n_knots: int) -> tuple[str, ...]:
+    """Names of the model-error shape coefficients, shape-major: the nose level
+    (``nose_level_b``), then ``model_shape_k_b`` (:func:`cevkf.core.modelerror.shape_one`)."""
+    return tuple(
+        f"nose_level_{b}" if k == 0 else f"model_shape_{k}_{b}"
+        for k in range(n_shapes)
+        for b in range(n_knots)
+    )
+
+
+# Shape functions the estimators support: the nose level and three shapes; all by default.
+MAX_SHAPES = 4
+DEFAULT_SHAPES = 4
+
+
+@numba.njit(cache=True)
+def _legendre(k: int, x: float) -> tuple[float, float]:
+    """``P_k(x)`` and ``P_k'(x)`` for ``k`` in 0..2."""
+    if k == 0:
+        return 1.0, 0.0
+    if k == 1:
+        return x, 1.0
+    return 0.5 * (3.0 * x * x - 1.0), 3.0 * x
+
+
+@numba.njit(cache=True)
+def shape_one(k: int, u: float) -> tuple[float, float]:
+    """``phi_k(u)`` and ``d phi_k / du`` (the module docstring); zero for ``u <= 0``.
+
+    ``u = cos eta`` is the tap's Newtonian impact cosine; ``k`` in
+    ``0 .. MAX_SHAPES - 1``: ``phi_0 = u^2`` (the nose level), ``phi_k = u^2 (1 - u^2)
+    P_(k-1)(2 u^2 - 1)``. Every ``phi_k`` and its derivative vanish at ``u = 0``, so
+    the term is continuously differentiable into the lee side.
+    """
+    if u <= 0.0:
+        return 0.0, 0.0
+    u2 = u * u
+    if k == 0:
+        return u2, 2.0 * u
+    p, dp = _legendre(k - 1, 2.0 * u2 - 1.0)
+    g = u2 * (1.0 - u2)
+    dg = 2.0 * u - 4.0 * u2 * u
+    return g * p, dg * p + g * dp * 4.0 * u
+
+
+def shape_values(k: int, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`shape_one` vectorised over ``u`` (any shape)."""
+    if not 0 <= k < MAX_SHAPES:
+        raise ValueError(f"shape {k}: at most {MAX_SHAPES} shapes")
+    u = np.asarray(u, dtype=float)
+    u2 = u * u
+    if k == 0:
+        phi, dphi = u2, 2.0 * u
+    else:
+        x = 2.0 * u2 - 1.0
+        p, dp = [(np.ones_like(x), np.zeros_like(x)), (x, np.ones_like(x)),
+                 (0.5 * (3.0 * x * x - 1.0), 3.0 * x)][k - 1]  # fmt: skip
+        g = u2 * (1.0 - u2)
+        dg = 2.0 * u - 4.0 * u2 * u
+        phi, dphi = g * p, dg * p + g * dp * 4.0 * u
+    on = u > 0.0
+    return np.where(on, phi, 0.0), np.where(on, dphi, 0.0)

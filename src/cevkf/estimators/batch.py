@@ -37,6 +37,7 @@ from scipy.linalg import cho_factor, cho_solve
 from cevkf.core.flow import mach_from_stagnation_ratio
 from cevkf.core.linalg import chol3, chol3_inverse, chol3_solve
 from cevkf.core.linesearch import line_search
+from cevkf.core.modelerror import shape_names
 from cevkf.core.types import FloatArray
 from cevkf.pressure import EpsilonCorrectedModel, PressureModel, tap_pressures
 from cevkf.progress import Task
@@ -162,23 +163,58 @@ class BatchOptions:
 
 @dataclass(frozen=True)
 class ModelParameters:
-    """Pressure-model parameters estimated as globals: the FADS epsilon at Mach knots.
+    """Pressure-model parameters estimated as globals: the FADS epsilon at Mach knots,
+    then ``n_shapes`` shape coefficients at ``shape_knots`` (shape-major).
 
-    ``eps(M)`` passes smoothly through the knot values (see
-    :class:`cevkf.pressure.EpsilonCorrectedModel`), with a zero-mean a priori of
-    one-sigma ``sigma`` at every knot.
+    ``eps(M)`` and each ``c_k(M)`` pass smoothly through their knot values (see
+    :class:`cevkf.pressure.EpsilonCorrectedModel`), with zero-mean a priori of
+    one-sigma ``sigma`` at every epsilon knot and ``shape_sigma`` at every shape knot.
     """
 
     knots: FloatArray
     sigma: FloatArray
+    shape_knots: FloatArray = field(default_factory=lambda: np.zeros(0))
+    n_shapes: int = 0
+    shape_sigma: float = 0.02
 
     def __post_init__(self) -> None:
         if self.knots.shape != self.sigma.shape or self.knots.ndim != 1:
             raise ValueError("one a priori sigma per Mach knot")
-        if self.knots.shape[0] > 1 and np.any(np.diff(self.knots) <= 0):
-            raise ValueError("Mach knots must be strictly increasing")
+        for kn in (self.knots, self.shape_knots):
+            if kn.shape[0] > 1 and np.any(np.diff(kn) <= 0):
+                raise ValueError("Mach knots must be strictly increasing")
+        if self.n_shapes and not (np.isfinite(self.shape_sigma) and self.shape_sigma > 0):
+            raise ValueError("a priori sigmas must be positive and finite")
         if not np.all(np.isfinite(self.sigma) & (self.sigma > 0)):
             raise ValueError("a priori sigmas must be positive and finite")
+
+    @property
+    def n_shape_terms(self) -> int:
+        """Number of shape coefficients."""
+        return self.n_shapes * int(self.shape_knots.shape[0])
+
+    @property
+    def prior_sigma(self) -> FloatArray:
+        """A priori one-sigma of every parameter (m,)."""
+        out: FloatArray = np.concatenate([self.sigma, np.full(self.n_shape_terms,
+                                                              self.shape_sigma)])  # fmt: skip
+        return out
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Parameter names (as the streaming estimators' states)."""
+        eps = [f"fads_epsilon_{b}" for b in range(self.knots.shape[0])]
+        return (*eps, *shape_names(self.n_shapes, int(self.shape_knots.shape[0])))
+
+    @property
+    def mach(self) -> FloatArray:
+        """The knot Mach of every parameter (m,)."""
+        out: FloatArray = np.concatenate([self.knots, np.tile(self.shape_knots, self.n_shapes)])
+        return out
+
+    def corrected(self, model: PressureModel, theta: FloatArray) -> EpsilonCorrectedModel:
+        """``model`` with these parameters at ``theta``."""
+        return EpsilonCorrectedModel(model, self.knots, theta, self.shape_knots, self.n_shapes)
 
 
 @dataclass(frozen=True)
@@ -1193,12 +1229,12 @@ def solve_batch(
         )
     free_g = np.concatenate([~dead, ~dead]) & opt.estimate_global
     mp = model_params if opt.estimate_global else None
-    n_theta = 0 if mp is None else mp.knots.shape[0]
+    n_theta = 0 if mp is None else mp.prior_sigma.shape[0]
     theta = np.zeros(n_theta)
-    theta_info = np.zeros(0) if mp is None else 1.0 / mp.sigma**2
+    theta_info = np.zeros(0) if mp is None else 1.0 / mp.prior_sigma**2
 
     def model_of(th: FloatArray) -> PressureModel:
-        return model if mp is None else EpsilonCorrectedModel(model, mp.knots, th)
+        return model if mp is None else mp.corrected(model, th)
 
     # Instants with fewer than three usable taps cannot determine (M, alpha, beta).
     n_used = np.sum(w > 0, axis=1)

@@ -37,6 +37,7 @@ from cevkf.estimators.statespace import (
     flight_at,
     imu_process_noise,
     imu_propagate,
+    n_linear_terms,
     ncr_transition,
     segment_index,
     tap_measurement_into,
@@ -325,7 +326,7 @@ def sample_reading(
 ) -> float:
     """Predicted reading of sample ``i`` of epoch ``k`` at state ``x``; gradient in ``h``.
 
-    ``jac`` (3, lead) and ``d_eps`` (n_eps,) are scratch (:func:`scratch`)."""
+    ``jac`` (3, lead) and ``d_eps`` are scratch (:func:`scratch`)."""
     ep_t, ep_pinf, ep_a, s_t, s_tap, _, _, _, pm, cal = meas
     return tap_measurement_into(kind, x, lead, cal, n_taps, s_tap[i], s_t[i] - ep_t[k], u6,
                                 ep_a[k], ep_pinf[k], scales, pm, h, want_jac, jac,
@@ -334,8 +335,9 @@ def sample_reading(
 
 @numba.njit(cache=True)
 def scratch(lead: int, meas: _Meas) -> tuple[FloatArray, FloatArray]:
-    """Scratch of :func:`sample_reading`: ``jac`` (3, lead) and ``d_eps`` (n_eps,)."""
-    return np.empty((3, lead)), np.empty(meas[8][7].shape[0])
+    """Scratch of :func:`sample_reading`: ``jac`` (3, lead) and ``d_eps``
+    (:func:`~cevkf.estimators.statespace.n_linear_terms`,)."""
+    return np.empty((3, lead)), np.empty(n_linear_terms(meas[8]))
 
 
 # Samples whose post-fit residual variance is below this fraction of their noise

@@ -132,6 +132,11 @@ class FilterModel:
         The shift enters as the product kappa x alpha: kept small a priori, a
         wide one and a wide alpha make the first epochs too nonlinear for one
         unscented step.
+    shape_knots : tuple of float
+        Mach knots of the model error's shape coefficients (as many as
+        ``state.n_shape_knots``).
+    shape_sigma : float
+        A priori sigma of every shape coefficient (zero mean).
     """
 
     pressure: SeriesPressureModel
@@ -152,6 +157,8 @@ class FilterModel:
     eps_knots: tuple[float, ...] = ()
     eps_sigma: float = 0.05
     kappa_sigma: float = 0.05
+    shape_knots: tuple[float, ...] = ()
+    shape_sigma: float = 0.02
 
     def __post_init__(self) -> None:
         if self.pressure.layout.n_taps != self.state.n_taps:
@@ -162,6 +169,10 @@ class FilterModel:
             raise ValueError("one epsilon Mach knot per epsilon state")
         if len(self.eps_knots) > 1 and np.any(np.diff(self.eps_knots) <= 0):
             raise ValueError("epsilon Mach knots must increase")
+        if self.state.n_shapes and len(self.shape_knots) != self.state.n_shape_knots:
+            raise ValueError("one shape Mach knot per shape coefficient knot")
+        if len(self.shape_knots) > 1 and np.any(np.diff(self.shape_knots) <= 0):
+            raise ValueError("shape Mach knots must increase")
 
     @property
     def r_var(self) -> FloatArray:
@@ -206,6 +217,8 @@ class KernelInputs:
     sin_lam: FloatArray
     eps_knots: FloatArray
     has_kappa: bool
+    shape_knots: FloatArray
+    n_shapes: int
     q_flight: FloatArray
     q_imu: FloatArray
     q_cal: FloatArray
@@ -215,7 +228,7 @@ class KernelInputs:
 def pressure_tuple(ki: KernelInputs) -> tuple[Any, ...]:
     """The pressure model as :func:`cevkf.estimators.statespace.model_pressure` takes it."""
     return (ki.knots, ki.poly, ki.cos_phi, ki.sin_phi, ki.gamma, ki.cos_lam, ki.sin_lam,
-            ki.eps_knots, ki.has_kappa)  # fmt: skip
+            ki.eps_knots, ki.has_kappa, ki.shape_knots, ki.n_shapes)  # fmt: skip
 
 
 def measurement_tuple(ki: KernelInputs) -> tuple[Any, ...]:
@@ -282,6 +295,8 @@ def kernel_inputs(model: FilterModel, stream: SampleStream, prior: Prior) -> Ker
         np.sin(model.pressure.layout.cone_rad),
         np.asarray(model.eps_knots, dtype=float),
         bool(st.kappa),
+        np.asarray(model.shape_knots if st.n_shape_terms else (), dtype=float),
+        int(st.n_shapes if st.n_shape_terms else 0),
         model.process.q_flight(),
         model.process.q_imu(),
         model.process.q_cal(),

@@ -347,6 +347,8 @@ def initial_prior(
         p0[lead + kb, lead + kb] = model.eps_sigma**2
     if st.kappa:
         p0[lead + st.n_eps, lead + st.n_eps] = model.kappa_sigma**2
+    for kb in range(st.shape_start, st.shape_start + st.n_shape_terms):
+        p0[kb, kb] = model.shape_sigma**2
     xs = np.broadcast_to(np.asarray(prior.x_sigma, dtype=float), (stream.n_epochs, 3))
     if st.kind == KIND_RESET:
         if not np.all(np.isfinite(xs[0])):

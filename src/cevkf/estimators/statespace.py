@@ -42,7 +42,13 @@ import numpy as np
 
 from cevkf.core.cpseries import tap_pressure_one, tap_pressure_trig
 from cevkf.core.kinematics import rodrigues_coefficients
-from cevkf.core.modelerror import band_weight, cp_max_one, impact_cosine_trig
+from cevkf.core.modelerror import (
+    band_weight,
+    cp_max_one,
+    impact_cosine_trig,
+    shape_names,
+    shape_one,
+)
 from cevkf.core.types import FloatArray
 
 KIND_RESET = 0
@@ -75,6 +81,12 @@ class StateLayout:
         Mach knots of the in-flight FADS epsilon (0: none).
     kappa : bool
         Whether the stagnation-point shift is a state.
+    n_shapes : int
+        Shape functions of the model error (:func:`cevkf.core.modelerror.shape_one`), each
+        with a coefficient at every one of ``n_shape_knots`` Mach knots, after the shift
+        (shape-major: shape ``k``'s knots together).
+    n_shape_knots : int
+        Mach knots of the shape coefficients.
     """
 
     kind: int
@@ -82,6 +94,8 @@ class StateLayout:
     imu_scales: bool = True
     n_eps: int = 0
     kappa: bool = False
+    n_shapes: int = 0
+    n_shape_knots: int = 0
 
     @property
     def lead(self) -> int:
@@ -95,7 +109,17 @@ class StateLayout:
     @property
     def n_model(self) -> int:
         """Number of pressure-model parameters."""
-        return self.n_eps + int(self.kappa)
+        return self.n_eps + int(self.kappa) + self.n_shape_terms
+
+    @property
+    def n_shape_terms(self) -> int:
+        """Number of shape coefficients."""
+        return self.n_shapes * self.n_shape_knots if self.n_shapes else 0
+
+    @property
+    def shape_start(self) -> int:
+        """Index of the first shape coefficient."""
+        return self.lead + self.n_eps + int(self.kappa)
 
     @property
     def cal(self) -> int:
@@ -132,6 +156,7 @@ class StateLayout:
                 lead += [f"accel_scale_error_{a}" for a in "xyz"]
         model = [f"fads_epsilon_{b}" for b in range(self.n_eps)]
         model += ["stagnation_shift"] if self.kappa else []
+        model += list(shape_names(self.n_shapes, self.n_shape_knots))
         return lead + model + [f"{t}_scale" for t in taps] + [f"{t}_bias_pa" for t in taps]
 
 
@@ -694,11 +719,21 @@ def flight_at(
 
 
 PressureTuple = tuple[
-    FloatArray, FloatArray, FloatArray, FloatArray, float, FloatArray, FloatArray, FloatArray, bool
-]
-"""``(knots, poly, cos_phi, sin_phi, gamma, cos_lam, sin_lam, eps_knots, has_kappa)``: the
-bound seven-term model (:class:`cevkf.core.cpseries.MachSplines` arrays and the taps' clock
-and cone angles) and the in-flight model parameters (:mod:`cevkf.core.modelerror`)."""
+    FloatArray, FloatArray, FloatArray, FloatArray, float, FloatArray, FloatArray, FloatArray, bool,
+    FloatArray, int,
+]  # fmt: skip
+"""``(knots, poly, cos_phi, sin_phi, gamma, cos_lam, sin_lam, eps_knots, has_kappa,
+shape_knots, n_shapes)``: the bound seven-term model (:class:`cevkf.core.cpseries.MachSplines`
+arrays and the taps' clock and cone angles) and the in-flight model parameters
+(:mod:`cevkf.core.modelerror`)."""
+
+
+@numba.njit(cache=True)
+def n_linear_terms(pm: PressureTuple) -> int:
+    """Model parameters the pressure is linear in: the epsilon knots and the shape terms
+    (the size of :func:`model_pressure`'s ``d_eps``)."""
+    n: int = pm[7].shape[0] + pm[9].shape[0] * pm[10]
+    return n
 
 
 @numba.njit(cache=True)
@@ -716,21 +751,25 @@ def model_pressure(
     """Pressure of tap ``j`` with the state's model parameters, and its partials.
 
     ``P(M, (1 + kappa) alpha, (1 + kappa) beta)`` of the seven-term model plus
-    ``P_inf gamma/2 M^2 eps(M) Cp_max(M) sin^2 eta`` (:mod:`cevkf.core.modelerror`),
-    with ``eps`` and ``kappa`` read from ``x`` after the lead block.
+    ``P_inf gamma/2 M^2 Cp_max(M) (eps(M) sin^2 eta + sum_k c_k(M) phi_k(cos eta))``
+    (:mod:`cevkf.core.modelerror`), with ``eps``, ``kappa`` and the shape coefficients
+    read from ``x`` after the lead block.
 
     Returns
     -------
     p_pa, dp_dmach, dp_dalpha, dp_dbeta, dp_dkappa : float
-        The pressure (Pa) and its derivatives; ``d_eps`` (n_eps,) receives
-        ``dp / d eps_b``.
+        The pressure (Pa) and its derivatives; ``d_eps`` (:func:`n_linear_terms`,)
+        receives ``dp / d eps_b`` and then ``dp / d c_kb`` (shape-major).
     """
-    knots, poly, cos_phi, sin_phi, gamma, cos_lam, sin_lam, eps_knots, has_kappa = pm
+    knots, poly, cos_phi, sin_phi, gamma = pm[0], pm[1], pm[2], pm[3], pm[4]
+    cos_lam, sin_lam, eps_knots, has_kappa = pm[5], pm[6], pm[7], pm[8]
+    shape_knots, n_shapes = pm[9], pm[10]
     n_eps = eps_knots.shape[0]
+    n_sk = shape_knots.shape[0]
     f = 1.0 + x[lead + n_eps] if has_kappa else 1.0
     a2 = f * alpha
     b2 = f * beta
-    if n_eps == 0:
+    if n_eps == 0 and n_shapes * n_sk == 0:
         p, pm_, pa_, pb_ = tap_pressure_one(
             knots, poly, cos_phi, sin_phi, j, mach, a2, b2, p_inf_pa, gamma
         )
@@ -761,6 +800,21 @@ def model_pressure(
         pb_ -= 2.0 * q * eps * cpm * ce * ce_b
         for b in range(n_eps):
             d_eps[b] *= q * cpm * s2
+        # Shape terms: Cp_max sum_k c_k(M) phi_k(cos eta), each c_k through its own knots.
+        start = lead + n_eps + (1 if has_kappa else 0)
+        for k in range(n_shapes if n_sk else 0):
+            phi, dphi = shape_one(k, ce)
+            c = 0.0
+            dc = 0.0
+            for b in range(n_sk):
+                w, dw = band_weight(shape_knots, b, mach)
+                c += x[start + k * n_sk + b] * w
+                dc += x[start + k * n_sk + b] * dw
+                d_eps[n_eps + k * n_sk + b] = q * cpm * phi * w
+            p += q * cpm * c * phi
+            pm_ += dq * cpm * c * phi + q * (dc * cpm + c * dcpm) * phi
+            pa_ += q * cpm * c * dphi * ce_a
+            pb_ += q * cpm * c * dphi * ce_b
     return p, pm_, f * pa_, f * pb_, alpha * pa_ + beta * pb_
 
 
@@ -788,7 +842,7 @@ def tap_measurement(
     :func:`model_pressure`); ``cal`` is the index of the first scale factor.
     """
     jac = np.empty((3, lead))
-    d_eps = np.empty(pm[7].shape[0])
+    d_eps = np.empty(n_linear_terms(pm))
     return tap_measurement_into(kind, x, lead, cal, n_taps, j, delta, u6, sound_speed_m_s,
                                 p_inf_pa, scales, pm, h_row, want_jac, jac, d_eps)  # fmt: skip
 
@@ -813,8 +867,10 @@ def tap_measurement_into(
     d_eps: FloatArray,
 ) -> float:
     """:func:`tap_measurement` with its scratch passed in: ``jac`` (3, lead) and ``d_eps``
-    (n_eps,), overwritten (the filter's loops predict every sample: no allocation each)."""
+    (:func:`n_linear_terms`,), overwritten (the filter's loops predict every sample: no
+    allocation each)."""
     n_eps = pm[7].shape[0]
+    n_sh = pm[9].shape[0] * pm[10]
     mach, alpha, beta = flight_at(kind, x[:lead], delta, u6, sound_speed_m_s, scales, jac, want_jac)
     p, dm, da, db, dk = model_pressure(x, lead, j, mach, alpha, beta, p_inf_pa, pm, d_eps)
     s = x[cal + j]
@@ -827,6 +883,9 @@ def tap_measurement_into(
             h_row[lead + b] = s * d_eps[b]
         if pm[8]:
             h_row[lead + n_eps] = s * dk
+        start = lead + n_eps + (1 if pm[8] else 0)
+        for b in range(n_sh):
+            h_row[start + b] = s * d_eps[n_eps + b]
         h_row[cal + j] = p
         h_row[cal + n_taps + j] = 1.0
     return float(s * p + x[cal + n_taps + j])

@@ -57,6 +57,7 @@ from cevkf.estimators.statespace import (
     imu_step_inputs,
     imu_steps,
     model_pressure,
+    n_linear_terms,
     ncr_transition,
     segment_index,
     tap_measurement,
@@ -533,7 +534,13 @@ def ukf_run(
     pm = pmod
     n_eps = pm[7].shape[0]
     has_kappa = pm[8]
-    d_eps = np.empty(n_eps)
+    n_lin = n_linear_terms(pm)
+    d_eps = np.empty(n_lin)
+    # State index of each linear model parameter (epsilon knots, then shape terms).
+    lin_idx = np.empty(n_lin, dtype=np.int64)
+    for b in range(n_lin):
+        lin_idx[b] = lead + b if b < n_eps else lead + b + (1 if has_kappa else 0)
+    kappa_at = lead + n_eps if has_kappa else -1
     q_flight, q_imu, q_cal, gate = noise
     out_x, out_p, out_xpred, _out_f, out_q, s_nis, s_status, ep_nis, ep_m, p_keep = outs
     # Lean outputs (live): no predictions or process noises kept.
@@ -632,7 +639,7 @@ def ukf_run(
             return
         # Measurement sigma points; the lead-block work once for the points that share it.
         pcentre = np.empty(m)
-        dcentre = np.empty((m, n_eps))  # dP/d eps at the centre, sample by sample
+        dcentre = np.empty((m, n_lin))  # dP/d theta_lin at the centre, sample by sample
         flc = np.empty(3)
         if use_nominal:
             # The measurement model linearised about the nominal trajectory.
@@ -675,13 +682,15 @@ def ukf_run(
             moves = _moves_lead(s, n, lead)
             # The pressure model also reads the model parameters (after the lead block).
             moves_pm = _moves_lead(s, n, cal)
-            # A point off the centre in the epsilon knots alone shares the centre's flight
-            # condition and series: its pressure is linear in epsilon, so it is the
-            # centre's moved along dP/d eps (no evaluation; the same to round-off). The
-            # Cholesky column of a knot also moves every state after it, the stagnation
-            # shift among them, in which the pressure is not linear: with the shift a
-            # state those points are evaluated in full.
-            eps_only = not moves and moves_pm and (s - 1) % n < lead + n_eps and not has_kappa
+            # A point off the centre in the linear model parameters alone (epsilon knots,
+            # shape terms) shares the centre's flight condition and series: its pressure
+            # is linear in them, so it is the centre's moved along dP/d theta (no
+            # evaluation; the same to round-off). The Cholesky column of a state also
+            # moves every state after it: an epsilon knot's moves the stagnation shift,
+            # in which the pressure is not linear, so with the shift a state those
+            # points are evaluated in full; the shape terms come after the shift.
+            col = (s - 1) % n
+            eps_only = not moves and moves_pm and col >= lead and col > kappa_at
             if moves:
                 fl0 = flight_at(kind, sig[s, :lead], 0.0, u6, ep_a[k], scales, jac, False)
                 flc[0], flc[1], flc[2] = fl0
@@ -697,8 +706,9 @@ def ukf_run(
                 j = s_tap[i]
                 if eps_only:
                     pj = pcentre[q]
-                    for b in range(n_eps):
-                        pj += dcentre[q, b] * (sig[s, lead + b] - sig[0, lead + b])
+                    for b in range(n_lin):
+                        c = lin_idx[b]
+                        pj += dcentre[q, b] * (sig[s, c] - sig[0, c])
                 elif moves_pm:
                     mach, al, be = flight_at(
                         kind, sig[s, :lead], s_t[i] - ep_t[k], u6, ep_a[k], scales, jac, False

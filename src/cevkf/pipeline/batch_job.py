@@ -44,6 +44,7 @@ from cevkf.estimators.batch import (
 from cevkf.pipeline.ambient import ambient_at, flight_ambient, shot_atmosphere
 from cevkf.pipeline.frames import FrameGroups, group_frames, tap_samples
 from cevkf.pipeline.model_error import (
+    SHAPE_KNOT_SPACING,
     ModelCalibration,
     ModelErrorOptions,
     decide,
@@ -438,7 +439,10 @@ def run_batch(
         mach_sigma = np.broadcast_to(np.asarray(prior.x_sigma, dtype=float), prior.x_mean.shape)
         radar = prior.x_mean[:, 0] if np.all(np.isfinite(mach_sigma[:, 0])) else None
         knots = np.array(epsilon_knots(data, radar))
-        mp = ModelParameters(knots, np.full(knots.shape[0], db.uncertainty.epsilon_sigma))
+        s_knots = np.array(epsilon_knots(data, radar, SHAPE_KNOT_SPACING) if mopt.shapes else ())
+        mp = ModelParameters(knots, np.full(knots.shape[0], db.uncertainty.epsilon_sigma),
+                             s_knots, mopt.shapes if s_knots.size else 0,
+                             db.uncertainty.shape_sigma)  # fmt: skip
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", EstimationWarning)
         try:
@@ -476,9 +480,8 @@ def run_batch(
         g_prior = prior.g_covariance() if method == "minvar" else np.full_like(sol.g_cov, np.inf)
         sol = dataclasses.replace(sol, g_cov=widened(sol.g_cov, g_prior, noise))
     if mp is not None:
-        names = tuple(f"fads_epsilon_{b}" for b in range(mp.knots.shape[0]))
         extra = outer_sum([r.theta - sol.theta for r in responses]) if responses else None
-        d = decide(names, mp.knots, sol.theta, sol.theta_cov, mp.sigma, mopt, extra,
+        d = decide(mp.names, mp.mach, sol.theta, sol.theta_cov, mp.prior_sigma, mopt, extra,
                    noise)  # fmt: skip
 
         def held(x: FloatArray, g: FloatArray, theta: FloatArray) -> tuple[FloatArray, ...]:
@@ -487,10 +490,16 @@ def run_batch(
                               theta, sol.theta_cov, d.moved(theta - sol.theta))  # fmt: skip
 
         x, x_cov, g, g_cov = held(sol.x, sol.g, sol.theta)
+        # The correction's effect: the same solution with every model parameter at zero.
+        m = sol.theta.shape[0]
+        at_table = dataclasses.replace(d, held=np.arange(m), value=np.zeros(m),
+                                       cov=np.zeros((m, m)), response=None)  # fmt: skip
+        x_table = hold_batch(sol.x, sol.x_cov, sol.x_theta_cov, sol.g, sol.g_cov, sol.g_theta_cov,
+                             sol.theta, sol.theta_cov, at_table)[0]  # fmt: skip
         moved = [held(r.x, r.g, r.theta) for r in responses]
         d_x, d_g = [m[0] - x for m in moved], [m[2] - g for m in moved]
         sol = dataclasses.replace(sol, x=x, x_cov=x_cov, g=g, g_cov=g_cov)
-        calibration = d.calibration
+        calibration = d.calibration.with_flight_effect(x, x_table)
     else:
         d_x, d_g = [r.x - sol.x for r in responses], [r.g - sol.g for r in responses]
     if responses:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from cevkf.core.modelerror import DEFAULT_SHAPES, MAX_SHAPES
 from cevkf.core.quantisation import low_frequency_excess
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import PressureData, initial_mach
@@ -46,6 +47,9 @@ from cevkf.shot.model import Shot
 # Spacing of the in-flight FADS epsilon's Mach knots, and their margin beyond the shot's Mach.
 EPS_KNOT_SPACING = 0.3
 EPS_KNOT_MARGIN = 0.05
+# Spacing of the shape coefficients' Mach knots: coarser (three per knot, and a shape's
+# change with Mach is slower than the flight's sweep through it).
+SHAPE_KNOT_SPACING = 0.6
 
 OUTCOME_CALIBRATED = "calibrated"
 OUTCOME_NOT_SIGNIFICANT = "no significant correction"
@@ -75,6 +79,11 @@ class ModelErrorOptions:
     min_information : float
         Fraction of a parameter's a priori variance the shot must remove for it
         to count as observable.
+    shapes : int
+        Shape functions of the model error in the impact angle, each with a
+        coefficient at Mach knots :data:`SHAPE_KNOT_SPACING` apart
+        (:mod:`cevkf.core.modelerror`; ``--model-shapes``; 0: epsilon and the
+        shift alone).
     act_on_test : bool
         Hold the parameters at the table when the correction test finds no
         significant correction (and unobservable ones at their a priori), as
@@ -92,6 +101,11 @@ class ModelErrorOptions:
     significance: float = 0.01
     min_information: float = 0.5
     act_on_test: bool = False
+    shapes: int = DEFAULT_SHAPES
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.shapes <= MAX_SHAPES:
+            raise ValueError(f"shapes must be in 0..{MAX_SHAPES}, got {self.shapes}")
 
     @property
     def model_states(self) -> bool:
@@ -124,12 +138,19 @@ class ModelCalibration:
     # the model that includes each, when the results are averaged over the models.
     groups: tuple[str, ...] = ()
     inclusion: tuple[float, ...] = ()
+    # What the correction does to the flight: the reported (M, alpha, beta) against the
+    # same run's with every model parameter at zero (the table as it is); empty: not known.
+    flight_effect: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def notes(self) -> list[str]:
         """Warnings about the parameters: those the shot barely informs."""
-        if self.outcome not in (OUTCOME_CALIBRATED, OUTCOME_ESTIMATED) or np.all(self.observable):
+        if self.outcome not in (OUTCOME_CALIBRATED, OUTCOME_ESTIMATED):
             return []
-        weak = ", ".join(n for n, o in zip(self.names, self.observable, strict=True) if not o)
+        # The nose level is considered by design, whatever the shot says of it.
+        weak = ", ".join(n for n, o in zip(self.names, self.observable, strict=True)
+                         if not o and _group_of(n) != "nose_level")  # fmt: skip
+        if not weak:
+            return []
         held = self.outcome == OUTCOME_CALIBRATED and np.any(self.reported != self.estimate)
         what = "held at the table" if held else "estimated, close to their a priori"
         return [f"model parameters the shot barely informs ({what}): {weak}"]
@@ -181,16 +202,39 @@ class ModelCalibration:
             "correction_dof": self.dof,
             "correction_p_value": self.p_value,
             "model_probability": dict(zip(self.groups, self.inclusion, strict=True)),
+            "flight_effect": dict(self.flight_effect),
         }
 
+    def with_flight_effect(self, reported: FloatArray, table: FloatArray) -> ModelCalibration:
+        """This report with :func:`flight_effect` of the two flights."""
+        return dataclasses.replace(self, flight_effect=flight_effect(reported, table))
 
-def epsilon_knots(data: PressureData, prior_mach: FloatArray | None = None) -> tuple[float, ...]:
+
+def flight_effect(reported: FloatArray, table: FloatArray) -> dict[str, float]:
+    """RMS and largest change of (M, alpha, beta) (N, 3; 1, rad, rad) that the model-error
+    correction makes: the reported flight minus the table's as it is, over the instants
+    both estimate; the angles in degrees (``summary.json``, the report)."""
+    d = np.asarray(reported, dtype=float) - np.asarray(table, dtype=float)
+    d = d[np.all(np.isfinite(d), axis=1)]
+    if d.shape[0] == 0:
+        return {}
+    d[:, 1:] = np.degrees(d[:, 1:])
+    rms = np.sqrt(np.mean(d * d, axis=0))
+    top = np.max(np.abs(d), axis=0)
+    return {"mach_rms": float(rms[0]), "alpha_rms_deg": float(rms[1]),
+            "beta_rms_deg": float(rms[2]), "mach_max": float(top[0]),
+            "alpha_max_deg": float(top[1]), "beta_max_deg": float(top[2])}  # fmt: skip
+
+
+def epsilon_knots(
+    data: PressureData, prior_mach: FloatArray | None = None, spacing: float = EPS_KNOT_SPACING
+) -> tuple[float, ...]:
     """Mach knots for the in-flight FADS epsilon covering the shot's Mach range.
 
     The range comes from the radar Mach prior when there is one, else from the
     nose tap read as a stagnation pressure (:func:`~cevkf.estimators.batch.initial_mach`
-    with the nominal calibration); knots are spread evenly, about
-    ``EPS_KNOT_SPACING`` apart (at least two).
+    with the nominal calibration); knots are spread evenly, about ``spacing``
+    apart (at least two; :data:`SHAPE_KNOT_SPACING` gives the shape terms').
     """
     if prior_mach is not None and np.all(np.isfinite(prior_mach)):
         lo, hi = float(np.min(prior_mach)), float(np.max(prior_mach))
@@ -199,7 +243,7 @@ def epsilon_knots(data: PressureData, prior_mach: FloatArray | None = None) -> t
         m = initial_mach(data, np.zeros(n), np.concatenate([np.ones(n), np.zeros(n)]))
         lo, hi = float(np.min(m)), float(np.max(m))
     lo, hi = max(lo - EPS_KNOT_MARGIN, 0.1), hi + EPS_KNOT_MARGIN
-    k = max(2, int(np.ceil((hi - lo) / EPS_KNOT_SPACING)) + 1)
+    k = max(2, int(np.ceil((hi - lo) / spacing)) + 1)
     return tuple(float(v) for v in np.linspace(lo, hi, k))
 
 
@@ -311,18 +355,31 @@ def parameter_groups(names: tuple[str, ...]) -> list[np.ndarray]:
     """Indices of the parameter groups a model includes or leaves out together.
 
     The FADS epsilon knots are one group (one departure from the table, in Mach),
-    the stagnation-point shift another.
+    the stagnation-point shift another, the shape coefficients a third.
     """
-    eps = np.array([i for i, n in enumerate(names) if n != "stagnation_shift"], dtype=int)
-    shift = np.array([i for i, n in enumerate(names) if n == "stagnation_shift"], dtype=int)
-    return [g for g in (eps, shift) if g.size]
+    return [g for _, g in _named_groups(names)]
+
+
+def _group_of(name: str) -> str:
+    if name == "stagnation_shift":
+        return "stagnation_shift"
+    if name.startswith("nose_level_"):
+        return "nose_level"
+    return "shape" if name.startswith("model_shape_") else "epsilon"
+
+
+def _named_groups(names: tuple[str, ...]) -> list[tuple[str, np.ndarray]]:
+    """The groups of :func:`parameter_groups` with their names (epsilon, shift, shape)."""
+    out = []
+    for group in ("epsilon", "stagnation_shift", "shape", "nose_level"):
+        idx = np.array([i for i, n in enumerate(names) if _group_of(n) == group], dtype=int)
+        if idx.size:
+            out.append((group, idx))
+    return out
 
 
 def _group_names(names: tuple[str, ...]) -> tuple[str, ...]:
-    return tuple(
-        "stagnation_shift" if names[g[0]] == "stagnation_shift" else "epsilon"
-        for g in parameter_groups(names)
-    )
+    return tuple(g for g, _ in _named_groups(names))
 
 
 def _models(n_groups: int) -> list[tuple[bool, ...]]:
@@ -446,6 +503,69 @@ def averaged_response(
 
 
 def decide(
+    names: tuple[str, ...],
+    mach: FloatArray,
+    estimate: FloatArray,
+    post: FloatArray,
+    prior_sigma: FloatArray,
+    options: ModelErrorOptions,
+    extra: FloatArray | None = None,
+    noise_factor: float = 1.0,
+) -> _Decision:
+    """The decision of the module docstring, with the nose level considered (never estimated).
+
+    The nose level (``nose_level_*``, a scale of ``Cp_max``) moves the stagnation
+    pressure Mach is read from: the pressures tell it from Mach only through the
+    form of the shape functions across the other taps, an extrapolation the real
+    departure need not follow (estimated, it left the smoother's Mach seven times
+    worse than the table's on random departures). It is held at zero with its a
+    priori as consider covariance, the other parameters conditioned on it being zero
+    (``theta_R - G theta_L``, ``G = P_RL P_LL^-1``: exact for the Gaussian posterior)
+    and decided as :func:`decide_estimated` decides; the held values' error is
+    then ``e_R + G theta_L`` with ``theta_L ~ N(0, P0_L)``, which sets their joint
+    covariance with the level. Parameters and arguments as :func:`decide_estimated`.
+    """
+    m = estimate.shape[0]
+    lev = np.array([i for i, n in enumerate(names) if _group_of(n) == "nose_level"], dtype=int)
+    if lev.size == 0 or not options.calibrate:
+        return decide_estimated(names, mach, estimate, post, prior_sigma, options, extra,
+                                noise_factor)  # fmt: skip
+    rest = np.setdiff1d(np.arange(m), lev)
+    gain = np.linalg.solve(post[np.ix_(lev, lev)], post[lev][:, rest]).T  # P_RL P_LL^-1
+    a = np.zeros((rest.size, m))
+    a[:, rest] = np.eye(rest.size)
+    a[:, lev] = -gain
+    est_r = a @ estimate
+    post_r = post[np.ix_(rest, rest)] - gain @ post[lev][:, rest]
+    extra_r = None if extra is None else a @ extra @ a.T
+    d = decide_estimated(tuple(names[i] for i in rest), mach[rest], est_r,
+                         0.5 * (post_r + post_r.T), prior_sigma[rest], options, extra_r,
+                         noise_factor)  # fmt: skip
+    lev_cov = np.diag(prior_sigma[lev] ** 2)
+    if not options.consider:
+        lev_cov = np.zeros_like(lev_cov)
+    g_h = gain[d.held]
+    cov = np.block([[d.cov + g_h @ lev_cov @ g_h.T, g_h @ lev_cov],
+                    [lev_cov @ g_h.T, lev_cov]])  # fmt: skip
+    held = np.concatenate([rest[d.held], lev])
+    value = np.concatenate([d.value, np.zeros(lev.size)])
+    response = None
+    if d.response is not None:
+        response = np.zeros((m, m))
+        response[np.ix_(rest, np.arange(m))] = d.response @ a
+    c = d.calibration
+    sigma, reported = prior_sigma.copy(), np.zeros(m)
+    sigma[rest], reported[rest] = c.sigma, c.reported
+    information = 1.0 - np.diag(post) / prior_sigma**2
+    observable = np.zeros(m, dtype=bool)
+    observable[rest] = c.observable
+    cal = dataclasses.replace(c, names=names, mach=mach, estimate=estimate.copy(), sigma=sigma,
+                              prior_sigma=prior_sigma, information=information,
+                              observable=observable, reported=reported)  # fmt: skip
+    return _Decision(held, value, cov, cal, response)
+
+
+def decide_estimated(
     names: tuple[str, ...],
     mach: FloatArray,
     estimate: FloatArray,
@@ -592,10 +712,7 @@ def model_error_hold(
     if idx.shape[0] == 0:
         return Hold(idx, np.zeros(0), np.zeros((0, 0))), off_calibration()
     names = tuple(st.names()[st.lead : st.lead + st.n_model])
-    mach = np.array([*model.eps_knots, *([np.nan] if st.kappa else [])], dtype=float)
-    prior_sigma = np.array(
-        [model.eps_sigma] * st.n_eps + ([model.kappa_sigma] if st.kappa else []), dtype=float
-    )
+    mach, prior_sigma = model_parameter_table(model)
     if sm is not None:
         x_theta, p_full = sm.x[0, idx], sm.p_first
     else:
@@ -605,6 +722,18 @@ def model_error_hold(
                noise_factor)  # fmt: skip
     response = None if d.response is None else d.response[np.ix_(d.held, d.held)]
     return Hold(idx[d.held], d.value, d.cov, response), d.calibration
+
+
+def model_parameter_table(model: FilterModel) -> tuple[FloatArray, FloatArray]:
+    """Knot Mach (NaN for the shift) and a priori sigma of a filter model's model states."""
+    st = model.state
+    shapes = st.n_shape_terms
+    mach = np.array([*model.eps_knots, *([np.nan] if st.kappa else []),
+                     *(list(model.shape_knots) * st.n_shapes if shapes else [])],
+                    dtype=float)  # fmt: skip
+    prior_sigma = np.array([model.eps_sigma] * st.n_eps + ([model.kappa_sigma] if st.kappa else [])
+                           + [model.shape_sigma] * shapes, dtype=float)  # fmt: skip
+    return mach, prior_sigma
 
 
 def off_calibration() -> ModelCalibration:

@@ -66,6 +66,7 @@ from cevkf.layouts import TapLayout
 from cevkf.pipeline.batch_job import DEFAULT_LOCAL_PRIOR, build_prior
 from cevkf.pipeline.consistency import NisTally, allowed_interval, nis_notes, static_nis_excess
 from cevkf.pipeline.live_stream import CausalStream
+from cevkf.pipeline.model_error import model_parameter_table
 from cevkf.pipeline.smooth_job import filter_model
 from cevkf.pipeline.stream_build import build_stream
 from cevkf.pressure import SeriesPressureModel
@@ -841,8 +842,9 @@ class RealtimeEstimator:
         if self.model is None or not self.model.state.n_model:
             return None
         lay = self.model.state
-        knots = list(self.model.eps_knots) + ([None] if lay.kappa else [])
-        prior = [self.model.eps_sigma] * lay.n_eps + ([self.model.kappa_sigma] if lay.kappa else [])
+        mach, prior_sigma = model_parameter_table(self.model)
+        knots = [float(m) if np.isfinite(m) else None for m in mach]
+        prior = [float(v) for v in prior_sigma]
         have = self.theta.shape[0] == lay.n_model
         return {
             "parameters": lay.names()[lay.lead : lay.cal],

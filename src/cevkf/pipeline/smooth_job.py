@@ -63,6 +63,7 @@ from cevkf.pipeline.consistency import (
 )
 from cevkf.pipeline.metrics import truth_flight
 from cevkf.pipeline.model_error import (
+    SHAPE_KNOT_SPACING,
     ModelCalibration,
     ModelErrorOptions,
     epsilon_knots,
@@ -219,13 +220,16 @@ def filter_model(
     stagnation_shift: bool = False,
     prior_mach: FloatArray | None = None,
     uncertainty: ModelUncertainty | None = None,
+    shapes: int = 0,
 ) -> FilterModel:
     """The filter model of a shot: IMU-aided when it has a full IMU (unless ``imu`` says).
 
     With ``model_cal`` the pressure model's FADS epsilon (at the knots of
     :func:`epsilon_knots`) is estimated too, with ``stagnation_shift`` also the
     stagnation-point shift (:mod:`cevkf.core.modelerror`), their a priori
-    from ``uncertainty`` (the database's, by default the table's own).
+    from ``uncertainty`` (the database's, by default the table's own); with ``shapes``
+    that many shape functions of the model error, each with coefficients at Mach
+    knots :data:`~cevkf.pipeline.model_error.SHAPE_KNOT_SPACING` apart.
     """
     has_imu = build.imu is not None
     if imu is True and not has_imu:
@@ -236,6 +240,11 @@ def filter_model(
     imu = kind == KIND_IMU
     layout = shot.meta.layout
     knots = epsilon_knots(build.instants, prior_mach) if model_cal else ()
+    s_knots = (
+        epsilon_knots(build.instants, prior_mach, SHAPE_KNOT_SPACING)
+        if model_cal and shapes
+        else ()
+    )
     unc = uncertainty or ModelUncertainty()
     return FilterModel(
         pressure,
@@ -243,7 +252,12 @@ def filter_model(
         # pressures see (1 + kappa) (alpha, beta), and kappa is the flow angles' own scale
         # (considered instead, as in the batch method: SmoothRun.shift_sigma).
         StateLayout(
-            kind, layout.n_taps, n_eps=len(knots), kappa=model_cal and stagnation_shift and imu
+            kind,
+            layout.n_taps,
+            n_eps=len(knots),
+            kappa=model_cal and stagnation_shift and imu,
+            n_shapes=shapes if s_knots else 0,
+            n_shape_knots=len(s_knots),
         ),
         layout.noise_sigma_pa,
         process=process or ProcessNoise(),
@@ -252,6 +266,8 @@ def filter_model(
         eps_knots=knots,
         eps_sigma=unc.epsilon_sigma,
         kappa_sigma=unc.stagnation_shift_sigma,
+        shape_knots=s_knots,
+        shape_sigma=unc.shape_sigma,
     )
 
 
@@ -315,7 +331,8 @@ def run_smooth(
     prior_mach = prior.x_mean[:, 0] if np.all(np.isfinite(mach_sigma)) else None
     model = filter_model(pressure, shot, build, imu=imu, gate_nis=gate_nis,
                          model_cal=mopt.model_states, stagnation_shift=mopt.stagnation_shift,
-                         prior_mach=prior_mach, uncertainty=db.uncertainty)  # fmt: skip
+                         prior_mach=prior_mach, uncertainty=db.uncertainty,
+                         shapes=mopt.shapes)  # fmt: skip
     t1 = time.perf_counter()
     iters = iterations if iterations is not None else limit or DEFAULT_ITERATIONS[model.state.kind]
     tol = ITERATION_TOL_SIGMA[model.state.kind]
@@ -373,6 +390,17 @@ def run_smooth(
     hold, calibration = model_error_hold(model, filt, sm, mopt, extra0, noise)
     filt_h, sm_held = hold_parameters(filt, sm, hold)
     assert sm_held is not None
+    st = model.state
+    if st.n_model:
+        # The correction's effect: the same run with every model parameter at zero.
+        idx = np.arange(st.lead, st.lead + st.n_model)
+        _, sm_table = hold_parameters(filt, sm, Hold(idx, np.zeros(idx.size),
+                                                     np.zeros((idx.size, idx.size))))  # fmt: skip
+        assert sm_table is not None
+        calibration = calibration.with_flight_effect(
+            flight_means(st, build.stream, sm_held.x)[0],
+            flight_means(st, build.stream, sm_table.x)[0],
+        )
     consider = None
     if responses:
         consider = _static_consider(model, build, filt, sm, filt_h, sm_held, hold, responses,

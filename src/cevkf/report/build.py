@@ -149,6 +149,38 @@ def consistency_table(inputs: ReportInputs) -> Table:
     return Table(["quantity", "value", "expected"], rows, cap, frozenset(flagged))
 
 
+def model_error_table(inputs: ReportInputs) -> Table | None:
+    """What each estimator did about the pressure model's error (``summary.json``)."""
+    rows: list[list[str]] = []
+    for r in (inputs.smoother, inputs.batch):
+        me = None if r is None else r.summary.get("model_error")
+        if r is None or not isinstance(me, dict) or not me.get("parameters"):
+            continue
+        probs = me.get("model_probability") or {}
+        fe = me.get("flight_effect") or {}
+        rows.append([
+            r.label,
+            str(me.get("outcome", "—")),
+            f"{_num(me.get('correction_chi2'), '.1f')} / {me.get('correction_dof', '?')}",
+            ", ".join(f"{k} {_num(v, '.2f')}" for k, v in probs.items()) or "—",
+            " / ".join(_num(fe.get(k), f) for k, f in (("mach_rms", ".4f"),
+                       ("alpha_rms_deg", ".3f"), ("beta_rms_deg", ".3f"))) if fe else "—",
+            " / ".join(_num(fe.get(k), f) for k, f in (("mach_max", ".4f"),
+                       ("alpha_max_deg", ".3f"), ("beta_max_deg", ".3f"))) if fe else "—",
+        ])  # fmt: skip
+    if not rows:
+        return None
+    cap = (
+        "The pressure model's in-flight calibration (model.csv per parameter): the "
+        "correction's chi-square test, each group's probability (its model's evidence; "
+        "the results are the models' average), and what the correction does to the "
+        "flight: the reported Mach / α / β minus the same run's with the table as it is."
+    )
+    cols = ["estimator", "outcome", "correction χ² / dof", "model probability",
+            "effect RMS (M / α° / β°)", "largest effect"]  # fmt: skip
+    return Table(cols, rows, cap)
+
+
 def settings_table(inputs: ReportInputs) -> Table:
     """Options and versions of each run, side by side."""
     sets = inputs.results
@@ -235,6 +267,9 @@ def report_sections(inputs: ReportInputs, shot: ShotTables | None) -> list[Secti
                                "correlation columns (written by older versions)."))  # fmt: skip
     blocks.append(consistency_table(inputs))
     sections.append(Section("Consistency: NIS and NEES", blocks))
+    me = model_error_table(inputs)
+    if me is not None:
+        sections.append(Section("Pressure-model error", [me]))
     sections.append(Section("Scale and bias per tap", [
         calibration_table(inputs, None if shot is None else shot.truth_taps)]))  # fmt: skip
     res = [

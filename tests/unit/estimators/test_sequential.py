@@ -45,6 +45,8 @@ KINDS = {
     "imu+eps": KIND_IMU,
     "imu+kappa": KIND_IMU,
     "imu+eps+kappa": KIND_IMU,
+    "ncr+eps+shape": KIND_NCR,
+    "imu+eps+kappa+shape": KIND_IMU,
 }
 VARIANTS = [(k, m) for k in KINDS for m in ("ekf", "ukf")]
 
@@ -89,21 +91,31 @@ def tiny_white():  # type: ignore[no-untyped-def]
 
 
 def _model(kind: str, shot, sb, gate: float = 25.0) -> FilterModel:  # type: ignore[no-untyped-def]
-    """``+eps``: with the FADS epsilon at three Mach knots; ``+kappa``: the stagnation shift.
+    """``+eps``: with the FADS epsilon at three Mach knots; ``+kappa``: the stagnation shift;
+    ``+shape``: three model-error shape functions at two Mach knots.
 
     The tap noise is the shot's own (what the batch method and the jobs take), not the
     layout file's nominal.
     """
     layout = shot.meta.layout
     knots = (1.6, 1.9, 2.2) if "+eps" in kind else ()
+    s_knots = (1.7, 2.1) if "+shape" in kind else ()
     return FilterModel(
         bind(default_database(), layout),
-        StateLayout(KINDS[kind], layout.n_taps, n_eps=len(knots), kappa="+kappa" in kind),
+        StateLayout(
+            KINDS[kind],
+            layout.n_taps,
+            n_eps=len(knots),
+            kappa="+kappa" in kind,
+            n_shapes=3 if s_knots else 0,
+            n_shape_knots=len(s_knots),
+        ),
         layout.noise_sigma_pa,
         process=ProcessNoise(flight_q=(1e-2, 2e5, 2e5)),
         imu_prior=ImuPrior(sin_flight_path=sb.sin_flight_path),
         gate_nis=gate,
         eps_knots=knots,
+        shape_knots=s_knots,
     )
 
 

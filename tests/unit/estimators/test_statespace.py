@@ -203,19 +203,25 @@ def test_flight_jacobian_of_velocity() -> None:
     np.testing.assert_allclose(back, v, rtol=1e-13)
 
 
-def _pressure_tuple(eps_knots: np.ndarray, kappa: bool):  # type: ignore[no-untyped-def]
+def _pressure_tuple(  # type: ignore[no-untyped-def]
+    eps_knots: np.ndarray, kappa: bool, shape_knots: np.ndarray | None = None, n_shapes: int = 0
+):
     layout = load_layout("9tap")
     sp = bind(default_database(), layout).splines
+    sk = np.zeros(0) if shape_knots is None else shape_knots
     return (sp.knots, sp.poly, np.cos(layout.clock_rad), np.sin(layout.clock_rad), 1.4,
-            np.cos(layout.cone_rad), np.sin(layout.cone_rad), eps_knots, kappa)  # fmt: skip
+            np.cos(layout.cone_rad), np.sin(layout.cone_rad), eps_knots, kappa, sk,
+            n_shapes)  # fmt: skip
 
 
 @pytest.mark.parametrize("kind", [KIND_NCR, KIND_IMU])
 @pytest.mark.parametrize("model_params", [False, True])
 def test_tap_measurement_gradient(kind: int, model_params: bool) -> None:
-    """Every column, flight, IMU errors, FADS epsilon, stagnation shift, scale, bias."""
+    """Every column: flight, IMU errors, FADS epsilon, stagnation shift, shape terms, scale,
+    bias."""
     eps_knots = np.array([0.8, 1.2, 1.9]) if model_params else np.zeros(0)
-    pm = _pressure_tuple(eps_knots, model_params)
+    shape_knots = np.array([1.0, 2.2]) if model_params else np.zeros(0)
+    pm = _pressure_tuple(eps_knots, model_params, shape_knots, 4 if model_params else 0)
     if kind == KIND_NCR:
         lead_x = np.array([1.6, np.radians(9.0), np.radians(-5.0), -1.2, 20.0, -15.0])
         lead_h = 1e-6 * np.maximum(np.abs(lead_x), 1e-2)
@@ -223,7 +229,11 @@ def test_tap_measurement_gradient(kind: int, model_params: bool) -> None:
         lead_x = _lead_state()
         lead_h = _steps(lead_x)
     n = 9
-    model_x = np.array([0.03, 0.06, -0.02, 0.08]) if model_params else np.zeros(0)
+    model_x = (
+        np.concatenate([[0.03, 0.06, -0.02, 0.08], 0.02 * RNG.normal(size=8)])
+        if model_params
+        else np.zeros(0)
+    )
     x = np.concatenate([lead_x, model_x, 1.0 + 0.01 * RNG.normal(size=n),
                         2000.0 * RNG.normal(size=n)])  # fmt: skip
     steps = np.concatenate([lead_h, np.full(model_x.shape[0], 1e-6), np.full(n, 1e-6),
@@ -275,6 +285,56 @@ def test_fads_epsilon_is_the_epsilon_newtonian_difference() -> None:
             x0[3:6] = 0.0
             without = model_pressure(x0, 3, j, m, a, b, 8.0e4, pm, np.empty(3))[0]
             assert with_eps - without == pytest.approx(q * (exact[j] - base[j]), rel=1e-10)
+
+
+def test_shape_terms_are_cp_max_times_legendre_in_cos2_eta() -> None:
+    """``Cp_max c_k(M) phi_k(u)``, against numpy's Legendre series, scipy's
+    Hermite interpolant and core.flow's Cp_max; and the batch method's vectorised model
+    (``EpsilonCorrectedModel``) against the filters' kernel."""
+    from numpy.polynomial import legendre
+    from scipy.interpolate import CubicHermiteSpline
+
+    from cevkf.core.flow import cp_max_and_derivative
+    from cevkf.core.newtonian import impact_cosine
+    from cevkf.pressure import EpsilonCorrectedModel
+
+    layout = load_layout("9tap")
+    kn = np.array([0.9, 1.6, 2.4])
+    n_sh = 4
+    pm = _pressure_tuple(np.zeros(0), False, kn, n_sh)
+    model = bind(default_database(), layout)
+    for _ in range(10):
+        m = RNG.uniform(0.5, 3.0)
+        a, b = RNG.uniform(-0.5, 0.5, 2)
+        c = RNG.uniform(-0.05, 0.05, (n_sh, 3))
+        x = np.concatenate([[m, a, b], c.reshape(-1)])
+        u = impact_cosine(a, b, layout.cone_rad, layout.clock_rad)[0]
+        cmax = float(cp_max_and_derivative(np.array(m), 1.4)[0])
+        expect = np.zeros(layout.n_taps)
+        for k in range(n_sh):
+            tangents = np.array([0.0, (c[k, 2] - c[k, 0]) / (kn[2] - kn[0]), 0.0])
+            ck = float(CubicHermiteSpline(kn, c[k], tangents)(np.clip(m, kn[0], kn[-1])))
+            # phi_0 = u^2 (the nose level); phi_k = u^2 (1 - u^2) P_(k-1)(2u^2 - 1).
+            if k == 0:
+                phi = u * u
+            else:
+                phi = u * u * (1 - u * u) * legendre.legval(2 * u * u - 1, np.eye(3)[k - 1])
+            expect += cmax * ck * np.where(u > 0.0, phi, 0.0)
+        q = 0.5 * 1.4 * 8.0e4 * m * m
+        x0 = x.copy()
+        x0[3:] = 0.0
+        corrected = EpsilonCorrectedModel(model, np.zeros(0), c.reshape(-1), kn, n_sh)
+        vec = tap_pressures(corrected, m, a, b, 8.0e4)
+        for j in range(layout.n_taps):
+            p, dm, da, db, _ = model_pressure(x, 3, j, m, a, b, 8.0e4, pm, np.empty(12))
+            p0 = model_pressure(x0, 3, j, m, a, b, 8.0e4, pm, np.empty(12))[0]
+            assert p - p0 == pytest.approx(q * expect[j], rel=1e-9, abs=1e-9 * q)
+            np.testing.assert_allclose(
+                [p, dm, da, db],
+                [vec.p_pa[j], vec.dp_dmach_pa[j], vec.dp_dalpha_pa_per_rad[j],
+                 vec.dp_dbeta_pa_per_rad[j]],
+                rtol=1e-9,
+            )  # fmt: skip
 
 
 def test_stagnation_shift_scales_the_flow_angles() -> None:

@@ -4,6 +4,8 @@ The sample shot's epsilon is far out (correction chi2 ~49 for 4 dof: the table's
 model has a weight of e^-20), so the average is the estimate with its posterior
 covariance, and conditioning on it must change nothing -- the consider passes of
 the static error included, whose own estimates move the values they are held at.
+Without the shape terms: the nose level among them is held at zero by design
+(its consider is checked against a dense solve in test_model_error_decide).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import pytest
 import cevkf.pipeline.batch_job as batch_job
 import cevkf.pipeline.model_error as model_error
 from cevkf.pipeline.batch_job import run_batch
+from cevkf.pipeline.model_error import ModelErrorOptions
 from cevkf.resources import data_path
 from cevkf.shot.io import read_shot
 
@@ -26,7 +29,8 @@ def test_batch_held_at_a_dominant_full_model_is_the_unheld_run(
     shot = read_shot(data_path("sample_shot"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        held = run_batch(shot).solution
+        opt = ModelErrorOptions(shapes=0)
+        held = run_batch(shot, model_error=opt).solution
         seen = []
 
         def unheld(*args, **kwargs):  # type: ignore[no-untyped-def]
@@ -36,7 +40,7 @@ def test_batch_held_at_a_dominant_full_model_is_the_unheld_run(
                                          d.calibration)  # fmt: skip
 
         monkeypatch.setattr(batch_job, "decide", unheld)
-        free = run_batch(shot).solution
+        free = run_batch(shot, model_error=opt).solution
     assert seen and seen[0][0] > 0.999999  # the full model has the weight
     ok = np.isfinite(free.x).all(axis=1)
     # Within what the table's weight of 1 - w moves (w > 1 - 1e-6): 1e-5 sigma.

@@ -253,3 +253,58 @@ def test_the_averaged_values_move_with_the_estimate_as_a_finite_difference_says(
     # The full model alone: the values are the estimate itself, and move with it.
     np.testing.assert_allclose(averaged_response(POST, groups, np.array([0, 0, 0, 1.0])),
                                np.eye(3))  # fmt: skip
+
+
+def test_the_nose_level_is_considered_as_a_dense_solve_with_it_fixed_says() -> None:
+    """Held through the decision, the flight is the estimate made with the level fixed at
+    zero, its covariance that estimate's own plus the level's a priori through its
+    sensitivity: both from a dense generalised least-squares solve, independent of the
+    posterior algebra (a linear-Gaussian problem: flight x (2), a shape s, the level l)."""
+    from cevkf.estimators.consider import Hold, condition
+
+    rng = np.random.default_rng(5)
+    n_obs = 40
+    h = rng.normal(size=(n_obs, 4))  # columns: x0, x1, shape, level
+    r = 0.3**2
+    prior_var = np.array([4.0, 4.0, 1.0, 0.02**2])
+    truth = np.array([0.5, -1.0, 2.0, 0.01])  # the shape far out: its model has the weight
+    y = h @ truth + rng.normal(scale=np.sqrt(r), size=n_obs)
+    # The joint posterior of everything (zero-mean priors).
+    info = h.T @ h / r + np.diag(1.0 / prior_var)
+    post = np.linalg.inv(info)
+    mean = post @ (h.T @ y / r)
+    names = ("model_shape_1_0", "nose_level_0")
+    sig = np.sqrt(prior_var[2:])
+    d = decide(names, np.array([1.0, 1.0]), mean[2:], post[2:, 2:], sig, ModelErrorOptions())
+    assert d.calibration.inclusion[0] > 1.0 - 1e-9  # the shape's model has all the weight
+    hold = Hold(2 + d.held, d.value, d.cov)
+    xc, pc = condition(mean[None], post[None], hold)
+
+    # Independent: the level fixed at zero (its column dropped), then its sensitivity.
+    def fixed(yy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = h[:, :3]
+        inf3 = a.T @ a / r + np.diag(1.0 / prior_var[:3])
+        cov3 = np.linalg.inv(inf3)
+        return cov3 @ (a.T @ yy / r), cov3
+
+    x_fixed, cov_fixed = fixed(y)
+    sens = (fixed(y + h[:, 3] * 1e-3)[0] - x_fixed) / 1e-3
+    expect_cov = cov_fixed + np.outer(sens, sens) * prior_var[3]
+    np.testing.assert_allclose(xc[0, :2], x_fixed[:2], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(pc[0, :2, :2], expect_cov[:2, :2], rtol=1e-6)
+    assert d.calibration.reported[1] == 0.0
+    assert d.calibration.sigma[1] == pytest.approx(sig[1])
+
+
+def test_flight_effect_is_the_rms_and_largest_change_in_degrees() -> None:
+    from cevkf.pipeline.model_error import flight_effect
+
+    table = np.zeros((4, 3))
+    reported = np.array([[0.01, np.radians(0.1), 0.0], [-0.01, np.radians(-0.3), 0.0],
+                         [0.0, 0.0, np.radians(0.2)], [np.nan, 0.0, 0.0]])  # fmt: skip
+    fe = flight_effect(reported, table)
+    # The NaN instant is left out: three instants.
+    assert fe["mach_rms"] == pytest.approx(np.sqrt(2e-4 / 3))
+    assert fe["alpha_rms_deg"] == pytest.approx(np.sqrt(0.1 / 3))
+    assert fe["alpha_max_deg"] == pytest.approx(0.3)
+    assert fe["beta_max_deg"] == pytest.approx(0.2)
