@@ -255,5 +255,5 @@ def test_live_output_rules(tmp_path: Path) -> None:
     res = _cevkf(
         "live", "--listen", "udp://127.0.0.1:0", "-o", str(tmp_path / "o3"), "--idle-timeout", "0.5"
     )
-    assert res.returncode == 3 and "no complete metadata" in res.stderr
+    assert res.returncode == 3 and "no usable metadata" in res.stderr
     assert not (tmp_path / "o3").exists()

@@ -121,7 +121,8 @@ def test_a_directory_that_is_not_a_campaign_is_never_used(tmp_path: Path) -> Non
 
 
 def test_usage_errors() -> None:
-    for extra in (["--truths", "exact"], ["--vary", "mach=3:2"], ["--vary", "mass=1:2"]):
+    for extra in (["--truths", "exact"], ["--vary", "mach=3:2"], ["--vary", "mass=1:2"],
+                  ["--model-error-pct", "60"], ["--model-shapes", "5"]):  # fmt: skip
         res = run_cevkf(*_cmd(Path("unused"), *extra))
         assert res.returncode == 2, (extra, res.stderr)
 
@@ -148,3 +149,20 @@ def test_campaign_on_an_existing_scheduler(tmp_path: Path) -> None:
     assert {line.split()[1] for line in trace.read_text().splitlines()} == {str(os.getpid())}
     table = pd.read_csv(out / "results.csv")
     assert list(table["run"]) == [0, 1, 2] and set(table["estimator"]) == {"smoother"}
+
+
+def test_a_campaign_of_random_departures_records_their_size(tmp_path: Path) -> None:
+    """``--truths perturbed --model-error-pct``: every run flies a random departure of that
+    size (recorded in its spec), the estimators carry the shape terms asked for."""
+    import json
+
+    out = tmp_path / "campaign"
+    res = run_cevkf(*_cmd(out, "--truths", "perturbed", "--model-error-pct", "3",
+                          "--model-shapes", "2", "--estimators", "smoother"))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((out / "campaign.json").read_text())
+    assert doc["settings"]["model_shapes"] == 2
+    assert doc["settings"]["base_config"]["pressure"]["model_error_pct_cp_max"] == 3.0
+    table = pd.read_csv(out / "results.csv")
+    assert set(table["truth"]) == {"perturbed"} and len(table) == RUNS
+    assert "departure 3 % of Cp_max" in (out / "report.html").read_text()

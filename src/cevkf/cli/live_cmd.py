@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from cevkf.errors import EXIT_BAD_INPUT, UsageError
     from cevkf.outputs import check_output, output_directory
     from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
-    from cevkf.pipeline.live_job import LiveOptions, LiveSession
+    from cevkf.pipeline.live_job import LiveOptions, LiveSession, document_validator
     from cevkf.pipeline.replay_job import warm_up
     from cevkf.progress import progress
     from cevkf.resources import data_path
@@ -123,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
         where = "" if is_loopback(host) else " (not loopback: reachable from the network)"
         print(f"{NAME}: listening on {label}{where}", file=sys.stderr, flush=True)
     window = args.reorder_ms / 1e3
-    rx = TelemetryReceiver(sock, window_s=window, window_wall_s=4 * window)
+    rx = TelemetryReceiver(sock, window_s=window, window_wall_s=4 * window,
+                           validate=document_validator(label))  # fmt: skip
     lopts = LiveOptions(
         realtime=opts,
         imu_warmup=args.imu_warmup,
@@ -169,9 +170,15 @@ def run(args: argparse.Namespace) -> int:
             restore()
             sock.close()
     if rx.shot_doc is None:
+        refused = (
+            f"; {rx.counts.rejected_documents} document(s) refused: "
+            + "; ".join(rx.counts.rejections)
+            if rx.counts.rejected_documents
+            else ""
+        )
         print(
-            f"{NAME}: error: {label}: no complete metadata received ({rx.counts.datagrams} "
-            "datagrams): nothing to estimate or record",
+            f"{NAME}: error: {label}: no usable metadata received ({rx.counts.datagrams} "
+            f"datagrams{refused}): nothing to estimate or record",
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT

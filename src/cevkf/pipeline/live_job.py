@@ -35,7 +35,7 @@ from cevkf.pipeline.replay_job import make_stream
 from cevkf.shot.io import METADATA_FILE, RADAR_COLUMNS, read_shot
 from cevkf.shot.model import CHANNEL_KINDS, Shot
 from cevkf.tables import read_json_object
-from cevkf.telemetry.receiver import MetadataError, TelemetryReceiver
+from cevkf.telemetry.receiver import MetadataError, TableInfo, TelemetryReceiver
 from cevkf.telemetry.sender import SenderTable
 
 MAX_PREALLOCATED_ROWS = 1_000_000
@@ -68,6 +68,25 @@ def sender_tables(shot_dir: str | Path, shot: Shot) -> tuple[dict[str, Any], lis
         )
     del shot
     return doc, tables
+
+
+def document_validator(label: str) -> Callable[[dict[str, Any], list[TableInfo]], None]:
+    """What the receiver asks of a metadata document before it locks onto its session: a
+    shot the estimators can read (``read_shot`` on empty tables). Its refusal is a
+    :class:`MetadataError` naming the field, not the received document's path."""
+
+    def validate(shot: dict[str, Any], tables: list[TableInfo]) -> None:
+        frames = {t.name: pd.DataFrame({c: np.zeros(0) for c in t.columns}) for t in tables}
+        try:
+            read_shot(label, document=shot, frames=frames)
+        except InputError as exc:
+            where = ", ".join(
+                w for w in (exc.field and f"field '{exc.field}'",
+                            exc.column and f"column '{exc.column}'") if w
+            )  # fmt: skip
+            raise MetadataError(f"{where}: {exc.message}" if where else exc.message) from None
+
+    return validate
 
 
 @dataclass
@@ -221,7 +240,10 @@ class LiveSession:
             now = rx.clock()
             if rx.end is not None and end_seen is None:
                 end_seen = now
-            if end_seen is not None and now - end_seen >= self.opt.end_grace_s:
+            # The end packet, then quiet: packets still arriving after an end (one forged
+            # early, or the real one overtaking the last rows) keep the reception open.
+            quiet_since = max(end_seen or now, rx.last_packet_wall or now)
+            if end_seen is not None and now - quiet_since >= self.opt.end_grace_s:
                 self.stop_reason = "end of shot"
                 break
             idle = self.opt.idle_timeout_s
@@ -269,6 +291,12 @@ class LiveSession:
             "corrupt": c.corrupt,
             "foreign": c.foreign,
             "duplicate": c.duplicate,
+            "late": c.late,
+            "implausible": c.implausible,
+            "dropped": c.dropped,
+            "refused": c.refused,
+            "rejected_documents": c.rejected_documents,
+            "rejections": c.rejections,
             "reordered": c.reordered,
             "in_order": c.in_order,
             "metadata_fragments": c.meta_fragments,

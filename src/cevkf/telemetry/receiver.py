@@ -10,17 +10,34 @@ heading:
 ``corrupt``    the right length but a wrong checksum
 ``foreign``    a valid packet of another sender run (session)
 ``duplicate``  a sequence number already received
+``late``       valid, but further behind the newest sequence number than the
+               receiver remembers (:data:`SEQ_WINDOW`): it cannot tell a new
+               packet from a duplicate, and its rows would come too late
+``implausible`` valid, but its sequence number jumps more than
+               :data:`MAX_SEQ_JUMP` past the newest, or an end packet that
+               declares fewer packets or rows than were received
+``dropped``    valid, before any usable document, beyond what is kept for it
+               (:data:`MAX_EARLY_BYTES`)
+``refused``    a fragment of a metadata document refused before the lock
 ``reordered``  valid, new, but older than the newest sequence number seen
 ``in_order``   valid, new, newest so far
 =============  ==============================================================
 
 and, once the end-of-shot packet (or the highest sequence number) says how
-many were sent, ``lost``: sequence numbers never received intact. The
-receiver locks onto the session of the first valid packet. Metadata fragments
-are collected until the document is whole (and its CRC-32 matches); row
-packets that come before it are kept and placed when it arrives. Rows go into
-one :class:`~cevkf.telemetry.reorder.TableBuffer` per table, which releases
-them in row order.
+many were sent, ``lost``: sequence numbers never received intact.
+
+The receiver locks onto the session whose metadata document is first whole
+(its CRC-32 matching), readable and accepted by the caller's ``validate``;
+until then it keeps every session's packets (within :data:`MAX_EARLY_BYTES`,
+at most :data:`MAX_DOCUMENTS` documents in progress), so neither a foreign
+packet nor an unusable document sent first takes the reception: a document
+refused is noted and counted (``rejected_documents``) and the receiver waits
+for another. The kept packets of the locked session are then taken in their
+order of arrival; the other sessions' count as ``foreign``. Rows go into one
+:class:`~cevkf.telemetry.reorder.TableBuffer` per table, which releases them
+in row order. The end packet kept is the latest plausible one (the sender's
+comes last), and a packet it says was never sent discards it, so an end
+forged early does not decide what was sent.
 """
 
 from __future__ import annotations
@@ -44,6 +61,7 @@ from cevkf.telemetry.packets import (
     Bad,
     End,
     MetaFragment,
+    Packet,
     Rows,
     decode,
 )
@@ -54,6 +72,16 @@ from cevkf.telemetry.sender import DOCUMENT_FORMAT, DOCUMENT_VERSION
 # (cevkf.shot.io.MAX_COLUMNS), and rows for 2.4 hours at full rate (11 500 a second).
 MAX_DECLARED_COLUMNS = 2000
 MAX_DECLARED_ROWS = 100_000_000
+# Packets kept before a usable document arrives (their datagram bytes), the documents
+# assembled at once, and the largest document: bounds on what a stream with no usable
+# metadata, or a flood of fragments, can take.
+MAX_EARLY_BYTES = 64 * 2**20
+MAX_DOCUMENTS = 8
+MAX_DOCUMENT_BYTES = 16 * 2**20
+# Sequence numbers remembered behind the newest (duplicates are told within them), and the
+# largest forward jump believed (a million packets: minutes of a full-rate stream).
+SEQ_WINDOW = 1 << 16
+MAX_SEQ_JUMP = 1 << 20
 
 
 class MetadataError(ValueError):
@@ -71,6 +99,10 @@ class ReceiverCounts:
     corrupt: int = 0
     foreign: int = 0
     duplicate: int = 0
+    late: int = 0
+    implausible: int = 0
+    dropped: int = 0
+    refused: int = 0
     reordered: int = 0
     in_order: int = 0
     meta_fragments: int = 0
@@ -78,7 +110,10 @@ class ReceiverCounts:
     end_packets: int = 0
     lost: int = 0
     sent: int | None = None
+    rejected_documents: int = 0
     examples: list[str] = field(default_factory=list)
+    # Why each refused document was refused (the first few).
+    rejections: list[str] = field(default_factory=list)
 
     def note(self, what: str) -> None:
         """Keep the first few bad datagrams' descriptions for the report."""
@@ -155,6 +190,10 @@ class TelemetryReceiver:
         How long a gap in a table's rows is waited for (shot time, wall time).
     clock : callable
         Wall clock (s).
+    validate : callable, optional
+        ``validate(shot, tables)`` raises :class:`MetadataError` (or ``ValueError``) for a
+        readable document the caller cannot use (a shot with no taps, say): the receiver
+        then waits for another document instead of locking onto it.
     """
 
     def __init__(
@@ -164,20 +203,29 @@ class TelemetryReceiver:
         window_s: float = 5e-3,
         window_wall_s: float = 0.02,
         clock: Callable[[], float] = time.perf_counter,
+        validate: Callable[[dict[str, Any], list[TableInfo]], None] | None = None,
     ) -> None:
         self.sock = sock
         self.window_s = window_s
         self.window_wall_s = window_wall_s
         self.clock = clock
+        self.validate = validate
         self.counts = ReceiverCounts()
         self.session: int | None = None
-        self._seen: set[int] = set()
+        # Sequence numbers received within SEQ_WINDOW of the newest, and how many in all.
+        self._seen: set[int] = set()  # packets other than end packets
+        self._end_seqs: set[int] = set()
+        self._unique = 0
         self._max_seq = -1
-        self._frags: dict[tuple[int, int], dict[int, bytes]] = {}
+        # Before the lock: documents being assembled, by (session, length, crc), and every
+        # session's packets in their order of arrival (datagram, arrival time).
+        self._frags: dict[tuple[int, int, int], dict[int, bytes]] = {}
+        self._pre: list[tuple[int, bytes, float]] = []
+        self._pre_bytes = 0
+        self._refused: set[tuple[int, int, int]] = set()
         self.shot_doc: dict[str, Any] | None = None
         self.tables: list[TableInfo] = []
         self.buffers: list[TableBuffer] = []
-        self._early: list[Rows] = []
         self.end: End | None = None
         self.first_packet_wall: float | None = None
         self.last_packet_wall: float | None = None
@@ -226,55 +274,67 @@ class TelemetryReceiver:
             return
         h = pk.header
         if self.session is None:
-            self.session = h.session
+            self._before_lock(pk, data, now)
+            return
         if h.session != self.session:
             c.foreign += 1
             c.note(f"datagram {c.datagrams}: packet of another session ({h.session:#010x})")
             return
-        if h.seq in self._seen:
-            c.duplicate += 1
-            return
-        self._seen.add(h.seq)
-        if h.seq < self._max_seq:
-            c.reordered += 1
-        else:
-            c.in_order += 1
-            self._max_seq = h.seq
-        if self.first_packet_wall is None:
-            self.first_packet_wall = now
-        self.last_packet_wall = now
-        if isinstance(pk, MetaFragment):
-            c.meta_fragments += 1
-            self._meta(pk, now)
-        elif isinstance(pk, Rows):
-            c.rows_packets += 1
-            self.clock_offset = min(self.clock_offset, now - h.t_s)
-            if self.shot_doc is None:
-                self._early.append(pk)
-            else:
-                self._rows(pk)
-        else:
-            c.end_packets += 1
-            if self.end is None:
-                self.end = pk
+        self._accept(pk, now)
 
-    def _meta(self, pk: MetaFragment, now: float) -> None:
-        if self.shot_doc is not None:
+    def _before_lock(self, pk: Packet, data: bytes, now: float) -> None:
+        """Keep a packet until a document says which session is the shot's."""
+        c = self.counts
+        if self._pre_bytes + len(data) > MAX_EARLY_BYTES:
+            c.dropped += 1
+            c.note(f"datagram {c.datagrams}: no usable metadata yet and "
+                   f"{MAX_EARLY_BYTES >> 20} MB of packets kept: dropped")  # fmt: skip
             return
-        key = (pk.length, pk.doc_crc)
+        self._pre.append((pk.header.session, data, now))
+        self._pre_bytes += len(data)
+        if isinstance(pk, MetaFragment):
+            doc = self._assemble(pk)
+            if doc is not None:
+                self._lock(pk.header.session, *doc)
+
+    def _assemble(self, pk: MetaFragment) -> tuple[dict[str, Any], list[TableInfo]] | None:
+        """Add a fragment; a whole, readable and accepted document, or None."""
+        c = self.counts
+        if pk.length > MAX_DOCUMENT_BYTES:
+            c.note(f"metadata fragment announces a {pk.length}-byte document (at most "
+                   f"{MAX_DOCUMENT_BYTES}): ignored")  # fmt: skip
+            return None
+        key = (pk.header.session, pk.length, pk.doc_crc)
+        if key not in self._frags and len(self._frags) >= MAX_DOCUMENTS:
+            self._frags.pop(next(iter(self._frags)))  # the oldest document in progress
         parts = self._frags.setdefault(key, {})
         parts[pk.index] = pk.data
-        if len(parts) < pk.count:
-            return
+        if len(parts) < pk.count or not all(i in parts for i in range(pk.count)):
+            return None
         data = b"".join(parts[i] for i in range(pk.count))
+        self._frags.pop(key, None)
         if len(data) != pk.length or zlib.crc32(data) != pk.doc_crc:
-            self._frags.pop(key, None)
-            self.counts.note("metadata fragments do not make the document they announce")
-            return
-        shot, tables = parse_document(data)
+            c.note("metadata fragments do not make the document they announce")
+            return None
+        try:
+            shot, tables = parse_document(data)
+            if self.validate is not None:
+                self.validate(shot, tables)
+        except ValueError as exc:  # MetadataError, or the caller's refusal
+            self._refused.add(key)
+            c.rejected_documents += 1
+            if len(c.rejections) < 5:
+                c.rejections.append(f"session {pk.header.session:#010x}: {exc}")
+            c.note(f"metadata document of session {pk.header.session:#010x} refused: {exc}")
+            return None
+        return shot, tables
+
+    def _lock(self, session: int, shot: dict[str, Any], tables: list[TableInfo]) -> None:
+        """Take ``session``'s document, then its kept packets in their order of arrival."""
+        self.session = session
         self.shot_doc = shot
         self.tables = tables
-        self.metadata_wall = now
+        self.metadata_wall = self.clock()
         self.buffers = []
         for t in tables:
             tcols = [i for i, name in enumerate(t.columns) if name.endswith("_s")]
@@ -282,9 +342,88 @@ class TelemetryReceiver:
             self.buffers.append(
                 TableBuffer(len(t.columns), tcols, self.window_s, self.window_wall_s, cap)
             )
-        for early in self._early:
-            self._rows(early)
-        self._early = []
+        kept, self._pre, self._pre_bytes, self._frags = self._pre, [], 0, {}
+        for sess, data, now in kept:
+            if sess != session:
+                self.counts.foreign += 1
+                continue
+            pk = decode(data)
+            assert not isinstance(pk, Bad)
+            if isinstance(pk, MetaFragment) and (sess, pk.length, pk.doc_crc) in self._refused:
+                self.counts.refused += 1  # not the stream's: its sequence numbers are not
+                continue
+            self._accept(pk, now)
+        self._refused = set()
+
+    def _accept(self, pk: Packet, now: float) -> None:
+        """A valid packet of the locked session: sequence bookkeeping, then its content."""
+        c = self.counts
+        h = pk.header
+        if self._max_seq >= 0 and h.seq > self._max_seq + MAX_SEQ_JUMP:
+            c.implausible += 1
+            c.note(f"packet {h.seq}: {h.seq - self._max_seq} past the newest "
+                   f"({self._max_seq}; at most {MAX_SEQ_JUMP}): dropped")  # fmt: skip
+            return
+        if h.seq < self._max_seq - SEQ_WINDOW:
+            c.late += 1
+            return
+        # End packets have sequence numbers of their own to be told apart by: one forged
+        # with a data packet's number must not make that packet a duplicate.
+        is_end = isinstance(pk, End)
+        if h.seq in (self._end_seqs if is_end else self._seen):
+            c.duplicate += 1
+            return
+        if isinstance(pk, End) and not self._plausible_end(pk):
+            c.implausible += 1
+            return
+        if is_end:
+            if len(self._end_seqs) >= 4096:  # a flood of plausible ends: the newest matter
+                self._end_seqs = set()
+            self._end_seqs.add(h.seq)
+        else:
+            self._seen.add(h.seq)
+            self._unique += 1
+        if h.seq < self._max_seq:
+            c.reordered += 1
+        else:
+            c.in_order += 1
+            # An end does not move the newest data packet (a forged one would make the rest
+            # of the stream look late).
+            self._max_seq = self._max_seq if is_end else h.seq
+            if len(self._seen) > 2 * SEQ_WINDOW:
+                floor = self._max_seq - SEQ_WINDOW
+                self._seen = {q for q in self._seen if q >= floor}
+        if self.end is not None and not isinstance(pk, End) and h.seq >= self.end.packets:
+            # A packet the end said was never sent: that end was not the sender's last word.
+            c.note(f"packet {h.seq} comes after an end packet that counted {self.end.packets}: "
+                   "that end is ignored")  # fmt: skip
+            self.end = None
+        if self.first_packet_wall is None:
+            self.first_packet_wall = now
+        self.last_packet_wall = now
+        if isinstance(pk, MetaFragment):
+            c.meta_fragments += 1  # the document is whole already: a repeat
+        elif isinstance(pk, Rows):
+            c.rows_packets += 1
+            self.clock_offset = min(self.clock_offset, now - h.t_s)
+            self._rows(pk)
+        else:
+            c.end_packets += 1
+            self.end = pk  # the latest plausible end (the sender's comes last)
+
+    def _plausible_end(self, pk: End) -> bool:
+        """An end packet that declares at least what was received (packets and rows)."""
+        got_rows = [b.rows_received for b in self.buffers]
+        # The sender's end follows every packet it counts (its sequence number is that count).
+        short = (
+            pk.packets < self._unique
+            or pk.header.seq < pk.packets
+            or any(r < g for r, g in zip(pk.rows, got_rows, strict=False))
+        )
+        if short:
+            self.counts.note(f"end packet {pk.header.seq} declares {pk.packets} packets and rows "
+                             f"{list(pk.rows)}, fewer than received: ignored")  # fmt: skip
+        return not short
 
     def _rows(self, pk: Rows) -> None:
         if not 0 <= pk.table < len(self.buffers):
@@ -309,7 +448,9 @@ class TelemetryReceiver:
         c = self.counts
         sent = self.end.packets if self.end is not None else self._max_seq + 1
         c.sent = int(sent)
-        got = sum(1 for s in self._seen if s < sent)
+        # Packets received with sequence numbers the end says were sent (those beyond it are
+        # among the newest, so within the window remembered; end packets are not counted).
+        got = self._unique - sum(1 for q in self._seen if q >= sent)
         c.lost = max(int(sent) - got, 0)
         totals = self.end.rows if self.end is not None else ()
         for i, buf in enumerate(self.buffers):

@@ -209,3 +209,99 @@ def test_the_stream_makes_room_for_declared_rows_up_to_a_bound(short_sim, monkey
     rows = {c.table: 10**6 for c in shot.channels.values()}
     cs = live_stream.CausalStream(shot, shot_atmosphere(shot), expected_rows=rows)
     assert cs.ep_t.capacity <= 4096 + 16 and cs.s_t.capacity <= 9 * (4096 + 16)
+
+
+def _clean_stream_ok(rx: TelemetryReceiver, tables) -> None:  # type: ignore[no-untyped-def]
+    rx.finish()
+    assert rx.session == 99 and rx.end is not None and rx.counts.lost == 0
+    for t, buf in zip(tables, rx.buffers, strict=True):
+        assert np.array_equal(buf.received()[1], t.values)
+
+
+def test_a_foreign_packet_first_does_not_take_the_reception(plan) -> None:  # type: ignore[no-untyped-def]
+    packets, tables, document = plan
+    rx = _receiver()
+    rx.handle(encode_rows(12345, 0, 0.0, 0, 0, np.zeros((1, 2))), 0.0)
+    chunk = meta_fragments(document, 1400)[0]
+    rx.handle(encode_meta(12345, 1, 0.0, 0, 9, document, chunk), 0.0)
+    for pk in packets:
+        rx.handle(pk.data, 0.0)
+    assert rx.counts.foreign == 2
+    _clean_stream_ok(rx, tables)
+
+
+@pytest.mark.parametrize("session", [99, 777])
+def test_an_unusable_document_first_is_refused_and_the_real_one_taken(plan, session: int) -> None:  # type: ignore[no-untyped-def]
+    """A whole, intact telemetry document whose shot has no taps (the live command's own
+    validator refuses it), of the shot's session or another: counted, named, and the real
+    stream that follows is received in full."""
+    from cevkf.pipeline.live_job import document_validator
+    from cevkf.telemetry.sender import telemetry_document
+
+    packets, tables, document = plan
+    doc = json.loads(document)
+    doc["shot"]["layout"] = {**doc["shot"]["layout"], "taps": []}
+    bad = json.dumps(doc).encode()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx = TelemetryReceiver(sock, window_s=5e-3, window_wall_s=1.0, clock=lambda: 0.0,
+                           validate=document_validator("udp://127.0.0.1:9"))  # fmt: skip
+    sock.close()
+    frags = meta_fragments(bad, 1400)
+    for i, chunk in enumerate(frags):
+        rx.handle(encode_meta(session, 10_000 + i, 0.0, i, len(frags), bad, chunk), 0.0)
+    assert rx.session is None and rx.counts.rejected_documents == 1
+    assert "layout" in rx.counts.rejections[0] and "udp:" not in rx.counts.rejections[0]
+    for pk in packets:
+        rx.handle(pk.data, 0.0)
+    assert telemetry_document  # the real document is the plan's own
+    _clean_stream_ok(rx, tables)
+
+
+def test_forged_end_packets_do_not_decide_what_was_sent(plan) -> None:  # type: ignore[no-untyped-def]
+    """An end with an absurd sequence number, one declaring fewer packets than received,
+    and a plausible one sent early (then contradicted by the packets that follow)."""
+    from cevkf.telemetry.packets import encode_end
+
+    packets, tables, _ = plan
+    rx = _receiver()
+    n_rows = [t.values.shape[0] for t in tables]
+    for k, pk in enumerate(packets):
+        if k == 300:
+            rx.handle(encode_end(99, 4_000_000_000, 0.0, 4_000_000_000, n_rows), 0.0)
+            rx.handle(encode_end(99, 350, 0.0, 5, [0, 0, 0]), 0.0)
+            rx.handle(encode_end(99, 400, 0.0, 400, n_rows), 0.0)
+            assert rx.end is not None and rx.end.packets == 400
+        rx.handle(pk.data, 0.0)
+    assert rx.counts.implausible == 2
+    assert rx.end is not None and rx.end.packets == len(packets) - 3  # the sender's own
+    _clean_stream_ok(rx, tables)
+
+
+def test_what_is_kept_before_a_document_and_behind_the_newest_is_bounded(  # type: ignore[no-untyped-def]
+    plan, monkeypatch
+) -> None:
+    import cevkf.telemetry.receiver as receiver
+
+    packets, _, document = plan
+    rows = [p for p in packets if p.data[5] == 2]
+    monkeypatch.setattr(receiver, "MAX_EARLY_BYTES", 20_000)
+    rx = _receiver()
+    for pk in rows[:200]:
+        rx.handle(pk.data, 0.0)
+    assert rx._pre_bytes <= 20_000 and rx.counts.dropped > 0
+    assert rx.counts.dropped + len(rx._pre) == 200
+    # Fragments of many documents at once: at most MAX_DOCUMENTS in progress.
+    for k in range(50):
+        rx.handle(encode_meta(99, 10_000 + k, 0.0, 0, 3, document + bytes([k]), b"x"), 0.0)
+    assert len(rx._frags) <= receiver.MAX_DOCUMENTS
+    # Behind the newest sequence number by more than the window: late, not a new packet.
+    monkeypatch.setattr(receiver, "MAX_EARLY_BYTES", 64 * 2**20)
+    monkeypatch.setattr(receiver, "SEQ_WINDOW", 100)
+    rx = _receiver()
+    for pk in packets:
+        rx.handle(pk.data, 0.0)
+    rx.handle(packets[10].data, 0.0)
+    assert rx.counts.late == 1 and rx.counts.duplicate == 0
+    assert len(rx._seen) <= 2 * 100 + 1
+    rx.finish()
+    assert rx.counts.lost == 0
