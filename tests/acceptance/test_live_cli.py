@@ -257,3 +257,44 @@ def test_live_output_rules(tmp_path: Path) -> None:
     )
     assert res.returncode == 3 and "no usable metadata" in res.stderr
     assert not (tmp_path / "o3").exists()
+
+
+def test_a_foreign_packet_and_an_unusable_document_first_do_not_take_the_reception(
+    tmp_path: Path,
+) -> None:
+    """Sent before the real stream (valid checksums, other sessions): a row packet, and a
+    whole telemetry document whose shot has no taps. The real stream is received in full;
+    both are counted, the refusal named."""
+    import json
+    import socket
+
+    from cevkf.pipeline.live_job import sender_tables
+    from cevkf.shot.io import read_shot
+    from cevkf.telemetry.packets import encode_meta, encode_rows, meta_fragments
+    from cevkf.telemetry.sender import telemetry_document
+
+    shot_dir = white_sample_shot()
+    doc, tables = sender_tables(shot_dir, read_shot(shot_dir))
+    bad = json.loads(telemetry_document(doc, tables))
+    bad["shot"]["layout"] = {**bad["shot"]["layout"], "taps": []}
+    bad_doc = json.dumps(bad).encode()
+    proc, port = _start_live("-o", str(tmp_path / "out"), "--rate", "0", "--idle-timeout", "30")
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(encode_rows(4242, 0, 0.0, 0, 0, np.zeros((1, 2))), ("127.0.0.1", port))
+            frags = meta_fragments(bad_doc, 1400)
+            for i, chunk in enumerate(frags):
+                s.sendto(encode_meta(4343, i, 0.0, i, len(frags), bad_doc, chunk),
+                         ("127.0.0.1", port))  # fmt: skip
+        sent = _cevkf("replay", shot_dir, "--send", f"udp://127.0.0.1:{port}", "--speed", "1")
+        assert sent.returncode == 0, sent.stderr
+        code, _, err = _finish(proc)
+    finally:
+        proc.kill()
+    assert code == 0, err
+    rec = json.loads((tmp_path / "out" / "summary.json").read_text())["reception"]
+    assert rec["packets_lost"] == 0 and rec["end_received"]
+    assert rec["foreign"] >= 1 and rec["rejected_documents"] == 1
+    assert "layout" in rec["rejections"][0]
+    for name, t in rec["tables"].items():
+        assert t["rows_missing"] == 0 and t["rows_received"] == t["rows_sent"], name
