@@ -227,6 +227,7 @@ class TelemetryReceiver:
         self.tables: list[TableInfo] = []
         self.buffers: list[TableBuffer] = []
         self.end: End | None = None
+        self._end_packets = 0  # its packet count, unwrapped
         self.first_packet_wall: float | None = None
         self.last_packet_wall: float | None = None
         self.metadata_wall: float | None = None
@@ -355,45 +356,61 @@ class TelemetryReceiver:
             self._accept(pk, now)
         self._refused = set()
 
+    def _unwrap(self, value: int) -> int:
+        """A 32-bit sequence number (or count) as the integer nearest the newest one: a
+        session longer than 2**32 packets wraps its numbers, the receiver does not."""
+        value &= 0xFFFFFFFF
+        ref = self._max_seq
+        if ref < 0:
+            return value  # the first: taken as it is
+        out = (ref & ~0xFFFFFFFF) | value
+        if out < ref - (1 << 31):
+            out += 1 << 32
+        elif out > ref + (1 << 31) and out >= 1 << 32:
+            out -= 1 << 32
+        return out
+
     def _accept(self, pk: Packet, now: float) -> None:
         """A valid packet of the locked session: sequence bookkeeping, then its content."""
         c = self.counts
         h = pk.header
-        if self._max_seq >= 0 and h.seq > self._max_seq + MAX_SEQ_JUMP:
+        seq = self._unwrap(h.seq)
+        if self._max_seq >= 0 and seq > self._max_seq + MAX_SEQ_JUMP:
             c.implausible += 1
-            c.note(f"packet {h.seq}: {h.seq - self._max_seq} past the newest "
+            c.note(f"packet {h.seq}: {seq - self._max_seq} past the newest "
                    f"({self._max_seq}; at most {MAX_SEQ_JUMP}): dropped")  # fmt: skip
             return
-        if h.seq < self._max_seq - SEQ_WINDOW:
+        if seq < self._max_seq - SEQ_WINDOW:
             c.late += 1
             return
         # End packets have sequence numbers of their own to be told apart by: one forged
         # with a data packet's number must not make that packet a duplicate.
         is_end = isinstance(pk, End)
-        if h.seq in (self._end_seqs if is_end else self._seen):
+        if seq in (self._end_seqs if is_end else self._seen):
             c.duplicate += 1
             return
-        if isinstance(pk, End) and not self._plausible_end(pk):
+        end_packets = self._unwrap(pk.packets) if isinstance(pk, End) else 0
+        if isinstance(pk, End) and not self._plausible_end(pk, seq, end_packets):
             c.implausible += 1
             return
         if is_end:
             if len(self._end_seqs) >= 4096:  # a flood of plausible ends: the newest matter
                 self._end_seqs = set()
-            self._end_seqs.add(h.seq)
+            self._end_seqs.add(seq)
         else:
-            self._seen.add(h.seq)
+            self._seen.add(seq)
             self._unique += 1
-        if h.seq < self._max_seq:
+        if seq < self._max_seq:
             c.reordered += 1
         else:
             c.in_order += 1
             # An end does not move the newest data packet (a forged one would make the rest
             # of the stream look late).
-            self._max_seq = self._max_seq if is_end else h.seq
+            self._max_seq = self._max_seq if is_end else seq
             if len(self._seen) > 2 * SEQ_WINDOW:
                 floor = self._max_seq - SEQ_WINDOW
                 self._seen = {q for q in self._seen if q >= floor}
-        if self.end is not None and not isinstance(pk, End) and h.seq >= self.end.packets:
+        if self.end is not None and not is_end and seq >= self._end_packets:
             # A packet the end said was never sent: that end was not the sender's last word.
             c.note(f"packet {h.seq} comes after an end packet that counted {self.end.packets}: "
                    "that end is ignored")  # fmt: skip
@@ -410,14 +427,16 @@ class TelemetryReceiver:
         else:
             c.end_packets += 1
             self.end = pk  # the latest plausible end (the sender's comes last)
+            self._end_packets = end_packets
 
-    def _plausible_end(self, pk: End) -> bool:
-        """An end packet that declares at least what was received (packets and rows)."""
+    def _plausible_end(self, pk: End, seq: int, packets: int) -> bool:
+        """An end packet that declares at least what was received (packets and rows);
+        ``seq`` and ``packets`` are its numbers unwrapped."""
         got_rows = [b.rows_received for b in self.buffers]
         # The sender's end follows every packet it counts (its sequence number is that count).
         short = (
-            pk.packets < self._unique
-            or pk.header.seq < pk.packets
+            packets < self._unique
+            or seq < packets
             or any(r < g for r, g in zip(pk.rows, got_rows, strict=False))
         )
         if short:
@@ -446,7 +465,7 @@ class TelemetryReceiver:
     def finish(self) -> None:
         """The end: count the packets and rows that never came."""
         c = self.counts
-        sent = self.end.packets if self.end is not None else self._max_seq + 1
+        sent = self._end_packets if self.end is not None else self._max_seq + 1
         c.sent = int(sent)
         # Packets received with sequence numbers the end says were sent (those beyond it are
         # among the newest, so within the window remembered; end packets are not counted).

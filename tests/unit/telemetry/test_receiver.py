@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import socket
+import zlib
 
 import numpy as np
 import pytest
@@ -305,3 +306,30 @@ def test_what_is_kept_before_a_document_and_behind_the_newest_is_bounded(  # typ
     assert len(rx._seen) <= 2 * 100 + 1
     rx.finish()
     assert rx.counts.lost == 0
+
+
+def test_a_session_whose_sequence_numbers_wrap_loses_nothing(plan) -> None:  # type: ignore[no-untyped-def]
+    """The sender's sequence numbers start just below 2**32 and wrap (u32 on the wire):
+    nothing lost, nothing late, the end's count unwrapped the same way."""
+    import struct
+
+    packets, tables, _ = plan
+    start = (1 << 32) - 700
+    rx = _receiver()
+    for pk in packets:
+        head = bytearray(pk.data)
+        seq = struct.unpack_from("<I", head, 12)[0]
+        struct.pack_into("<I", head, 12, (seq + start) & 0xFFFFFFFF)
+        if head[5] == 3:  # the end's packet count too
+            n = struct.unpack_from("<I", head, 24)[0]
+            struct.pack_into("<I", head, 24, (n + start) & 0xFFFFFFFF)
+        # Re-seal: the checksum covers the header and payload.
+        body = bytes(head[:-4])
+        rx.handle(body + struct.pack("<I", zlib.crc32(body)), 0.0)
+    assert rx.counts.late == rx.counts.implausible == rx.counts.corrupt == 0
+    assert rx.counts.duplicate == 0 and rx.end is not None
+    rx.finish()
+    # The end counts every number from 0: those below the first one received never came.
+    assert rx.counts.sent == start + len(packets) - 3 and rx.counts.lost == start
+    for t, buf in zip(tables, rx.buffers, strict=True):
+        assert np.array_equal(buf.received()[1], t.values)
