@@ -246,14 +246,22 @@ def test_live_output_rules(tmp_path: Path) -> None:
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("x")
-    res = _cevkf("live", "--listen", "udp://127.0.0.1:0", "-o", str(out), "--idle-timeout", "1")
+    res = _cevkf(
+        "live", "--listen", "udp://127.0.0.1:0", "-o", str(out), "--first-packet-timeout", "1"
+    )
     assert res.returncode == 3 and "keep.txt" not in res.stderr
     assert (out / "keep.txt").read_text() == "x"
     res = _cevkf("live", "--listen", "udp://127.0.0.1", "-o", str(tmp_path / "o2"))
     assert res.returncode == 2 and "udp://HOST:PORT" in res.stderr
     # Nothing arrives: no metadata, nothing to record (and the exit code says so).
     res = _cevkf(
-        "live", "--listen", "udp://127.0.0.1:0", "-o", str(tmp_path / "o3"), "--idle-timeout", "0.5"
+        "live",
+        "--listen",
+        "udp://127.0.0.1:0",
+        "-o",
+        str(tmp_path / "o3"),
+        "--first-packet-timeout",
+        "0.5",
     )
     assert res.returncode == 3 and "no usable metadata" in res.stderr
     assert not (tmp_path / "o3").exists()

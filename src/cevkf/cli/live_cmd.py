@@ -62,8 +62,15 @@ def register(sub: Any) -> None:
         "--idle-timeout",
         type=positive_float,
         metavar="S",
-        help="stop when no packet came for S seconds (default: wait for the end "
-        "packet or a signal)",
+        help="stop when no packet came for S seconds once packets have come (default: wait "
+        "for the end packet or a signal)",
+    )
+    p.add_argument(
+        "--first-packet-timeout",
+        type=positive_float,
+        metavar="S",
+        help="stop when no packet at all came in the first S seconds after the receiver is "
+        "ready (default: wait for the shot however long, until a signal)",
     )
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
@@ -85,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     from cevkf.resources import data_path
     from cevkf.shot.io import read_shot
     from cevkf.telemetry.receiver import TelemetryReceiver
-    from cevkf.telemetry.udp import is_loopback, open_listener, parse_udp_url
+    from cevkf.telemetry.udp import EarlyBuffer, is_loopback, open_listener, parse_udp_url
 
     try:
         host, port = parse_udp_url(args.listen, listen=True)
@@ -110,26 +117,39 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     opts = realtime_options(args, speed=1.0)
     opts.restart_on_divergence = True
-    # Load the compiled code before listening (on the bundled sample shot); its cost per epoch
-    # chooses the first frame step of the automatic degraded mode.
-    t_warm, opts.cost_per_epoch_s = warm_up(
-        read_shot(data_path("sample_shot")), opts, args.imu_warmup
-    )
+    # Listen first: packets sent while the filter compiles (tens of seconds on a cold cache)
+    # are kept by a thread draining the socket, not lost.
     sock = open_listener(host, port)
     bound = sock.getsockname()
     shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
     label = f"udp://{shown}:{bound[1]}"
+    early = EarlyBuffer(sock)
     if not args.quiet:
         where = "" if is_loopback(host) else " (not loopback: reachable from the network)"
         print(f"{NAME}: listening on {label}{where}", file=sys.stderr, flush=True)
+    # Load the compiled code (on the bundled sample shot); its cost per epoch chooses the
+    # first frame step of the automatic degraded mode.
+    try:
+        t_warm, opts.cost_per_epoch_s = warm_up(
+            read_shot(data_path("sample_shot")), opts, args.imu_warmup
+        )
+    finally:
+        kept = early.stop()
+    if not args.quiet:
+        print(f"{NAME}: ready after {t_warm:.1f} s ({len(kept)} datagrams kept meanwhile"
+              + (f", {early.dropped} dropped beyond {early.max_bytes >> 20} MB" if early.dropped
+                 else "") + ")", file=sys.stderr, flush=True)  # fmt: skip
     window = args.reorder_ms / 1e3
     rx = TelemetryReceiver(sock, window_s=window, window_wall_s=4 * window,
                            validate=document_validator(label))  # fmt: skip
+    for data, t_arrival in kept:
+        rx.handle(data, t_arrival)
     lopts = LiveOptions(
         realtime=opts,
         imu_warmup=args.imu_warmup,
         tick_s=args.tick_ms / 1e3,
         idle_timeout_s=args.idle_timeout,
+        first_packet_timeout_s=args.first_packet_timeout,
     )
     flag, restore = _stop_flag()
     with contextlib.ExitStack() as stack:
@@ -183,7 +203,15 @@ def run(args: argparse.Namespace) -> int:
         )
         return EXIT_BAD_INPUT
     with output_directory(args.output, **rules) as out:
-        summary = session.write(out.path, {"listen": label, "warm_up_s": t_warm})
+        summary = session.write(
+            out.path,
+            {
+                "listen": label,
+                "warm_up_s": t_warm,
+                "datagrams_kept_during_warm_up": len(kept),
+                "datagrams_dropped_during_warm_up": early.dropped,
+            },
+        )
     rec = summary["reception"]
     print(
         f"{NAME}: stopped ({session.stop_reason}): {rec['datagrams']} datagrams: "

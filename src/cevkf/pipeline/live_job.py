@@ -98,6 +98,7 @@ class LiveOptions:
     tick_s: float = 5e-3
     end_grace_s: float = 0.1
     idle_timeout_s: float | None = None
+    first_packet_timeout_s: float | None = None
 
 
 class LiveSession:
@@ -246,10 +247,15 @@ class LiveSession:
             if end_seen is not None and now - quiet_since >= self.opt.end_grace_s:
                 self.stop_reason = "end of shot"
                 break
-            idle = self.opt.idle_timeout_s
-            last = rx.last_packet_wall if rx.last_packet_wall is not None else self.started_wall
+            # Before the first packet its own (longer) wait: a receiver started before the
+            # launch does not give up on the shot it waits for.
+            first = rx.last_packet_wall is None
+            idle = self.opt.first_packet_timeout_s if first else self.opt.idle_timeout_s
+            last = self.started_wall if first else rx.last_packet_wall
+            assert last is not None
             if idle is not None and now - last >= idle:
-                self.stop_reason = f"no packets for {idle:g} s"
+                self.stop_reason = (f"no packet in the first {idle:g} s" if first
+                                    else f"no packets for {idle:g} s")  # fmt: skip
                 break
             if now < next_tick:
                 continue

@@ -7,6 +7,7 @@ import errno
 import ipaddress
 import socket
 import time
+from typing import Any
 
 DEFAULT_RCVBUF = 8 * 2**20
 
@@ -101,4 +102,57 @@ def open_listener(host: str, port: int, rcvbuf: int = DEFAULT_RCVBUF) -> socket.
     return sock
 
 
-__all__ = ["UdpSender", "is_loopback", "open_listener", "parse_udp_url"]
+# Datagrams kept while the receiver is not yet reading (compiling its filter).
+MAX_BUFFERED_BYTES = 256 * 2**20
+
+
+class EarlyBuffer:
+    """Datagrams read from a listening socket by a thread, while the caller does other work.
+
+    ``cevkf live`` listens before its filter is compiled (tens of seconds on a cold
+    cache): this thread drains the socket meanwhile, so packets sent then are kept
+    (with their arrival times) rather than overflowing the system's receive buffer.
+    Beyond ``max_bytes`` further datagrams are counted in :attr:`dropped`.
+    """
+
+    def __init__(self, sock: socket.socket, clock: Any = time.perf_counter,
+                 max_bytes: int = MAX_BUFFERED_BYTES) -> None:  # fmt: skip
+        import threading
+
+        self.sock = sock
+        self.clock = clock
+        self.max_bytes = max_bytes
+        self.datagrams: list[tuple[bytes, float]] = []
+        self.bytes = 0
+        self.dropped = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cevkf-early-buffer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import select
+
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self.sock], [], [], 0.05)
+            while ready:
+                try:
+                    data = self.sock.recv(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except ConnectionRefusedError:
+                    continue
+                if self.bytes + len(data) > self.max_bytes:
+                    self.dropped += 1
+                    continue
+                self.datagrams.append((data, self.clock()))
+                self.bytes += len(data)
+
+    def stop(self) -> list[tuple[bytes, float]]:
+        """Stop reading; the datagrams kept, in their order of arrival."""
+        self._stop.set()
+        self._thread.join()
+        out, self.datagrams = self.datagrams, []
+        return out
+
+
+__all__ = ["EarlyBuffer", "UdpSender", "is_loopback", "open_listener", "parse_udp_url"]

@@ -333,3 +333,24 @@ def test_a_session_whose_sequence_numbers_wrap_loses_nothing(plan) -> None:  # t
     assert rx.counts.sent == start + len(packets) - 3 and rx.counts.lost == start
     for t, buf in zip(tables, rx.buffers, strict=True):
         assert np.array_equal(buf.received()[1], t.values)
+
+
+def test_the_early_buffer_keeps_what_arrives_while_the_filter_compiles() -> None:
+    """Datagrams sent to a listening socket while nobody reads it (the live command's
+    warm-up) are kept in their order, beyond the bound counted as dropped."""
+    import time
+
+    from cevkf.telemetry.udp import EarlyBuffer
+
+    sock = open_listener("127.0.0.1", 0)
+    port = sock.getsockname()[1]
+    early = EarlyBuffer(sock, max_bytes=50 * 1000)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for k in range(80):
+            s.sendto(k.to_bytes(4, "little") + bytes(996), ("127.0.0.1", port))
+        time.sleep(0.3)
+    kept = early.stop()
+    sock.close()
+    assert [int.from_bytes(d[:4], "little") for d, _ in kept] == list(range(50))
+    assert early.dropped == 30
+    assert all(b >= a for (_, a), (_, b) in zip(kept, kept[1:], strict=False))
