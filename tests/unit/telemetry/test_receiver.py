@@ -353,4 +353,5 @@ def test_the_early_buffer_keeps_what_arrives_while_the_filter_compiles() -> None
     sock.close()
     assert [int.from_bytes(d[:4], "little") for d, _ in kept] == list(range(50))
     assert early.dropped == 30
-    assert all(b >= a for (_, a), (_, b) in zip(kept, kept[1:], strict=False))
+    times = [t for _, t in kept]
+    assert times == sorted(times)
