@@ -27,15 +27,21 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.pipeline.causal_imu import DEFAULT_WARMUP
-from cevkf.pipeline.live_stream import CausalStream
+from cevkf.pipeline.live_stream import CausalStream, in_time_order
 from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
 from cevkf.pipeline.replay_job import make_stream
 from cevkf.shot.io import METADATA_FILE, RADAR_COLUMNS, read_shot
-from cevkf.shot.model import CHANNEL_KINDS, Shot
+from cevkf.shot.model import CHANNEL_KINDS, PHYSICAL_LIMIT, Shot
 from cevkf.tables import read_json_object
-from cevkf.telemetry.receiver import MetadataError, TableInfo, TelemetryReceiver
+from cevkf.telemetry.receiver import (
+    MetadataError,
+    TableInfo,
+    TelemetryReceiver,
+    document_time_columns,
+)
 from cevkf.telemetry.sender import SenderTable
 
 MAX_PREALLOCATED_ROWS = 1_000_000
@@ -68,6 +74,37 @@ def sender_tables(shot_dir: str | Path, shot: Shot) -> tuple[dict[str, Any], lis
         )
     del shot
     return doc, tables
+
+
+def recordable(
+    values: FloatArray, columns: tuple[str, ...], kinds: dict[str, str], times: set[str]
+) -> tuple[FloatArray, int, int]:
+    """A received table the shot reader accepts; the rows left out and the samples marked.
+
+    Rows whose time columns (``times``) are not finite or not after the last row kept are
+    left out (the live stream never took them). A non-finite value of a channel's column
+    is written as ten times the channel kind's physical limit in its file unit
+    (:data:`cevkf.shot.model.PHYSICAL_LIMIT`), which the reader counts as bad data and
+    never uses; a non-finite value of any other column leaves its row out.
+    """
+    v = np.asarray(values, dtype=float)
+    tcols = [i for i, c in enumerate(columns) if c in times]
+    keep = in_time_order(v[:, tcols], None) if tcols and v.shape[0] else np.ones(v.shape[0], bool)
+    out = v[keep].copy()
+    marked = 0
+    for j, name in enumerate(columns):
+        if j in tcols:
+            continue
+        bad = ~np.isfinite(out[:, j])
+        if not bad.any():
+            continue
+        kind = kinds.get(name)
+        if kind in PHYSICAL_LIMIT:
+            out[bad, j] = 10.0 * PHYSICAL_LIMIT[kind] / CHANNEL_KINDS[kind][2]
+            marked += int(bad.sum())
+        else:
+            out = out[~bad]
+    return out, int(v.shape[0] - out.shape[0]), marked
 
 
 def document_validator(label: str) -> Callable[[dict[str, Any], list[TableInfo]], None]:
@@ -277,12 +314,31 @@ class LiveSession:
     # --- what was received ----------------------------------------------------------------
 
     def received_tables(self) -> dict[str, pd.DataFrame]:
-        """Every table as received (file columns and units, rows in order)."""
+        """Every table as received (file columns and units, rows in order), made a table
+        the shot reader accepts: rows whose times are not finite or run backwards left
+        out (:func:`~cevkf.pipeline.live_stream.in_time_order`), non-finite samples
+        written beyond the sensor's physical limit (bad data to the reader: counted,
+        warned about, never used; :func:`recordable`). What was changed is counted in
+        :attr:`recorded_changes`."""
         out = {}
+        kinds = self._column_kinds()
+        times = document_time_columns(self.rx.shot_doc or {})
+        self.recorded_changes: dict[str, dict[str, int]] = {}
         for t, buf in zip(self.rx.tables, self.rx.buffers, strict=True):
             _rows, values = buf.received()
-            out[t.name] = pd.DataFrame(values, columns=list(t.columns))
+            clean, dropped, marked = recordable(values, t.columns, kinds, times)
+            out[t.name] = pd.DataFrame(clean, columns=list(t.columns))
+            self.recorded_changes[t.name] = {"rows_left_out": dropped,
+                                             "samples_not_finite": marked}  # fmt: skip
         return out
+
+    def _column_kinds(self) -> dict[str, str]:
+        """Each value column's channel kind, from the metadata document."""
+        return {
+            str(c.get("value_column")): str(c.get("kind"))
+            for c in (self.rx.shot_doc or {}).get("channels", [])
+            if isinstance(c, dict)
+        }
 
     def reception(self) -> dict[str, Any]:
         """Datagram and row counts."""
@@ -341,6 +397,18 @@ class LiveSession:
                 if len(df) == 0:
                     notes.append(
                         f"table {name!r}: no rows received; the recorded shot is incomplete"
+                    )
+                ch = self.recorded_changes[name]
+                reception["tables"].setdefault(name, {}).update(
+                    {"rows_left_out_of_record": ch["rows_left_out"],
+                     "samples_not_finite": ch["samples_not_finite"]}
+                )  # fmt: skip
+                if ch["rows_left_out"] or ch["samples_not_finite"]:
+                    notes.append(
+                        f"table {name!r}: {ch['rows_left_out']} rows with times not finite or "
+                        f"running backwards left out of the recorded shot, "
+                        f"{ch['samples_not_finite']} non-finite samples written beyond the "
+                        "physical limit (bad data to the reader, never used)"
                     )
             doc["source"] = "recorded"
             doc["reception"] = {k: v for k, v in reception.items() if k != "examples"}

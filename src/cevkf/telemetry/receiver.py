@@ -179,6 +179,18 @@ def parse_document(data: bytes) -> tuple[dict[str, Any], list[TableInfo]]:
     return shot, out
 
 
+def document_time_columns(shot: dict[str, Any]) -> set[str]:
+    """The columns of a shot document's tables that hold times (s): every channel's
+    ``time_column`` and the radar's ``t_s``. Not every name ending in ``_s``: a gyro's
+    value column is ``gx_deg_s`` (taken as a time, its degrees per second made every gap
+    of the table look too old to wait for)."""
+    out = {"t_s"}
+    for c in shot.get("channels") or []:
+        if isinstance(c, dict) and isinstance(c.get("time_column"), str):
+            out.add(c["time_column"])
+    return out
+
+
 class TelemetryReceiver:
     """Packets from a socket -> counted datagrams, the metadata, tables in row order.
 
@@ -337,8 +349,9 @@ class TelemetryReceiver:
         self.tables = tables
         self.metadata_wall = self.clock()
         self.buffers = []
+        names = document_time_columns(shot)
         for t in tables:
-            tcols = [i for i, name in enumerate(t.columns) if name.endswith("_s")]
+            tcols = [i for i, name in enumerate(t.columns) if name in names]
             cap = min(t.rows, 1_000_000) + 16 if t.rows is not None and t.rows >= 0 else 1024
             self.buffers.append(
                 TableBuffer(len(t.columns), tcols, self.window_s, self.window_wall_s, cap)
@@ -476,4 +489,11 @@ class TelemetryReceiver:
             buf.finish(totals[i] if i < len(totals) else None)
 
 
-__all__ = ["MetadataError", "ReceiverCounts", "TableInfo", "TelemetryReceiver", "parse_document"]
+__all__ = [
+    "MetadataError",
+    "ReceiverCounts",
+    "TableInfo",
+    "TelemetryReceiver",
+    "document_time_columns",
+    "parse_document",
+]
