@@ -230,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if summary["estimation"] is not None:
-        print_report(summary["estimation"], NAME)
+        print_report(summary["estimation"], NAME, paced_by_sender=True)
     for note in summary["notes"]:
         print(f"{NAME}: warning: {note}", file=sys.stderr)
     print(f"{NAME}: received shot, estimates and summary in {args.output}", file=sys.stderr)

@@ -295,7 +295,9 @@ def _check_outputs(args: argparse.Namespace) -> None:
         raise UsageError(str(exc)) from None
 
 
-def print_report(rep: dict[str, Any], name: str, *, file: Any = None) -> None:
+def print_report(
+    rep: dict[str, Any], name: str, *, file: Any = None, paced_by_sender: bool = False
+) -> None:
     """The replay/live report in a few lines."""
     out = sys.stderr if file is None else file
 
@@ -309,19 +311,28 @@ def print_report(rep: dict[str, Any], name: str, *, file: Any = None) -> None:
 
     sps = rep.get("samples_per_s")
     rtm = rep.get("real_time_multiple")
+    # Received live, the shot comes at the sender's pace: the wall time is the sender's,
+    # and only the filter's own multiple says how much faster than real time it ran.
+    pace = (
+        f"the sender's pace; filter alone {rep.get('filter_real_time_multiple') or 0:.2f}x "
+        "real time"
+        if paced_by_sender
+        else f"{0 if rtm is None else rtm:.2f}x real time (after the start "
+        f"{rep.get('real_time_multiple_after_start') or 0:.2f}x, filter alone "
+        f"{rep.get('filter_real_time_multiple') or 0:.2f}x)"
+    )
     print(
         f"{name}: {rep['method']} ({rep['process_model']}): {rep['frames']} frames, "
         f"{rep['epochs_processed']} processed, {rep['pressure_samples']} pressure samples in "
-        f"{rep['wall_s']:.3f} s: {0 if sps is None else sps:.0f} samples/s, "
-        f"{0 if rtm is None else rtm:.2f}x real time (after the start "
-        f"{rep.get('real_time_multiple_after_start') or 0:.2f}x, filter alone "
-        f"{rep.get('filter_real_time_multiple') or 0:.2f}x); {rep['rows_written']} estimates "
-        "written",
+        f"{rep['wall_s']:.3f} s: {0 if sps is None else sps:.0f} samples/s, {pace}; "
+        f"{rep['rows_written']} estimates written",
         file=out,
     )
     print(f"{name}: latency (epoch ready -> estimate): {ms(rep['latency_ms'])}", file=out)
     if rep.get("age_ms"):
-        print(f"{name}: age (sample time -> estimate): {ms(rep['age_ms'])}", file=out)
+        print(f"{name}: age (sample time -> estimate), after the start: {ms(rep['age_ms'])}; "
+              f"largest over every estimate {rep.get('age_max_ms') or 0:.2f} ms",
+              file=out)  # fmt: skip
     if rep.get("speed") is not None:
         verdict = "kept up" if rep["kept_up"] else "did NOT keep up"
         print(

@@ -930,6 +930,8 @@ class RealtimeEstimator:
             "filter_real_time_multiple": data_s / self.busy_s if self.busy_s > 0 else None,
             "latency_ms": _percentiles(lat[steady]),
             "age_ms": _percentiles(age[steady[: age.size]]) if age.size else None,
+            # Over every estimate, the start-up burst included (age_ms is the steady state).
+            "age_max_ms": float(age.max()) if age.size else None,
             "startup": {
                 "model_and_first_fit_ms": 1e3 * self.start_s,
                 "first_estimate_ms": first,

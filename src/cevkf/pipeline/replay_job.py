@@ -232,10 +232,14 @@ def replay(
         est.process()
     wall_s = clock() - wall0
     fed = min(t_feed, src.t_last) - t_first if stopped else src.t_last - t_first
-    rep = est.report(wall_s, fed)
+    # The shot's duration is the telemetry record's (its epochs), not from the first radar
+    # fix, which comes well before the record and inflated the multiple of real time 1.3x.
+    ep = stream.ep_t.view
+    data_s = float(ep[-1] - ep[0]) if ep.shape[0] > 1 else fed
+    rep = est.report(wall_s, data_s)
     cpu = time.process_time() - cpu0
     rep["cpu_s"] = cpu
-    rep["cpu_real_time_multiple"] = fed / cpu if cpu > 0 else None
+    rep["cpu_real_time_multiple"] = data_s / cpu if cpu > 0 else None
     return rep
 
 

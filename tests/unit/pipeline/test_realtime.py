@@ -402,3 +402,20 @@ def test_rows_whose_times_run_backwards_are_dropped_as_if_never_received(
     t = np.array([[1.0, 1.1], [2.0, 2.1], [0.5, 2.2], [3.0, np.nan], [3.1, 3.2]])
     np.testing.assert_array_equal(in_time_order(t, None), [True, True, False, False, True])
     np.testing.assert_array_equal(in_time_order(t[:2], np.array([1.5, 0.0])), [False, True])
+
+
+def test_the_shot_duration_is_the_telemetry_record_not_from_the_first_radar_fix(
+    faulty_shot,  # type: ignore[no-untyped-def]
+) -> None:
+    """``data_s`` (which the multiple of real time divides) spans the telemetry's epochs:
+    the radar's first fix comes before the record and is not part of it."""
+    rep = replay(faulty_shot, RealtimeOptions(), imu_warmup=128)
+    taps = [c for c in faulty_shot.channels.values() if c.kind == "pressure"]
+    first = min(float(c.t_s[0]) for c in taps)
+    last = max(float(c.t_s[-1]) for c in taps)
+    frame = float(np.median(np.diff(taps[0].t_s)))
+    assert rep["data_s"] == pytest.approx(last - first, abs=2 * frame)
+    if faulty_shot.radar is not None:
+        assert float(faulty_shot.radar.t_s[0]) < first - 2 * frame  # the case it is about
+    if rep["age_ms"] is not None:
+        assert rep["age_max_ms"] >= rep["age_ms"]["max"]
