@@ -230,9 +230,9 @@ class TelemetryReceiver:
         self._unique = 0
         self._max_seq = -1
         # Before the lock: documents being assembled, by (session, length, crc), and every
-        # session's packets in their order of arrival (datagram, arrival time).
+        # session's packets in their order of arrival (decoded, arrival time).
         self._frags: dict[tuple[int, int, int], dict[int, bytes]] = {}
-        self._pre: list[tuple[int, bytes, float]] = []
+        self._pre: list[tuple[Packet, float]] = []
         self._pre_bytes = 0
         self._refused: set[tuple[int, int, int]] = set()
         self.shot_doc: dict[str, Any] | None = None
@@ -303,7 +303,7 @@ class TelemetryReceiver:
             c.note(f"datagram {c.datagrams}: no usable metadata yet and "
                    f"{MAX_EARLY_BYTES >> 20} MB of packets kept: dropped")  # fmt: skip
             return
-        self._pre.append((pk.header.session, data, now))
+        self._pre.append((pk, now))
         self._pre_bytes += len(data)
         if isinstance(pk, MetaFragment):
             doc = self._assemble(pk)
@@ -357,13 +357,11 @@ class TelemetryReceiver:
                 TableBuffer(len(t.columns), tcols, self.window_s, self.window_wall_s, cap)
             )
         kept, self._pre, self._pre_bytes, self._frags = self._pre, [], 0, {}
-        for sess, data, now in kept:
-            if sess != session:
+        for pk, now in kept:
+            if pk.header.session != session:
                 self.counts.foreign += 1
                 continue
-            pk = decode(data)
-            assert not isinstance(pk, Bad)
-            if isinstance(pk, MetaFragment) and (sess, pk.length, pk.doc_crc) in self._refused:
+            if isinstance(pk, MetaFragment) and (session, pk.length, pk.doc_crc) in self._refused:
                 self.counts.refused += 1  # not the stream's: its sequence numbers are not
                 continue
             self._accept(pk, now)
