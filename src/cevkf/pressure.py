@@ -132,11 +132,6 @@ class EpsilonCorrectedModel(OverBase):
     shape_knots: FloatArray = field(default_factory=lambda: np.zeros(0))
     n_shapes: int = 0
 
-    @property
-    def n_theta(self) -> int:
-        """Number of parameters: epsilon knots, then shape coefficients."""
-        return int(self.knots.shape[0] + self.n_shapes * self.shape_knots.shape[0])
-
     def _columns(
         self, mach: ArrayLike, alpha_rad: ArrayLike, beta_rad: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:

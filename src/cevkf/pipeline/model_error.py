@@ -47,8 +47,8 @@ from cevkf.shot.model import Shot
 # Spacing of the in-flight FADS epsilon's Mach knots, and their margin beyond the shot's Mach.
 EPS_KNOT_SPACING = 0.3
 EPS_KNOT_MARGIN = 0.05
-# Spacing of the shape coefficients' Mach knots: coarser (three per knot, and a shape's
-# change with Mach is slower than the flight's sweep through it).
+# Spacing of the shape coefficients' Mach knots: coarser than epsilon's (up to four terms
+# per knot, and a shape's change with Mach is slower than the flight's sweep through it).
 SHAPE_KNOT_SPACING = 0.6
 
 OUTCOME_CALIBRATED = "calibrated"
