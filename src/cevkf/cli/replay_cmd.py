@@ -64,6 +64,17 @@ def add_realtime_options(p: argparse.ArgumentParser, *, paced_default: str) -> N
         help="also estimate a stagnation-point shift of the pressure model in flight",
     )
     p.add_argument(
+        "--model-shapes",
+        type=int,
+        choices=range(0, 5),
+        default=4,
+        metavar="K",
+        help="model-error terms in the impact angle estimated in flight with the epsilon, "
+        "each at Mach knots 0.6 apart: the nose level, then up to three shapes (0 to 4; "
+        "default 4; 0: epsilon alone; as cevkf smooth --model-shapes, but the nose level "
+        "is a state: a causal filter has no later pass to consider it in)",
+    )
+    p.add_argument(
         "--format",
         choices=["jsonl", "csv"],
         help="estimate stream format (default: from the file name; JSON lines for standard output)",
@@ -229,6 +240,7 @@ def realtime_options(args: argparse.Namespace, *, speed: float | None) -> Any:
         gate_nis=args.gate,
         model_cal=args.model_cal,
         stagnation_shift=args.stagnation_shift and args.model_cal,
+        shapes=args.model_shapes if args.model_cal else 0,
         database=None if args.database == "default" else args.database,
         prior_doc=read_prior_file(args.prior),
         prior_path=None if args.prior is None else Path(args.prior),

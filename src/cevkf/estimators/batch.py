@@ -24,6 +24,7 @@ Least squares (``method="ls"``) is the same with ``G^-1 = Gamma_t^-1 = 0``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from collections.abc import Callable
@@ -1506,6 +1507,61 @@ def solve_batch(
             else np.zeros((n_inst, 3, 0))
         ),
     )
+
+
+def linear_responses(
+    model: PressureModel,
+    data: PressureData,
+    sol: BatchSolution,
+    deltas_pa: list[FloatArray],
+    *,
+    method: str = "minvar",
+    prior: Prior,
+    model_params: ModelParameters | None = None,
+) -> list[BatchSolution]:
+    """The solution's first-order response to each change of the readings.
+
+    For a change ``delta`` (N, n; Pa) of the readings, the Gauss-Newton step from the
+    converged solution with the residuals replaced by ``delta`` and the priors' pulls
+    by zero: ``d = (J^T W J + Gamma^-1)^-1 J^T W delta`` over every local and global
+    parameter, by the same block-arrow back-substitution as :func:`solve_batch`. At the
+    minimum the residuals' own gradient vanishes, so this is the linearised solution's
+    move, the map a consider covariance is defined by (one linearisation for every
+    change, where a new solve per change would re-fit every instant and iterate). The
+    solution's own samples (its finite residuals) and instants; the others do not move.
+
+    Returns
+    -------
+    list of BatchSolution
+        ``sol`` with ``x``, ``g`` and ``theta`` moved by each response (NaN instants
+        stay NaN); the covariances are the solution's.
+    """
+    n_inst, n = data.n_instants, data.n_taps
+    use_prior = method == "minvar"
+    valid = np.asarray(sol.valid, dtype=bool)
+    w = np.where(np.isfinite(sol.residual_pa) & valid[:, None], data.weight, 0.0)
+    x_info = prior.x_info(n_inst).copy() if use_prior else np.zeros((n_inst, 3))
+    x_info[~valid] = 1.0  # no data there: a regular local block that stays put
+    g_info = prior.g_information() if use_prior else np.zeros((2 * n, 2 * n))
+    free_g = (
+        np.asarray(sol.g_estimated, dtype=bool)
+        if sol.g_estimated.size
+        else np.zeros(2 * n, dtype=bool)
+    )
+    mp = model_params if sol.theta.size else None
+    x = np.where(valid[:, None], sol.x, np.array([1.0, 0.0, 0.0]))
+    corrected = model if mp is None else mp.corrected(model, sol.theta)
+    lin = _linearise(corrected, data, x, sol.g, mp is not None)
+    theta_info = np.zeros(0) if mp is None else 1.0 / mp.prior_sigma**2
+    zero_theta = np.zeros(sol.theta.shape[0])
+    out = []
+    for delta in deltas_pa:
+        r = np.where(w > 0, np.asarray(delta, dtype=float), 0.0)
+        step = arrow_step(lin.p, lin.b, w, r, x, sol.g, x_info, x, g_info, sol.g, free_g,
+                          lin_e=lin.e, theta=zero_theta, theta_info=theta_info)  # fmt: skip
+        theta = sol.theta + step.dtheta if step.dtheta.size else sol.theta
+        out.append(dataclasses.replace(sol, x=sol.x + step.dx, g=sol.g + step.dg, theta=theta))
+    return out
 
 
 def _model_cost(

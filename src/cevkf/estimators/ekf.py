@@ -425,6 +425,10 @@ def exclude_worst(
     return True
 
 
+# After a tight prediction a sample whose sequential NIS exceeds this multiple of the gate
+# is excluded at once (a gross error: 10 sigma at the default gate of 25).
+GROSS_FACTOR = 4.0
+
 # After a tight prediction the post-fit test runs only when some sequential NIS of the
 # epoch exceeds this fraction of the gate.
 QUICK_PASS = 0.5
@@ -464,11 +468,17 @@ def _ekf_epoch(
     kg: FloatArray,
     jac: FloatArray,
     hbuf: FloatArray,
+    gross: float = 0.0,
 ) -> tuple[float, int]:
     """Sequential scalar updates of epoch ``k`` with its usable, non-excluded samples.
 
     Then the epoch's finite a priori flight parameters as pseudo-measurements.
-    Returns the sum of the taps' NIS and the number of tap samples used.
+    Returns the sum of the taps' NIS and the number of tap samples used. With
+    ``gross > 0`` a sample whose sequential NIS (its innovation against the
+    prediction and the epoch's samples before it) exceeds ``gross`` is excluded
+    before it updates anything: a corrupt word far outside a tight prediction
+    would otherwise move the state so far in one update that the post-fit test,
+    linearised there, no longer tells it from the good samples.
     """
     s_val, s_ok, r_var, s_tap = meas[5], meas[6], meas[7], meas[4]
     n = x.shape[0]
@@ -485,8 +495,11 @@ def _ekf_epoch(
             for q in range(n):
                 hv += h[q] * (x[q] - xlin[q])
         hbuf[c] = h
-        _ok, nis = scalar_update(x, p, h, s_val[i] - hv, r_var[s_tap[i]], 0.0, u, kg)
+        used, nis = scalar_update(x, p, h, s_val[i] - hv, r_var[s_tap[i]], gross, u, kg)
         s_nis[i] = nis
+        if not used and nis > gross > 0.0:
+            excluded[c] = True
+            continue
         nis_sum += nis
         m += 1
     if kind == KIND_RESET:
@@ -654,7 +667,7 @@ def ekf_run(
         while True:
             nis_sum, m = _ekf_epoch(kind, k, a0, x, p, nominal, use_nominal, lead, n_taps, scales,
                                     meas, prior_mean, prior_var, u6, excluded, s_nis, h, u, kg,
-                                    jac, hbuf)  # fmt: skip
+                                    jac, hbuf, GROSS_FACTOR * gate if tight else 0.0)  # fmt: skip
             if gate <= 0.0:
                 break
             if tight and _max_used_nis(s_nis, s_ok, excluded, a0) <= QUICK_PASS * gate:

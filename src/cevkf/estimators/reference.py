@@ -28,6 +28,7 @@ import numpy as np
 from cevkf.core.linalg import pack_upper
 from cevkf.core.types import FloatArray
 from cevkf.estimators.ekf import (
+    GROSS_FACTOR,
     QUICK_PASS,
     STATUS_GATED,
     STATUS_UNUSABLE,
@@ -148,6 +149,9 @@ def _ekf(ki: KernelInputs, x0: FloatArray, p0: FloatArray, out: ForwardOutputs) 
         excluded = np.zeros(int(ki.ep_first[k + 1]) - a0, dtype=bool)
         hbuf = np.zeros((excluded.shape[0], n))
         x_pred, p_pred = ekf.x.copy(), ekf.P.copy()
+        tight = k > 0 and ki.kind != KIND_RESET
+        # A gross error against a tight prediction is excluded before it updates anything.
+        gross = GROSS_FACTOR * ki.gate if tight and ki.gate > 0 else np.inf
         while True:
             ekf.x, ekf.P = x_pred.copy(), p_pred.copy()
             nis_sum, m = 0.0, 0
@@ -160,11 +164,13 @@ def _ekf(ki: KernelInputs, x0: FloatArray, p0: FloatArray, out: ForwardOutputs) 
                 nu1 = float(ki.s_val[i]) - float(hx(ekf.x, i)[0])
                 out.s_nis[i] = nu1 * nu1 / s
                 hbuf[i - a0] = hrow[0]
+                if nu1 * nu1 / s > gross:
+                    excluded[i - a0] = True
+                    continue
                 ekf.update(np.array([ki.s_val[i]]), hjac, hx, R=r, args=(i,), hx_args=(i,))
                 nis_sum += nu1 * nu1 / s
                 m += 1
             nis_sum, m = _prior_updates(ekf, ki, k, u6, jac, nis_sum, m)
-            tight = k > 0 and ki.kind != KIND_RESET
             if ki.gate <= 0:
                 break
             used_nis = [out.s_nis[i] for i in usable if not excluded[i - a0]]

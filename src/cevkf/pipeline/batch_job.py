@@ -39,6 +39,7 @@ from cevkf.estimators.batch import (
     PressureData,
     Prior,
     initial_mach,
+    linear_responses,
     solve_batch,
 )
 from cevkf.pipeline.ambient import ambient_at, flight_ambient, shot_atmosphere
@@ -455,23 +456,21 @@ def run_batch(
     # component (the module docstring of cevkf.pipeline.static_error).
     responses = []
     terms = shape_terms(shot.meta.layout, shot.meta.calibration, readings)
-    # The linear response: two Gauss-Newton steps from the solution (a third moves it by
-    # ~0.1 %), not a new solve from the prior, whose end in the flat directions (epsilon,
-    # the common scale and Mach) is set by its stopping rule rather than by the data.
-    # The same samples as the solution (no new outlier screening), so that an instant's
-    # response is defined wherever its estimate is.
-    response_opt = dataclasses.replace(opt, max_iter=2, outlier_sigma=0.0)
-    kept_w = np.where(np.isfinite(sol.residual_pa), data.weight, 0.0)
+    # The linear response: one linearisation at the solution for every component (a new
+    # solve from the prior would end, in the flat directions (epsilon, the common scale
+    # and Mach), where its stopping rule does rather than where the data say). The same
+    # samples as the solution (no new outlier screening), so that an instant's response
+    # is defined wherever its estimate is.
+    deltas = []
     for term in terms if mopt.consider else []:
-        y2 = data.y_pa.copy()
-        col = np.full(y2.shape[0], term.tap)
-        y2[:, term.tap] = perturbed_readings(y2[:, term.tap], col, term)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", EstimationWarning)
-            responses.append(solve_batch(model, dataclasses.replace(data, y_pa=y2, weight=kept_w),
-                                         method=method,
-                                         prior=prior, options=response_opt, model_params=mp,
-                                         start=sol))  # fmt: skip
+        d_pa = np.zeros_like(data.y_pa)
+        col = np.full(d_pa.shape[0], term.tap)
+        d_pa[:, term.tap] = perturbed_readings(data.y_pa[:, term.tap], col, term)
+        d_pa[:, term.tap] -= data.y_pa[:, term.tap]
+        deltas.append(np.where(np.isfinite(d_pa), d_pa, 0.0))
+    if deltas:
+        responses = linear_responses(model, data, sol, deltas, method=method, prior=prior,
+                                     model_params=mp)  # fmt: skip
     calibration = off_calibration()
     noise = _quantisation(shot, data, sol.residual_pa)
     if noise > 1.0:

@@ -55,6 +55,9 @@ OUTCOME_CALIBRATED = "calibrated"
 OUTCOME_NOT_SIGNIFICANT = "no significant correction"
 OUTCOME_ESTIMATED = "estimated, correction not significant"
 OUTCOME_CONSIDERED = "held at the table, considered"
+# Estimated, the correction left the pressure residuals above their band: the error is
+# not of a form the estimators carry, so the table is reported as it is, considered.
+OUTCOME_MISFIT = "held at the table, considered: the correction does not fit the residuals"
 OUTCOME_EXACT = "held at the table, taken as exact"
 OUTCOME_OFF = "off"
 

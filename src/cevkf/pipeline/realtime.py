@@ -49,6 +49,7 @@ import numpy as np
 
 from cevkf.aerodb import AeroDatabase, bind, load_database
 from cevkf.core.cpseries import MachSplines
+from cevkf.core.modelerror import DEFAULT_SHAPES
 from cevkf.core.types import FloatArray
 from cevkf.errors import CevkfError, InputError
 from cevkf.estimators.batch import PressureData, Prior, initial_mach
@@ -141,6 +142,11 @@ class RealtimeOptions:
         the table as exact.
     stagnation_shift : bool
         With ``model_cal``, estimate the stagnation-point shift too.
+    shapes : int
+        With ``model_cal``, that many shape functions of the model error
+        (:func:`cevkf.core.modelerror.shape_one`) estimated too, as ``cevkf
+        smooth --model-shapes``; the nose level among them is a state like the
+        others (the causal filter has no later pass to consider it in).
     restart_on_divergence : bool
         Live reception: restart the filter at the next epoch instead of stopping.
     max_block_frames : int
@@ -175,6 +181,7 @@ class RealtimeOptions:
     cost_per_epoch_s: float | None = None
     model_cal: bool = True
     stagnation_shift: bool = False
+    shapes: int = DEFAULT_SHAPES
     tap_noise_scale: float = 1.0
 
 
@@ -417,6 +424,7 @@ class RealtimeEstimator:
             stagnation_shift=self.opt.stagnation_shift,
             prior_mach=causal_mach_range(build.instants) if self.opt.model_cal else None,
             uncertainty=self.pressure_db.uncertainty,
+            shapes=self.opt.shapes if self.opt.model_cal else 0,
         )
         if st.imu is not None:
             model = model.with_kind(KIND_IMU)

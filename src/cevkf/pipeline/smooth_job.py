@@ -63,6 +63,7 @@ from cevkf.pipeline.consistency import (
 )
 from cevkf.pipeline.metrics import truth_flight
 from cevkf.pipeline.model_error import (
+    OUTCOME_MISFIT,
     SHAPE_KNOT_SPACING,
     ModelCalibration,
     ModelErrorOptions,
@@ -387,7 +388,12 @@ def run_smooth(
     noise = quantisation_factor(tap_steps(shot), np.asarray(model.noise_sigma_pa, dtype=float),
                                 stream.t_s, stream.tap, stream.p_pa, predicted,
                                 stream.ok)  # fmt: skip
-    hold, calibration = model_error_hold(model, filt, sm, mopt, extra0, noise)
+    misfit = correction_misfit(model, filt, build, shot) if mopt.calibrate else None
+    hold_opt = mopt if misfit is None else dataclasses.replace(mopt, calibrate=False, consider=True)
+    hold, calibration = model_error_hold(model, filt, sm, hold_opt, extra0, noise)
+    if misfit is not None:
+        calibration = dataclasses.replace(calibration, outcome=OUTCOME_MISFIT)
+        runaway.append(misfit)
     filt_h, sm_held = hold_parameters(filt, sm, hold)
     assert sm_held is not None
     st = model.state
@@ -421,6 +427,35 @@ def run_smooth(
                     noise_factor=noise)  # fmt: skip
     run.consistency.update(consistency_of(run, shot))
     return run
+
+
+def correction_misfit(
+    model: FilterModel, filt: FilterResult, build: StreamBuild, shot: Shot
+) -> str | None:
+    """Why the in-flight correction is not to be trusted, or None when it fits.
+
+    With the model parameters estimated, the filter's NIS / dof is a goodness-of-fit
+    test of the whole model family: above the band the shot's noise and static error
+    allow (:func:`~cevkf.pipeline.consistency.nis_allowed_interval`), the residuals
+    hold an error the family cannot describe (a table's own per-tap fit error, say).
+    Estimating the family's parameters then bends the flow angles to fit what they
+    cannot: measured on the ``series`` table over Newtonian truth, alpha 0.77 deg RMS
+    with 13 % of instants within 3 sigma, against 0.077 deg and 99.8 % with the table
+    taken as it is and its uncertainty considered. So the job reports the latter.
+    """
+    if not model.state.n_model:
+        return None
+    nis = nis_statistics(filt)
+    _lo, hi, _share = nis_allowed_interval(nis, build.instants, shot)
+    value = float(nis["nis_per_dof"])
+    if not value > hi:
+        return None
+    return (
+        f"with the pressure-model error estimated the causal filter's NIS / dof is {value:.3f}, "
+        f"above the {hi:.3f} the noise and static error allow: the model error is not of a form "
+        "the estimators carry (docs/model_error.md), and fitting it would bend the flow angles; "
+        "the table is reported as it is with its uncertainty considered (as --no-model-cal)"
+    )
 
 
 def consistency_of(run: SmoothRun, shot: Shot) -> dict[str, Any]:

@@ -13,8 +13,10 @@ from cevkf.estimators.batch import (
     EstimationWarning,
     PressureData,
     Prior,
+    ModelParameters,
     _linearise,
     arrow_step,
+    linear_responses,
     solve_batch,
 )
 from cevkf.pressure import tap_pressures
@@ -229,6 +231,55 @@ def test_a_warm_start_reaches_the_cold_start_optimum_in_fewer_iterations() -> No
     warm = solve_batch(model, nudged, method="minvar", prior=prior, options=opt, start=sol)
     _assert_same_solution(warm, cold)
     assert warm.iterations < cold.iterations
+
+
+@pytest.mark.parametrize("with_model", [False, True])
+def test_linear_responses_are_the_derivative_of_the_solution(with_model: bool) -> None:
+    # The consider covariances' map against central differences of the nonlinear solver's
+    # converged solutions of the perturbed problem (an independent route). Noise-free
+    # readings and priors centred on the truth put the solution where every residual is
+    # zero, so that Gauss-Newton's normal matrix is the cost's exact Hessian and the two
+    # must agree to the solver's tolerance. Lost samples and an instant with too few taps.
+    model, data, (x_true, g_true), prior = _synthetic(60, 5)
+    n = model.layout.n_taps
+    pressures = tap_pressures(model, x_true[:, 0], x_true[:, 1], x_true[:, 2], data.p_inf_pa)
+    w = data.weight.copy()
+    w[7, 2:] = 0.0  # two taps left: not estimated
+    w[11, 4] = w[30, 0] = 0.0
+    data = dataclasses.replace(data, y_pa=g_true[:n] * pressures.p_pa + g_true[n:], weight=w)
+    prior = dataclasses.replace(prior, x_mean=x_true.copy(), g_mean=g_true.copy())
+    mp = (
+        ModelParameters(np.array([0.5, 0.9, 1.3]), np.full(3, 0.05), np.array([0.5, 1.3]), 4)
+        if with_model
+        else None
+    )
+    opt = BatchOptions(tol=1e-11, outlier_sigma=0, cost_rtol=0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EstimationWarning)
+        sol = solve_batch(model, data, prior=prior, options=opt, model_params=mp)
+        assert sol.converged and not sol.valid[7]
+        rng = np.random.default_rng(8)
+        deltas = [40.0 * np.sin(data.y_pa / 7e3 + rng.uniform(0, 6)) for _ in range(2)]
+        deltas[1][:, 3] = 0.0  # one tap untouched, as a static-error component leaves them
+        got = linear_responses(model, data, sol, deltas, prior=prior, model_params=mp)
+        h = 1e-2
+        for delta, lin in zip(deltas, got, strict=True):
+            moved = [
+                solve_batch(model, dataclasses.replace(data, y_pa=data.y_pa + sgn * h * delta),
+                            prior=prior, options=opt, model_params=mp, start=sol)
+                for sgn in (1.0, -1.0)
+            ]  # fmt: skip
+            sigmas = [("x", sol.x_sigma), ("g", sol.g_sigma)]
+            if with_model:
+                sigmas.append(("theta", np.sqrt(np.diag(sol.theta_cov))))
+            for key, sig in sigmas:
+                want = (getattr(moved[0], key) - getattr(moved[1], key)) / (2 * h)
+                have = getattr(lin, key) - getattr(sol, key)
+                assert np.all(np.isnan(have) == np.isnan(want))
+                ok = np.isfinite(want)
+                assert np.nanmax(np.abs(want / sig)) > 1e-2  # responses of some 0.05 sigma
+                np.testing.assert_allclose(have[ok] / sig[ok], want[ok] / sig[ok], rtol=0,
+                                           atol=1e-7)  # fmt: skip
 
 
 def test_converged_solution_is_a_fixed_point_of_dense_gauss_newton() -> None:

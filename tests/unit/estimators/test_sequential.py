@@ -165,6 +165,35 @@ def test_compiled_engine_equals_filterpy(tiny_white, kind: str, method: str) -> 
         assert int(np.sum(a.sample_status == STATUS_GATED)) == 1
 
 
+@pytest.mark.parametrize("engine", ["compiled", "filterpy"])
+@pytest.mark.parametrize("kind", ["imu+eps", "imu+eps+kappa+shape"])
+def test_a_gross_word_moves_nothing(tiny_white, kind: str, engine: str) -> None:  # type: ignore[no-untyped-def]
+    """A corrupt word far outside a tight prediction is excluded before it updates:
+    the run is the run without it (bit for bit), wherever it falls in its epoch.
+
+    Updated first and tested after, a word 300 kPa off once moved the model parameters
+    by tens of sigma in one epoch, after which the post-fit test, linearised there,
+    excluded good words instead (a live replay of a faulty shot went to NIS / dof 3000:
+    ``test_realtime.test_innovations_outside_their_band_are_warned``, its last case).
+    """
+    shot, atm, sb = tiny_white
+    model = _model(kind, shot, sb)
+    prior = _prior(kind, shot, atm, sb)
+    first = sb.stream.first
+    for k, c in ((20, 0), (33, 8)):  # the first and the last word of an epoch
+        i = int(first[k]) + c
+        p = sb.stream.p_pa.copy()
+        p[i] *= 0.2
+        ok = sb.stream.ok.copy()
+        ok[i] = False
+        hit = run_filter(model, dataclasses.replace(sb.stream, p_pa=p), prior, engine=engine)
+        lost = run_filter(model, dataclasses.replace(sb.stream, ok=ok), prior, engine=engine)
+        assert hit.sample_status[i] == STATUS_GATED and hit.sample_nis[i] > 1e3
+        assert np.array_equal(hit.x, lost.x) and np.array_equal(hit.p_packed, lost.p_packed)
+        others = np.arange(sb.stream.n_samples) != i
+        assert np.array_equal(hit.sample_status[others], lost.sample_status[others])
+
+
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_ekf_equals_ukf_on_the_model_made_linear(tiny_white, kind: str) -> None:  # type: ignore[no-untyped-def]
     """Linearised about a fixed trajectory the problem is linear-Gaussian: both are the KF.

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from cevkf.core.modelerror import DEFAULT_SHAPES, shape_names
 from cevkf.estimators.batch import Prior
 from cevkf.estimators.sequential import flight_estimate, run_filter
 from cevkf.estimators.stream import SampleStream
@@ -78,10 +79,14 @@ def test_replay_in_blocks_equals_one_filter_pass(faulty_shot, method: str, step:
     tap = cs.layout.tap_ids[4]
     assert np.array_equal([r[f"scale_{tap}"] for r in rows], ref.x[:, cal + 4])
     assert np.array_equal([r[f"bias_{tap}_pa"] for r in rows], ref.x[:, cal + n + 4])
-    # The pressure model's epsilon is estimated in flight by default, and reported at the end.
-    assert lay.n_eps >= 2 and cal == lay.lead + lay.n_eps
+    # The pressure model's epsilon and the shape terms (the nose level among them) are
+    # estimated in flight by default, and reported at the end.
+    assert lay.n_eps >= 2 and lay.n_shapes == DEFAULT_SHAPES and lay.n_shape_knots >= 1
+    assert cal == lay.lead + lay.n_eps + lay.n_shape_terms
     me = rep["model_error"]
-    assert me["parameters"] == [f"fads_epsilon_{b}" for b in range(lay.n_eps)]
+    assert me["parameters"] == [f"fads_epsilon_{b}" for b in range(lay.n_eps)] + list(
+        shape_names(DEFAULT_SHAPES, lay.n_shape_knots)
+    )
     assert np.array_equal(me["estimate"], ref.x[-1, lay.lead : cal])
     sig = np.sqrt(np.diag(ref.covariance(kk - 1))[lay.lead : cal])
     assert np.array_equal(me["sigma"], sig)
@@ -97,7 +102,9 @@ def test_replay_in_blocks_equals_one_filter_pass(faulty_shot, method: str, step:
 def test_the_model_knots_span_the_flight_from_its_start(faulty_shot) -> None:  # type: ignore[no-untyped-def]
     """The causal knots run from the true Mach at the start (read off truth) down to half."""
     rep = replay(faulty_shot, RealtimeOptions(output_rate_hz=0.0), imu_warmup=128)
-    knots = np.array(rep["model_error"]["mach"])
+    me = rep["model_error"]
+    eps = [k for k, name in enumerate(me["parameters"]) if name.startswith("fads_epsilon_")]
+    knots = np.array(me["mach"])[eps]
     truth = faulty_shot.truth
     assert truth is not None
     m0 = float(truth.mach[0])
@@ -106,6 +113,10 @@ def test_the_model_knots_span_the_flight_from_its_start(faulty_shot) -> None:  #
     assert np.all(np.diff(knots) <= 0.3 + 1e-12) and knots.size >= 2
     off = replay(faulty_shot, RealtimeOptions(model_cal=False), imu_warmup=128)
     assert off["model_error"] is None
+    eps_only = replay(faulty_shot, RealtimeOptions(output_rate_hz=0.0, shapes=0), imu_warmup=128)
+    assert eps_only["model_error"]["parameters"] == [
+        f"fads_epsilon_{b}" for b in range(knots.size)
+    ]
 
 
 def test_the_output_rate_decimates(faulty_shot) -> None:  # type: ignore[no-untyped-def]
