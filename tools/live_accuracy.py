@@ -47,9 +47,7 @@ def score(
 ) -> dict[str, tuple[float, ...]]:
     """``{quantity: (rms of error / sigma, share within 3 sigma, rms error)}``."""
     rows: list[dict[str, Any]] = []
-    opts = RealtimeOptions(
-        method=method, output_rate_hz=0.0, tap_noise_scale=scale, shapes=shapes
-    )
+    opts = RealtimeOptions(method=method, output_rate_hz=0.0, tap_noise_scale=scale, shapes=shapes)
     replay(read_shot(shot_dir), opts, emit=rows.append)
     est = pd.DataFrame(rows)
     truth = pd.read_csv(shot_dir / "truth.csv")

@@ -11,9 +11,9 @@ import pytest
 from cevkf.estimators.batch import (
     BatchOptions,
     EstimationWarning,
+    ModelParameters,
     PressureData,
     Prior,
-    ModelParameters,
     _linearise,
     arrow_step,
     linear_responses,

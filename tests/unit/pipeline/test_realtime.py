@@ -114,9 +114,7 @@ def test_the_model_knots_span_the_flight_from_its_start(faulty_shot) -> None:  #
     off = replay(faulty_shot, RealtimeOptions(model_cal=False), imu_warmup=128)
     assert off["model_error"] is None
     eps_only = replay(faulty_shot, RealtimeOptions(output_rate_hz=0.0, shapes=0), imu_warmup=128)
-    assert eps_only["model_error"]["parameters"] == [
-        f"fads_epsilon_{b}" for b in range(knots.size)
-    ]
+    assert eps_only["model_error"]["parameters"] == [f"fads_epsilon_{b}" for b in range(knots.size)]
 
 
 def test_the_output_rate_decimates(faulty_shot) -> None:  # type: ignore[no-untyped-def]
