@@ -1518,17 +1518,24 @@ def linear_responses(
     method: str = "minvar",
     prior: Prior,
     model_params: ModelParameters | None = None,
+    steps: int = 1,
 ) -> list[BatchSolution]:
-    """The solution's first-order response to each change of the readings.
+    """The solution's response to each change of the readings.
 
     For a change ``delta`` (N, n; Pa) of the readings, the Gauss-Newton step from the
     converged solution with the residuals replaced by ``delta`` and the priors' pulls
     by zero: ``d = (J^T W J + Gamma^-1)^-1 J^T W delta`` over every local and global
     parameter, by the same block-arrow back-substitution as :func:`solve_batch`. At the
-    minimum the residuals' own gradient vanishes, so this is the linearised solution's
-    move, the map a consider covariance is defined by (one linearisation for every
-    change, where a new solve per change would re-fit every instant and iterate). The
+    minimum the residuals' own gradient vanishes, so this is the first Gauss-Newton
+    step of the perturbed problem from the solution (one linearisation for every
+    change, where a new solve per change would re-fit every instant first). The
     solution's own samples (its finite residuals) and instants; the others do not move.
+
+    ``steps > 1`` takes that many Gauss-Newton steps of the perturbed problem in all
+    (each relinearised where the last ended, its residuals the perturbed readings'):
+    where the residuals are large (a model error well above the noise) the normal
+    matrix ``J^T W J`` leaves out the cost's curvature ``sum r d2h`` and the first step
+    alone can miss the response by more than half; the next steps restore it.
 
     Returns
     -------
@@ -1554,13 +1561,29 @@ def linear_responses(
     lin = _linearise(corrected, data, x, sol.g, mp is not None)
     theta_info = np.zeros(0) if mp is None else 1.0 / mp.prior_sigma**2
     zero_theta = np.zeros(sol.theta.shape[0])
+    x_ref = np.where(valid[:, None], prior.x_mean, x) if use_prior else x
     out = []
     for delta in deltas_pa:
-        r = np.where(w > 0, np.asarray(delta, dtype=float), 0.0)
+        d = np.asarray(delta, dtype=float)
+        r = np.where(w > 0, d, 0.0)
         step = arrow_step(lin.p, lin.b, w, r, x, sol.g, x_info, x, g_info, sol.g, free_g,
                           lin_e=lin.e, theta=zero_theta, theta_info=theta_info)  # fmt: skip
-        theta = sol.theta + step.dtheta if step.dtheta.size else sol.theta
-        out.append(dataclasses.replace(sol, x=sol.x + step.dx, g=sol.g + step.dg, theta=theta))
+        xk, gk = x + step.dx, sol.g + step.dg
+        tk = sol.theta + step.dtheta if step.dtheta.size else sol.theta
+        y = np.where(w > 0, data.y_pa + d, 0.0)
+        for _ in range(steps - 1):
+            xk[:, 0] = np.maximum(xk[:, 0], MACH_MIN)
+            lk = _linearise(model if mp is None else mp.corrected(model, tk), data, xk, gk,
+                            mp is not None)  # fmt: skip
+            rk = np.where(w > 0, y - lk.h, 0.0)
+            sk = arrow_step(lk.p, lk.b, w, rk, xk, gk, x_info, x_ref, g_info,
+                            prior.g_mean if use_prior else gk, free_g, lin_e=lk.e,
+                            theta=tk if mp is not None else zero_theta,
+                            theta_info=theta_info)  # fmt: skip
+            xk, gk = xk + sk.dx, gk + sk.dg
+            tk = tk + sk.dtheta if sk.dtheta.size else tk
+        x_out = np.where(valid[:, None], xk, np.nan)
+        out.append(dataclasses.replace(sol, x=x_out, g=gk, theta=tk))
     return out
 
 

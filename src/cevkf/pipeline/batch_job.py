@@ -73,6 +73,12 @@ from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, read_json_object, write_csv_atomic
 
+# Gauss-Newton steps of each static-error response (estimators.batch.linear_responses):
+# the first is the linear map. On a shot whose model error is well above the noise (3 %
+# of Cp_max) the cost's curvature then leaves the flight's consider sigmas 46-70 % off
+# (median) against six steps; two steps leave 1-4 % (at most 6 %), three at most 3 %.
+RESPONSE_STEPS = 3
+
 # Mach sigma is per radar fix (wind makes ground speed differ from airspeed by a
 # few m/s); angle of attack and sideslip have no a priori unless the user gives one.
 DEFAULT_LOCAL_PRIOR = {"mach_sigma": 0.01, "alpha_sigma_deg": None, "beta_sigma_deg": None}
@@ -470,7 +476,7 @@ def run_batch(
         deltas.append(np.where(np.isfinite(d_pa), d_pa, 0.0))
     if deltas:
         responses = linear_responses(model, data, sol, deltas, method=method, prior=prior,
-                                     model_params=mp)  # fmt: skip
+                                     model_params=mp, steps=RESPONSE_STEPS)  # fmt: skip
     calibration = off_calibration()
     noise = _quantisation(shot, data, sol.residual_pa)
     if noise > 1.0:

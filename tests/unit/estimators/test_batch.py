@@ -282,6 +282,27 @@ def test_linear_responses_are_the_derivative_of_the_solution(with_model: bool) -
                                            atol=1e-7)  # fmt: skip
 
 
+def test_response_steps_reach_the_perturbed_solution() -> None:
+    # With noisy readings the normal matrix leaves out the cost's curvature: the first
+    # step (the linear map) misses the perturbed problem's solution, and further
+    # Gauss-Newton steps of that problem converge to it (the nonlinear solver's answer).
+    model, data, _, prior = _synthetic(60, 5)
+    mp = ModelParameters(np.array([0.5, 0.9, 1.3]), np.full(3, 0.05), np.array([0.5, 1.3]), 4)
+    opt = BatchOptions(tol=1e-11, outlier_sigma=0, cost_rtol=0.0)
+    sol = solve_batch(model, data, prior=prior, options=opt, model_params=mp)
+    delta = 400.0 * np.sin(data.y_pa / 7e3 + 1.0)
+    full = solve_batch(model, dataclasses.replace(data, y_pa=data.y_pa + delta), prior=prior,
+                       options=opt, model_params=mp, start=sol)  # fmt: skip
+    assert np.max(np.abs(full.x - sol.x) / sol.x_sigma) > 0.2
+    miss = []
+    for steps in (1, 2, 3, 12):
+        r = linear_responses(model, data, sol, [delta], prior=prior, model_params=mp,
+                             steps=steps)[0]  # fmt: skip
+        miss.append(max(np.max(np.abs(r.x - full.x) / sol.x_sigma),
+                        np.max(np.abs(r.g - full.g) / sol.g_sigma)))  # fmt: skip
+    assert miss[0] > 0.01 and miss[0] > miss[1] > miss[2] and miss[3] < 1e-6, miss
+
+
 def test_converged_solution_is_a_fixed_point_of_dense_gauss_newton() -> None:
     model, data, _, prior = _synthetic(12, 3)
     sol = solve_batch(
