@@ -257,6 +257,22 @@ def add_process_model(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_model_shapes(p: argparse.ArgumentParser, help_text: str) -> None:
+    """``--model-shapes K``: how many model-error shape terms (0 to 4, default 4).
+
+    The numbers are ``cevkf.core.modelerror.MAX_SHAPES`` and ``DEFAULT_SHAPES``, written
+    out: that module loads numba, which the command line's start does not wait for.
+    """
+    p.add_argument(
+        "--model-shapes",
+        type=int,
+        choices=range(0, 5),
+        default=4,
+        metavar="K",
+        help=help_text,
+    )
+
+
 def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> None:
     """``--no-model-cal``, ``--no-consider`` (``--no-stagnation-shift``): pressure-model error."""
     p.add_argument(
@@ -276,13 +292,9 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
         "shape component, about two per tap) are "
         "carried as consider covariance (docs/model_error.md)",
     )
-    p.add_argument(
-        "--model-shapes",
-        type=int,
-        choices=range(0, 5),
-        default=4,
-        metavar="K",
-        help="model-error terms in the impact angle eta, each with a coefficient at Mach knots "
+    add_model_shapes(
+        p,
+        "model-error terms in the impact angle eta, each with a coefficient at Mach knots "
         "0.6 apart: the nose level (a Cp_max scale, considered: the pressures cannot tell it "
         "from Mach), then up to three shapes u^2 (1 - u^2) P_k(2u^2 - 1), u = cos eta, "
         "estimated with the epsilon where the shot informs them (0 to 4; default 4; 0: epsilon "

@@ -9,6 +9,7 @@ from typing import Any
 from cevkf.cli._args import (
     add_estimation_inputs,
     add_filter,
+    add_model_shapes,
     add_process_model,
     add_quiet,
     nonnegative_float,
@@ -63,13 +64,9 @@ def add_realtime_options(p: argparse.ArgumentParser, *, paced_default: str) -> N
         action="store_true",
         help="also estimate a stagnation-point shift of the pressure model in flight",
     )
-    p.add_argument(
-        "--model-shapes",
-        type=int,
-        choices=range(0, 5),
-        default=4,
-        metavar="K",
-        help="model-error terms in the impact angle estimated in flight with the epsilon, "
+    add_model_shapes(
+        p,
+        "model-error terms in the impact angle estimated in flight with the epsilon, "
         "each at Mach knots 0.6 apart: the nose level, then up to three shapes (0 to 4; "
         "default 4; 0: epsilon alone; as cevkf smooth --model-shapes, but the nose level "
         "is a state: a causal filter has no later pass to consider it in)",
