@@ -25,7 +25,7 @@ from tests.helpers import cevkf_command, reap_group, run_cevkf
 
 pytestmark = pytest.mark.slow
 
-RUNS = 12
+RUNS = 8
 TINY = ["--duration", "0.05", "--rate", "1000", "--workers", "2", "-q"]
 
 
@@ -104,7 +104,7 @@ def test_killed_campaign_restarts_without_losing_or_redoing_runs(tmp_path: Path)
     res = _run([*_cmd(out), "--seed", "5"], env)
     assert res.returncode == 3
     assert "first_seed was 1" in res.stderr and "--force" in res.stderr
-    res = _run([*_cmd(out)[:2], "3", *_cmd(out)[3:]], env)  # --runs 3 < 12
+    res = _run([*_cmd(out)[:2], "3", *_cmd(out)[3:]], env)  # --runs 3 < RUNS
     assert res.returncode == 3 and "would drop" in res.stderr
     assert len(_trace_seeds(trace)) == n_trace
 

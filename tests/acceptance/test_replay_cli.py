@@ -143,9 +143,12 @@ def test_the_in_flight_model_calibration_makes_the_sigmas_honest(replayed, tmp_p
 
 @pytest.mark.slow
 def test_json_lines_by_default_and_decimated(tmp_path: Path) -> None:
+    # The UKF through the command line; without the shape terms, whose twelve states
+    # cost it 24 more sigma points an epoch (test_realtime runs it with them).
     res = _run(
-        "replay", white_sample_shot(), "--asap", "--rate", "100", "--filter", "ukf", "-o", "-"
-    )
+        "replay", white_sample_shot(), "--asap", "--rate", "100", "--filter", "ukf",
+        "--model-shapes", "0", "-o", "-",
+    )  # fmt: skip
     assert res.returncode == 0, res.stderr
     rows = [json.loads(line) for line in res.stdout.splitlines()]
     assert 45 <= len(rows) <= 51  # 0.5 s at 100 per second
