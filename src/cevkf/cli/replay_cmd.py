@@ -237,7 +237,7 @@ def realtime_options(args: argparse.Namespace, *, speed: float | None) -> Any:
         gate_nis=args.gate,
         model_cal=args.model_cal,
         stagnation_shift=args.stagnation_shift and args.model_cal,
-        shapes=args.model_shapes if args.model_cal else 0,
+        shapes=args.model_shapes,
         database=None if args.database == "default" else args.database,
         prior_doc=read_prior_file(args.prior),
         prior_path=None if args.prior is None else Path(args.prior),

@@ -1556,9 +1556,13 @@ def linear_responses(
         else np.zeros(2 * n, dtype=bool)
     )
     mp = model_params if sol.theta.size else None
+
+    def linearise(x: FloatArray, g: FloatArray, theta: FloatArray) -> _Linearisation:
+        return _linearise(model if mp is None else mp.corrected(model, theta), data, x, g,
+                          mp is not None)  # fmt: skip
+
     x = np.where(valid[:, None], sol.x, np.array([1.0, 0.0, 0.0]))
-    corrected = model if mp is None else mp.corrected(model, sol.theta)
-    lin = _linearise(corrected, data, x, sol.g, mp is not None)
+    lin = linearise(x, sol.g, sol.theta)
     theta_info = np.zeros(0) if mp is None else 1.0 / mp.prior_sigma**2
     zero_theta = np.zeros(sol.theta.shape[0])
     x_ref = np.where(valid[:, None], prior.x_mean, x) if use_prior else x
@@ -1573,13 +1577,11 @@ def linear_responses(
         y = np.where(w > 0, data.y_pa + d, 0.0)
         for _ in range(steps - 1):
             xk[:, 0] = np.maximum(xk[:, 0], MACH_MIN)
-            lk = _linearise(model if mp is None else mp.corrected(model, tk), data, xk, gk,
-                            mp is not None)  # fmt: skip
+            lk = linearise(xk, gk, tk)
             rk = np.where(w > 0, y - lk.h, 0.0)
-            sk = arrow_step(lk.p, lk.b, w, rk, xk, gk, x_info, x_ref, g_info,
-                            prior.g_mean if use_prior else gk, free_g, lin_e=lk.e,
-                            theta=tk if mp is not None else zero_theta,
-                            theta_info=theta_info)  # fmt: skip
+            # Without a priori (ls) g_info is zero and the prior means do not enter.
+            sk = arrow_step(lk.p, lk.b, w, rk, xk, gk, x_info, x_ref, g_info, prior.g_mean,
+                            free_g, lin_e=lk.e, theta=tk, theta_info=theta_info)  # fmt: skip
             xk, gk = xk + sk.dx, gk + sk.dg
             tk = tk + sk.dtheta if sk.dtheta.size else tk
         x_out = np.where(valid[:, None], xk, np.nan)

@@ -63,7 +63,6 @@ from cevkf.pipeline.static_error import (
     local_prior,
     nominal_calibration,
     outer_sum,
-    perturbed_readings,
     shape_terms,
     static_error_covariance,
 )
@@ -462,17 +461,15 @@ def run_batch(
     # component (the module docstring of cevkf.pipeline.static_error).
     responses = []
     terms = shape_terms(shot.meta.layout, shot.meta.calibration, readings)
-    # The linear response: one linearisation at the solution for every component (a new
-    # solve from the prior would end, in the flat directions (epsilon, the common scale
-    # and Mach), where its stopping rule does rather than where the data say). The same
-    # samples as the solution (no new outlier screening), so that an instant's response
-    # is defined wherever its estimate is.
+    # The response: Gauss-Newton steps of each perturbed problem from the solution, the
+    # first the linear map (a new solve from the prior would end, in the flat directions
+    # (epsilon, the common scale and Mach), where its stopping rule does rather than where
+    # the data say). The same samples as the solution (no new outlier screening), so that
+    # an instant's response is defined wherever its estimate is.
     deltas = []
     for term in terms if mopt.consider else []:
         d_pa = np.zeros_like(data.y_pa)
-        col = np.full(d_pa.shape[0], term.tap)
-        d_pa[:, term.tap] = perturbed_readings(data.y_pa[:, term.tap], col, term)
-        d_pa[:, term.tap] -= data.y_pa[:, term.tap]
+        d_pa[:, term.tap] = term(data.y_pa[:, term.tap])
         deltas.append(np.where(np.isfinite(d_pa), d_pa, 0.0))
     if deltas:
         responses = linear_responses(model, data, sol, deltas, method=method, prior=prior,

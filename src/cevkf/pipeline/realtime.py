@@ -424,7 +424,7 @@ class RealtimeEstimator:
             stagnation_shift=self.opt.stagnation_shift,
             prior_mach=causal_mach_range(build.instants) if self.opt.model_cal else None,
             uncertainty=self.pressure_db.uncertainty,
-            shapes=self.opt.shapes if self.opt.model_cal else 0,
+            shapes=self.opt.shapes,  # none without model_cal (filter_model)
         )
         if st.imu is not None:
             model = model.with_kind(KIND_IMU)

@@ -339,12 +339,12 @@ def run_smooth(
     tol = ITERATION_TOL_SIGMA[model.state.kind]
     filt, sm = smooth(model, build.stream, prior, method=method, engine=engine, iterations=iters,
                       tol_sigma=tol)  # fmt: skip
-    runaway = []
+    job_notes = []  # what the job changed of its own accord, and why
     kappa = runaway_shift(model, sm)
     if kappa is not None:
         # Far outside its a priori the shift is soaking up an error of another form (a
         # table's own fit error, say), not telling a flow-angle scale: leave it out.
-        runaway.append(f"the stagnation-point shift ran away (kappa = {kappa:.3g}, a priori "
+        job_notes.append(f"the stagnation-point shift ran away (kappa = {kappa:.3g}, a priori "
                        f"sigma {model.kappa_sigma:g}): this shot cannot tell it; smoothed "
                        "again without it (as with --no-stagnation-shift)")  # fmt: skip
         model = dataclasses.replace(model, state=dataclasses.replace(model.state, kappa=False))
@@ -393,7 +393,7 @@ def run_smooth(
     hold, calibration = model_error_hold(model, filt, sm, hold_opt, extra0, noise)
     if misfit is not None:
         calibration = dataclasses.replace(calibration, outcome=OUTCOME_MISFIT)
-        runaway.append(misfit)
+        job_notes.append(misfit)
     filt_h, sm_held = hold_parameters(filt, sm, hold)
     assert sm_held is not None
     st = model.state
@@ -414,7 +414,7 @@ def run_smooth(
     estimated = None if sm_held is sm else raw
     filt, sm = filt_h, sm_held
     t2 = time.perf_counter()
-    notes = [*check_shot(shot), *build.notes, *runaway]
+    notes = [*check_shot(shot), *build.notes, *job_notes]
     if iters > 1 and not sm.converged:
         notes.append(settle_note(raw[1], iters))
     timings = {"prepare_s": t1 - t0, "filter_and_smoother_s": t2 - t1, "filter_s": filt.timing_s}
