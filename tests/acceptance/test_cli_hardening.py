@@ -80,6 +80,22 @@ def test_usage_errors_exit_2_before_any_work(
 
 
 @pytest.mark.slow
+def test_least_squares_that_cannot_converge_is_exit_4_not_an_internal_error(
+    tmp_path: Path,
+) -> None:
+    # Scale and bias not separable without a prior on this short shot: the solve stops
+    # unconverged, and the static error's consider responses on it (a singular normal
+    # matrix) once ended in "internal error: LinAlgError" instead of saying so.
+    shot = tmp_path / "short"
+    r = run_cevkf("simulate", "-o", shot, "--duration", "0.15", "--rate", "2300", "--seed", "0",
+                  "--pressure-truth", "fads", "-q")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = run_cevkf("batch", shot, "-o", tmp_path / "out", "--method", "ls")
+    assert r.returncode == 4, r.stderr
+    assert "did not converge" in r.stderr and "internal error" not in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
 def test_batch_refuses_clobbering_and_replaces_only_as_a_whole(tmp_path: Path) -> None:
     shot = _shot_copy(tmp_path)
     shot_before = _snapshot(shot)

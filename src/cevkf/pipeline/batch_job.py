@@ -472,8 +472,15 @@ def run_batch(
         d_pa[:, term.tap] = term(data.y_pa[:, term.tap])
         deltas.append(np.where(np.isfinite(d_pa), d_pa, 0.0))
     if deltas:
-        responses = linear_responses(model, data, sol, deltas, method=method, prior=prior,
-                                     model_params=mp, steps=RESPONSE_STEPS)  # fmt: skip
+        try:
+            responses = linear_responses(model, data, sol, deltas, method=method, prior=prior,
+                                         model_params=mp, steps=RESPONSE_STEPS)  # fmt: skip
+        except np.linalg.LinAlgError as exc:
+            if sol.converged:
+                raise NotConvergedError(f"the static error's consider responses: {exc}") from None
+            # Not a minimum (least squares that cannot separate scale and bias, say): no
+            # responses to take, and the callers refuse the solution as not converged.
+            responses = []
     calibration = off_calibration()
     noise = _quantisation(shot, data, sol.residual_pa)
     if noise > 1.0:
