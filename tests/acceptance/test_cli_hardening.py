@@ -96,6 +96,7 @@ def test_least_squares_that_cannot_converge_is_exit_4_not_an_internal_error(
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_batch_refuses_clobbering_and_replaces_only_as_a_whole(tmp_path: Path) -> None:
     shot = _shot_copy(tmp_path)
     shot_before = _snapshot(shot)
