@@ -23,7 +23,9 @@ bound is printed), the mean correction chi-square and how often calibration was
 kept, the RMS factor against ``--reference`` (default ``exact``), the worst draw's
 coverage (the least of M, alpha, beta) and the share of draws whose alpha and beta
 RMS are no larger than the reference's on the same draw, and the largest
-per-draw factor of those RMS over the reference's. Then, per truth, the
+per-draw factor of those RMS over the reference's; the fraction within +-1 sigma
+(0.683 when calibrated: far above it, sigma wider than the error) and the mean
+NEES of (M, alpha, beta) (3 when calibrated). Then, per truth, the
 estimated epsilon at each knot against the simulator's (``--no-eps-table`` omits it).
 """
 
@@ -104,6 +106,8 @@ def _row(truth, seed, est, mode, sc, cal_nees, mc, calibrated, fads_epsilon):  #
         "mode": mode,
         "rms": sc.rms,  # pooled over seeds below
         "in3": sc.within_3sigma,
+        "in1": sc.within_1sigma,
+        "nees": sc.mean_nees,
         "cal_nees": cal_nees,
         "chi2": np.nan if mc is None else mc.chi2,
         "kept": mc is not None and mc.outcome == calibrated,
@@ -178,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
           f"calibration NEES 99 % bound {bound:.1f} (18 dof)")  # fmt: skip
     head = (f"{'truth':<10}{'estimator':<10}{'mode':<14}{'M rms':>8}{'a rms':>8}{'b rms':>8}"
             f"{'M in3':>7}{'a in3':>7}{'b in3':>7}{'calNEES':>9}{'chi2':>8}{'kept':>6}"
-            f"{'a x':>6}{'b x':>6}{'worst':>7}{'wins':>6}{'max/ref':>8}")  # fmt: skip
+            f"{'a x':>6}{'b x':>6}{'worst':>7}{'wins':>6}{'max/ref':>8}"
+            f"{'M in1':>7}{'a in1':>7}{'b in1':>7}{'NEES':>7}")  # fmt: skip
     print(head)
     print("-" * len(head))
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
@@ -200,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
                   for r in rs if r["seed"] in by_seed]  # fmt: skip
         worst_ratio = max(ratios) if ratios else float("nan")
         in3 = np.mean([r["in3"] for r in rs], axis=0)
+        in1 = np.mean([r["in1"] for r in rs], axis=0)
+        flight_nees = np.mean([r["nees"] for r in rs])
         nees = np.mean([r["cal_nees"] for r in rs])
         chi2 = np.nanmean([r["chi2"] for r in rs]) if mode.startswith("cal") else np.nan
         kept = sum(r["kept"] for r in rs)
@@ -207,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{truth:<10}{est:<10}{mode:<14}{rms[0]:8.4f}{np.degrees(rms[1]):8.3f}"
               f"{np.degrees(rms[2]):8.3f}{in3[0]:7.3f}{in3[1]:7.3f}{in3[2]:7.3f}{nees:9.1f}"
               f"{chi2:8.1f}{kept:>4}/{len(rs)}{gain[1]:6.2f}{gain[2]:6.2f}{worst:7.3f}"
-              f"{win:6.2f}{worst_ratio:8.2f}")  # fmt: skip
+              f"{win:6.2f}{worst_ratio:8.2f}{in1[0]:7.3f}{in1[1]:7.3f}{in1[2]:7.3f}"
+              f"{flight_nees:7.2f}")  # fmt: skip
     if args.no_eps_table:
         return 0
     print("\nepsilon at the knots and the stagnation shift kappa (cal+consider; estimate +- sigma,"

@@ -19,10 +19,12 @@ functions the command line runs (``run_batch``, ``run_smooth``):
 Prints one row per (variant, truth) pooled over the grid: RMS error of Mach,
 alpha, beta; the fraction of instants whose truth is within 3 sigma (pooled, and
 the worst shot's); the mean NEES of (M, alpha, beta) with its two-sided 99 %
-band for the pooled instants; the RMS ratio to batch minimum variance on the
-same shots; and the shots that failed (an error or exit-4-like result).
-Flags: ``COV`` pooled coverage below 0.95 or a shot below 0.80, ``NEES`` the
-mean NEES outside its band, ``ACC`` a smoother less accurate than batch minvar.
+band for the pooled instants; the ratio of the pooled alpha and beta RMS to
+batch minimum variance's on the same shots, and the worst shot's own ratio
+(``worst``: the larger of alpha's and beta's); and the shots that failed (an
+error or exit-4-like result). Flags: ``COV`` pooled coverage below 0.95 or a
+shot below 0.80, ``NEES`` the mean NEES outside its band, ``ACC`` a smoother
+whose pooled RMS is larger than batch minvar's.
 
 The UKF cells skip shots with more than ``--ukf-max-epochs`` epochs (the UKF
 costs O(n^3) a sample); say which in the closing note.
@@ -149,7 +151,7 @@ def table(rows: list[dict]) -> str:
     head = (
         f"{'variant':<26}{'truth':<8}{'shots':>5}  {'M rms':>8} {'a rms':>7} {'b rms':>7}"
         f"  {'M 3s':>5} {'a 3s':>5} {'b 3s':>5} {'worst':>5}  {'NEES':>6} {'band':>11}"
-        f"  {'a/bmv':>6} {'b/bmv':>6} {'fail':>4}  flags"
+        f"  {'a/bmv':>6} {'b/bmv':>6} {'worst':>6} {'fail':>4}  flags"
     )
     lines = [head, "-" * len(head)]
     keys = sorted(set(groups) | set(failures))
@@ -166,12 +168,18 @@ def table(rows: list[dict]) -> str:
         worst = float(w3.min())
         nees = sum(r["nees_sum"] for r in g) / n.sum()
         lo, hi = nees_band(int(n.sum()))
-        ratios = []
+        # Accuracy against batch minimum variance on the same shots: the ratio of the
+        # pooled RMS (what the ACC flag tests), and the worst shot's own ratio (a ratio
+        # of two errors each dominated by its shot's static error: heavy-tailed).
+        ratios, mine, theirs = [], [], []
         for r in g:
             b = ref.get((r["duration"], r["rate"], r["layout"], r["truth"], r["seed"]))
             if b is not None:
                 ratios.append(np.sqrt(np.array(r["ms"]) / np.array(b["ms"])))
-        rat = np.sqrt(np.mean(np.square(ratios), axis=0)) if ratios else [math.nan] * 3
+                mine.append(np.array(r["ms"]) * r["n"])
+                theirs.append(np.array(b["ms"]) * r["n"])
+        rat = np.sqrt(np.sum(mine, axis=0) / np.sum(theirs, axis=0)) if ratios else [math.nan] * 3
+        worst_rat = np.max(ratios, axis=0) if ratios else [math.nan] * 3
         flags = []
         if cov.min() < 0.95 or worst < 0.80:
             flags.append("COV")
@@ -185,6 +193,7 @@ def table(rows: list[dict]) -> str:
             f"{key[0]:<26}{key[1]:<8}{len(g):>5}  {rms[0]:>8.5f} {np.degrees(rms[1]):>7.4f} "
             f"{np.degrees(rms[2]):>7.4f}  {cov[0]:>5.3f} {cov[1]:>5.3f} {cov[2]:>5.3f} "
             f"{worst:>5.2f}  {nees:>6.2f} {lo:>5.2f}-{hi:<5.2f}  {rat[1]:>6.2f} {rat[2]:>6.2f} "
+            f"{max(worst_rat[1], worst_rat[2]):>6.2f} "
             f"{failures.get(key, 0):>4}  {' '.join(flags)}"
         )
     errs = [r for r in rows if "error" in r]

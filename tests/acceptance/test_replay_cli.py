@@ -139,6 +139,23 @@ def test_the_in_flight_model_calibration_makes_the_sigmas_honest(replayed, tmp_p
             if share < 0.9:
                 low.append(key)
         assert ("within 3 sigma only for" in stderr_run) == bool(low), (low, stderr_run)
+        # And against the radar: the mean over the fixes inside the lines' span of the line
+        # Mach (interpolated) minus radar speed over the standard atmosphere's sound speed.
+        radar = pd.read_csv(Path(white_sample_shot()) / "radar.csv")
+        ag = json.loads(report.read_text())["radar_mach"]
+        est = pd.read_csv(path)
+        inside = radar[(radar.t_s >= est.t_s.min()) & (radar.t_s <= est.t_s.max())]
+        speed = np.linalg.norm(inside[["vx_m_s", "vy_m_s", "vz_m_s"]].to_numpy(), axis=1)
+        alt = json.loads((Path(white_sample_shot()) / "shot.json").read_text())["launch"]
+        a = np.sqrt(
+            1.4
+            * 287.05287
+            * (288.15 - 0.0065 * (alt.get("altitude_m", 0.0) + inside["y_m"].to_numpy()))
+        )
+        diff = np.interp(inside.t_s, est.t_s, est.mach) - speed / a
+        assert ag["fixes"] == len(inside) >= 3
+        assert ag["mean_difference"] == pytest.approx(float(np.mean(diff)), abs=1e-5)
+        assert ("Mach differs from the radar's" in stderr_run) == (abs(ag["z"]) > ag["z_limit"])
 
 
 @pytest.mark.slow

@@ -398,8 +398,11 @@ def _replay(args: argparse.Namespace) -> int:
     from cevkf.errors import EXIT_NOT_CONVERGED
     from cevkf.estimators.sequential import FilterDivergenceError
     from cevkf.outputs import output_file
+    from cevkf.pipeline.ambient import shot_atmosphere
+    from cevkf.pipeline.batch_job import radar_fix_sigma
     from cevkf.pipeline.consistency import row_truth_scores, truth_notes
     from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
+    from cevkf.pipeline.radar_check import radar_notes, row_radar_agreement
     from cevkf.pipeline.realtime import RealtimeEstimator
     from cevkf.pipeline.replay_job import replay, warm_up
     from cevkf.progress import progress
@@ -426,14 +429,15 @@ def _replay(args: argparse.Namespace) -> int:
             else stack.enter_context(Path(args.output).open("w", encoding="utf-8"))
         )
         writer: EstimateWriter | None = None
-        scored: list[dict[str, Any]] = []  # the flight columns of every row, against truth
+        # The flight columns of every row, against the truth and the radar.
+        scored: list[dict[str, Any]] = []
 
         def emit(row: dict[str, Any]) -> None:
             nonlocal writer
             if writer is None:
                 writer = EstimateWriter(fh, fmt, holder[0].columns())
             writer.write(row)
-            if shot.truth is not None:
+            if shot.truth is not None or shot.radar is not None:
                 scored.append({k: row.get(k) for k in _SCORED})
 
         try:
@@ -457,6 +461,12 @@ def _replay(args: argparse.Namespace) -> int:
             restore()
     rep["warm_up_s"] = t_warm
     rep["interrupted"] = bool(flag)
+    agree = row_radar_agreement(scored, shot, shot_atmosphere(shot),
+                                radar_fix_sigma(opts.prior_doc))  # fmt: skip
+    if agree is not None:
+        # The causal filter's Mach against the radar's (cevkf.pipeline.radar_check).
+        rep["radar_mach"] = agree.as_dict()
+        rep["warnings"] = [*rep.get("warnings", []), *radar_notes(agree, "causal filter")]
     truth = row_truth_scores(scored, shot)
     if truth is not None:
         # Where the shot carries its truth (simulated shots): is the filter honest?

@@ -2,7 +2,9 @@
 
 Shared by the batch and sequential estimators so that both see the same
 static pressure (eq. 5.6 needs it) and speed of sound (the IMU-aided model
-turns airspeed into Mach with it).
+turns airspeed into Mach with it); and the radar's Mach, its speed over that
+speed of sound (the batch method's Mach prior, the check of every estimate's
+Mach in :mod:`cevkf.pipeline.radar_check`).
 """
 
 from __future__ import annotations
@@ -63,3 +65,28 @@ def flight_ambient(shot: Shot, atmosphere: AtmosphereModel, t_s: FloatArray) -> 
     """Ambient conditions along the flight at instants ``t_s`` (see :func:`flight_altitude`)."""
     alt0 = float(shot.meta.launch.get("altitude_m", 0.0))
     return ambient_at(atmosphere, flight_altitude(shot, t_s), alt0)
+
+
+def radar_fix_mach(shot: Shot, atmosphere: AtmosphereModel) -> tuple[FloatArray, FloatArray] | None:
+    """Times (s) and Mach of the radar's fixes: speed over the local speed of sound.
+
+    None without radar (or with fewer than two fixes). Radar speed is ground
+    speed: with no wind estimate it is taken as the airspeed.
+    """
+    if shot.radar is None or shot.radar.t_s.shape[0] < 2:
+        return None
+    r = shot.radar
+    speed = np.linalg.norm(r.velocity_m_s, axis=1)
+    alt0 = float(shot.meta.launch.get("altitude_m", 0.0))
+    a = np.asarray(ambient_at(atmosphere, alt0 + r.position_m[:, 1], alt0).a_m_s, dtype=float)
+    return np.asarray(r.t_s, dtype=float), speed / a
+
+
+def radar_mach(shot: Shot, atmosphere: AtmosphereModel, t: FloatArray) -> FloatArray | None:
+    """Radar Mach (:func:`radar_fix_mach`) interpolated to instants ``t`` (None without radar)."""
+    fixes = radar_fix_mach(shot, atmosphere)
+    if fixes is None:
+        return None
+    from scipy.interpolate import PchipInterpolator
+
+    return np.asarray(PchipInterpolator(*fixes, extrapolate=True)(t), dtype=float)

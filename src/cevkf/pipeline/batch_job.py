@@ -42,8 +42,11 @@ from cevkf.estimators.batch import (
     linear_responses,
     solve_batch,
 )
-from cevkf.pipeline.ambient import ambient_at, flight_ambient, shot_atmosphere
+from cevkf.estimators.sequential import FlightEstimate
+from cevkf.pipeline.ambient import flight_ambient, radar_mach, shot_atmosphere
+from cevkf.pipeline.consistency import truth_notes, truth_scores
 from cevkf.pipeline.frames import FrameGroups, group_frames, tap_samples
+from cevkf.pipeline.metrics import truth_flight
 from cevkf.pipeline.model_error import (
     SHAPE_KNOT_SPACING,
     ModelCalibration,
@@ -56,6 +59,7 @@ from cevkf.pipeline.model_error import (
     tap_steps,
     widened,
 )
+from cevkf.pipeline.radar_check import radar_agreement, radar_notes
 from cevkf.pipeline.static_error import (
     instant_readings,
     line_shape_cross,
@@ -165,20 +169,6 @@ def pressure_data(
     w = np.where(usable, 1.0 / layout.noise_sigma_pa[None, :] ** 2, 0.0)
     p_inf = np.asarray(flight_ambient(shot, atmosphere, groups.epoch_t_s).p_pa, dtype=float)
     return PressureData(groups.epoch_t_s, y, w, p_inf)
-
-
-def radar_mach(shot: Shot, atmosphere: AtmosphereModel, t: FloatArray) -> FloatArray | None:
-    """Radar speed over the local speed of sound at ``t`` (None without radar)."""
-    if shot.radar is None or shot.radar.t_s.shape[0] < 2:
-        return None
-    r = shot.radar
-    speed = np.linalg.norm(r.velocity_m_s, axis=1)
-    alt0 = float(shot.meta.launch.get("altitude_m", 0.0))
-    a = np.asarray(ambient_at(atmosphere, alt0 + r.position_m[:, 1], alt0).a_m_s, dtype=float)
-    # Radar speed is ground speed: with no wind estimate it is the airspeed.
-    from scipy.interpolate import PchipInterpolator
-
-    return np.asarray(PchipInterpolator(r.t_s, speed / a, extrapolate=True)(t), dtype=float)
 
 
 def stagnation_mach(shot: Shot, data: PressureData) -> FloatArray:
@@ -380,6 +370,8 @@ class BatchRun:
     model_calibration: ModelCalibration | None = None
     local_calibration: tuple[FloatArray, FloatArray] | None = None
     stagnation_shift_consider_sigma: float = 0.0
+    # The consistency statistics (batch_consistency) as summary.json stores them.
+    consistency: dict[str, Any] = field(default_factory=dict)
 
 
 def run_batch(
@@ -528,8 +520,42 @@ def run_batch(
     local = (sol.g, sol.g_cov)
     g, g_cov = nominal_calibration(sol.g, sol.g_cov, prior, s_cov, est, nominal_sigma)
     sol = dataclasses.replace(sol, g=g, g_cov=g_cov)
+    consistency = batch_consistency(shot, atmosphere, data, sol, radar_fix_sigma(doc), notes)
     return BatchRun(sol, data, prior, source, model, notes, frame, t_frame, calibration, local,
-                    kappa_sigma)  # fmt: skip
+                    kappa_sigma, consistency)  # fmt: skip
+
+
+def radar_fix_sigma(doc: dict[str, Any]) -> float:
+    """One radar fix's Mach sigma under the prior file ``doc`` (its ``mach_sigma``, or the
+    default when it has none or turns the prior off)."""
+    value = doc.get("mach_sigma")
+    default = DEFAULT_LOCAL_PRIOR["mach_sigma"]
+    assert default is not None
+    return float(default if value is None else value)
+
+
+def batch_consistency(
+    shot: Shot,
+    atmosphere: AtmosphereModel,
+    data: PressureData,
+    sol: BatchSolution,
+    fix_sigma: float,
+    notes: list[str],
+) -> dict[str, Any]:
+    """The solution's Mach against the radar's and, on a simulated shot, its errors against
+    the truth (:mod:`cevkf.pipeline.radar_check`, :mod:`cevkf.pipeline.consistency`); every
+    one outside its band becomes a note."""
+    ok = sol.valid
+    sig = np.sqrt(np.maximum(sol.x_cov[:, 0, 0], 0.0))
+    agree = radar_agreement(shot, atmosphere, data.t_s[ok], sol.x[ok, 0], sig[ok], fix_sigma)
+    notes.extend(radar_notes(agree, "batch solution"))
+    out: dict[str, Any] = {"radar_mach": None if agree is None else agree.as_dict()}
+    if shot.truth is not None and ok.any():
+        scores = truth_scores({"batch solution": FlightEstimate(sol.x[ok], sol.x_cov[ok])},
+                              truth_flight(shot, data.t_s[ok]))  # fmt: skip
+        notes.extend(truth_notes(scores))
+        out["against_truth"] = scores
+    return out
 
 
 def _quantisation(shot: Shot, data: PressureData, residual_pa: FloatArray) -> float:
@@ -698,6 +724,7 @@ def write_outputs(
         "outliers_rejected": sol.n_outliers,
         "model_error": None if mc is None else mc.summary(),
         "stagnation_shift_consider_sigma": run.stagnation_shift_consider_sigma,
+        "consistency": run.consistency,
         "solve_time_s": sol.timing_s,
         "peak_rss_mb": peak_kb / 1024.0 if sys.platform != "darwin" else peak_kb / 2**20,
         "warnings": run.notes if warnings is None else warnings,

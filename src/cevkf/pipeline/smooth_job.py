@@ -51,6 +51,7 @@ from cevkf.pipeline.batch_job import (
     build_prior,
     correlation_columns,
     instant_frames,
+    radar_fix_sigma,
     read_prior_file,
     shift_consider,
 )
@@ -73,6 +74,7 @@ from cevkf.pipeline.model_error import (
     tap_steps,
     widened,
 )
+from cevkf.pipeline.radar_check import radar_agreement, radar_notes
 from cevkf.pipeline.static_error import (
     instant_readings,
     line_shape_cross,
@@ -425,7 +427,7 @@ def run_smooth(
     run = SmoothRun(build, prior, source, model, filt, sm, timings, notes, calibration,
                     estimated, s_cov, consider, shift_sigma=shift_sigma,
                     noise_factor=noise)  # fmt: skip
-    run.consistency.update(consistency_of(run, shot))
+    run.consistency.update(consistency_of(run, shot, radar_fix_sigma(doc)))
     return run
 
 
@@ -458,8 +460,11 @@ def correction_misfit(
     )
 
 
-def consistency_of(run: SmoothRun, shot: Shot) -> dict[str, Any]:
-    """The run's consistency statistics; every one outside its band becomes a note."""
+def consistency_of(run: SmoothRun, shot: Shot, fix_sigma: float) -> dict[str, Any]:
+    """The run's consistency statistics; every one outside its band becomes a note.
+
+    ``fix_sigma``: one radar fix's Mach sigma, for the check of the smoother's Mach
+    against the radar's (:mod:`cevkf.pipeline.radar_check`)."""
     nis = nis_statistics(run.filtered)
     lo, hi, share = nis_allowed_interval(nis, run.build.instants, shot)
     run.notes.extend(nis_notes(nis, lo, hi, f"causal {run.filtered.method.upper()}"))
@@ -469,6 +474,11 @@ def consistency_of(run: SmoothRun, shot: Shot) -> dict[str, Any]:
         "static_error_share": share,
         "fraction_of_epochs_in_95_bounds": nis["fraction_of_epochs_in_95_bounds"],
     }
+    sm = run.smoothed_flight
+    agree = radar_agreement(shot, shot_atmosphere(shot), run.build.stream.epoch_t_s, sm.x[:, 0],
+                            np.sqrt(np.maximum(sm.cov[:, 0, 0], 0.0)), fix_sigma)  # fmt: skip
+    run.notes.extend(radar_notes(agree, "smoother"))
+    out["radar_mach"] = None if agree is None else agree.as_dict()
     if shot.truth is not None:
         truth = truth_flight(shot, run.build.stream.epoch_t_s)
         scores = truth_scores(
