@@ -34,8 +34,8 @@ from cevkf.aerodb import bind, default_database
 from cevkf.estimators.batch import EstimationWarning
 from cevkf.estimators.sequential import initial_prior, run_filter
 from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import build_prior
-from cevkf.pipeline.smooth_job import filter_model
+from cevkf.pipeline.filter_setup import filter_model
+from cevkf.pipeline.priors import build_prior
 from cevkf.pipeline.stream_build import build_stream
 from cevkf.shot.io import read_shot
 

@@ -37,9 +37,10 @@ from cevkf.estimators.batch import EstimationWarning, solve_batch
 from cevkf.estimators.sequential import flight_estimate, smooth
 from cevkf.layouts import load_layout
 from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import build_prior
+from cevkf.pipeline.filter_setup import filter_model
 from cevkf.pipeline.metrics import calibration_nees, score_flight, truth_flight
-from cevkf.pipeline.smooth_job import DEFAULT_ITERATIONS, filter_model
+from cevkf.pipeline.priors import build_prior
+from cevkf.pipeline.smooth_job import DEFAULT_ITERATIONS
 from cevkf.pipeline.stream_build import build_stream
 from cevkf.sim.config import SimConfig
 from cevkf.sim.simulate import simulate_shot

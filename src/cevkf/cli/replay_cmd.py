@@ -221,7 +221,7 @@ def realtime_options(args: argparse.Namespace, *, speed: float | None) -> Any:
     """The :class:`RealtimeOptions` of the shared arguments."""
     from pathlib import Path
 
-    from cevkf.pipeline.batch_job import read_prior_file
+    from cevkf.pipeline.priors import read_prior_file
     from cevkf.pipeline.realtime import RealtimeOptions
 
     auto = args.frame_step == 0
@@ -399,9 +399,9 @@ def _replay(args: argparse.Namespace) -> int:
     from cevkf.estimators.sequential import FilterDivergenceError
     from cevkf.outputs import output_file
     from cevkf.pipeline.ambient import shot_atmosphere
-    from cevkf.pipeline.batch_job import radar_fix_sigma
     from cevkf.pipeline.consistency import row_truth_scores, truth_notes
     from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
+    from cevkf.pipeline.priors import radar_fix_sigma
     from cevkf.pipeline.radar_check import radar_notes, row_radar_agreement
     from cevkf.pipeline.realtime import RealtimeEstimator
     from cevkf.pipeline.replay_job import replay, warm_up

@@ -64,11 +64,11 @@ from cevkf.estimators.sequential import (
 from cevkf.estimators.statespace import KIND_IMU, StateLayout, flight_batch
 from cevkf.estimators.stream import SampleStream
 from cevkf.layouts import TapLayout
-from cevkf.pipeline.batch_job import DEFAULT_LOCAL_PRIOR, build_prior
 from cevkf.pipeline.consistency import NisTally, allowed_interval, nis_notes, static_nis_excess
+from cevkf.pipeline.filter_setup import filter_model
 from cevkf.pipeline.live_stream import CausalStream
 from cevkf.pipeline.model_error import model_parameter_table
-from cevkf.pipeline.smooth_job import filter_model
+from cevkf.pipeline.priors import DEFAULT_LOCAL_PRIOR, build_prior
 from cevkf.pipeline.stream_build import build_stream
 from cevkf.pressure import SeriesPressureModel
 from cevkf.shot.model import Shot

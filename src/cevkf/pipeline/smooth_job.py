@@ -22,9 +22,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cevkf.aerodb import ModelUncertainty, bind, load_database
+from cevkf.aerodb import bind, load_database
 from cevkf.core.types import FloatArray
-from cevkf.errors import InputError
 from cevkf.estimators.batch import Prior
 from cevkf.estimators.consider import Hold
 from cevkf.estimators.ekf import STATUS_GATED, STATUS_UNUSABLE, STATUS_USED
@@ -32,8 +31,6 @@ from cevkf.estimators.sequential import (
     FilterModel,
     FilterResult,
     FlightEstimate,
-    ImuPrior,
-    ProcessNoise,
     SmootherResult,
     flight_estimate,
     flight_means,
@@ -42,17 +39,13 @@ from cevkf.estimators.sequential import (
     smooth,
     smooth_about,
 )
-from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout
+from cevkf.estimators.statespace import KIND_IMU, KIND_NCR
 from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.ambient import shot_atmosphere
 from cevkf.pipeline.batch_job import (
     INSTANT_TIME,
-    apply_transducer_prior,
-    build_prior,
     correlation_columns,
     instant_frames,
-    radar_fix_sigma,
-    read_prior_file,
     shift_consider,
 )
 from cevkf.pipeline.consistency import (
@@ -62,17 +55,22 @@ from cevkf.pipeline.consistency import (
     truth_notes,
     truth_scores,
 )
+from cevkf.pipeline.filter_setup import filter_model
 from cevkf.pipeline.metrics import truth_flight
 from cevkf.pipeline.model_error import (
     OUTCOME_MISFIT,
-    SHAPE_KNOT_SPACING,
     ModelCalibration,
     ModelErrorOptions,
-    epsilon_knots,
     model_error_hold,
     quantisation_factor,
     tap_steps,
     widened,
+)
+from cevkf.pipeline.priors import (
+    apply_transducer_prior,
+    build_prior,
+    radar_fix_sigma,
+    read_prior_file,
 )
 from cevkf.pipeline.radar_check import radar_agreement, radar_notes
 from cevkf.pipeline.static_error import (
@@ -87,7 +85,6 @@ from cevkf.pipeline.static_error import (
     static_error_covariance,
 )
 from cevkf.pipeline.stream_build import StreamBuild, build_stream
-from cevkf.pressure import SeriesPressureModel
 from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic
@@ -209,69 +206,6 @@ class SmoothRun:
         if self.static_consider is not None:
             cov = cov + self.static_consider.smoothed
         return FlightEstimate(est.x, cov)
-
-
-def filter_model(
-    pressure: SeriesPressureModel,
-    shot: Shot,
-    build: StreamBuild,
-    *,
-    imu: bool | None = None,
-    process: ProcessNoise | None = None,
-    gate_nis: float = 25.0,
-    model_cal: bool = False,
-    stagnation_shift: bool = False,
-    prior_mach: FloatArray | None = None,
-    uncertainty: ModelUncertainty | None = None,
-    shapes: int = 0,
-) -> FilterModel:
-    """The filter model of a shot: IMU-aided when it has a full IMU (unless ``imu`` says).
-
-    With ``model_cal`` the pressure model's FADS epsilon (at the knots of
-    :func:`epsilon_knots`) is estimated too, with ``stagnation_shift`` also the
-    stagnation-point shift (:mod:`cevkf.core.modelerror`), their a priori
-    from ``uncertainty`` (the database's, by default the table's own); with ``shapes``
-    that many shape functions of the model error, each with coefficients at Mach
-    knots :data:`~cevkf.pipeline.model_error.SHAPE_KNOT_SPACING` apart.
-    """
-    has_imu = build.imu is not None
-    if imu is True and not has_imu:
-        raise InputError(
-            "--imu: the shot has no gyro and accelerometer on all three axes", field="channels"
-        )
-    kind = KIND_IMU if (has_imu if imu is None else imu) else KIND_NCR
-    imu = kind == KIND_IMU
-    layout = shot.meta.layout
-    knots = epsilon_knots(build.instants, prior_mach) if model_cal else ()
-    s_knots = (
-        epsilon_knots(build.instants, prior_mach, SHAPE_KNOT_SPACING)
-        if model_cal and shapes
-        else ()
-    )
-    unc = uncertainty or ModelUncertainty()
-    return FilterModel(
-        pressure,
-        # The shift is a state only where the kinematics can tell it: pressure-only, the
-        # pressures see (1 + kappa) (alpha, beta), and kappa is the flow angles' own scale
-        # (considered instead, as in the batch method: SmoothRun.shift_sigma).
-        StateLayout(
-            kind,
-            layout.n_taps,
-            n_eps=len(knots),
-            kappa=model_cal and stagnation_shift and imu,
-            n_shapes=shapes if s_knots else 0,
-            n_shape_knots=len(s_knots),
-        ),
-        layout.noise_sigma_pa,
-        process=process or ProcessNoise(),
-        imu_prior=ImuPrior(sin_flight_path=build.sin_flight_path),
-        gate_nis=gate_nis,
-        eps_knots=knots,
-        eps_sigma=unc.epsilon_sigma,
-        kappa_sigma=unc.stagnation_shift_sigma,
-        shape_knots=s_knots,
-        shape_sigma=unc.shape_sigma,
-    )
 
 
 # A smoothed stagnation-point shift beyond this many a priori sigmas has run away.

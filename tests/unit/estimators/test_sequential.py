@@ -30,7 +30,7 @@ from cevkf.estimators.sequential import (
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, KIND_RESET, StateLayout
 from cevkf.layouts import load_layout
 from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import build_prior
+from cevkf.pipeline.priors import build_prior
 from cevkf.pipeline.stream_build import build_stream
 from cevkf.sim.config import SimConfig
 from cevkf.sim.simulate import simulate_shot

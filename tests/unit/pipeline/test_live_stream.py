@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import build_prior, instant_frames
+from cevkf.pipeline.batch_job import instant_frames
 from cevkf.pipeline.live_stream import CausalStream, frame_samples
+from cevkf.pipeline.priors import build_prior
 from cevkf.pipeline.rails import Rails
 from cevkf.pipeline.replay_job import ReplaySource
 from cevkf.pipeline.stream_build import build_stream
