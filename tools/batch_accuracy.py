@@ -30,7 +30,7 @@ import numpy as np
 from cevkf.errors import NotConvergedError
 from cevkf.estimators.batch import BatchOptions, EstimationWarning
 from cevkf.layouts import load_layout
-from cevkf.pipeline.batch_job import run_batch
+from cevkf.pipeline.offline.batch_job import run_batch
 from cevkf.progress import Task, progress
 from cevkf.sim.config import SimConfig
 from cevkf.sim.simulate import simulate_shot

@@ -50,7 +50,7 @@ from cevkf.estimators.batch import (
     initial_mach,
 )
 from cevkf.layouts import load_layout
-from cevkf.pipeline.batch_job import run_batch
+from cevkf.pipeline.offline.batch_job import run_batch
 from cevkf.pressure import PressureModel, tap_pressures
 from cevkf.progress import progress
 from cevkf.sim.config import SimConfig

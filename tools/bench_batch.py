@@ -32,7 +32,7 @@ from pathlib import Path
 
 from cevkf.estimators.batch import EstimationWarning
 from cevkf.layouts import load_layout
-from cevkf.pipeline.batch_job import run_batch
+from cevkf.pipeline.offline.batch_job import run_batch
 from cevkf.progress import progress
 from cevkf.shot.io import write_shot
 from cevkf.sim.config import SimConfig

@@ -53,9 +53,9 @@ from _shots import simulate
 from cevkf.estimators.batch import EstimationWarning, Prior
 from cevkf.estimators.sequential import run_filter
 from cevkf.estimators.stream import SampleStream
-from cevkf.pipeline.estimate_writer import EstimateWriter
-from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
-from cevkf.pipeline.replay_job import replay, warm_up
+from cevkf.pipeline.live.estimate_writer import EstimateWriter
+from cevkf.pipeline.live.realtime import RealtimeEstimator, RealtimeOptions
+from cevkf.pipeline.live.replay_job import replay, warm_up
 from cevkf.progress import track
 from cevkf.shot.io import read_shot
 

@@ -33,10 +33,10 @@ from _shots import simulate
 from cevkf.aerodb import bind, default_database
 from cevkf.estimators.batch import EstimationWarning
 from cevkf.estimators.sequential import initial_prior, run_filter
-from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.filter_setup import filter_model
-from cevkf.pipeline.priors import build_prior
-from cevkf.pipeline.stream_build import build_stream
+from cevkf.pipeline.inputs.ambient import shot_atmosphere
+from cevkf.pipeline.inputs.stream_build import build_stream
+from cevkf.pipeline.models.filter_setup import filter_model
+from cevkf.pipeline.models.priors import build_prior
 from cevkf.shot.io import read_shot
 
 

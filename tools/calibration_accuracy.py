@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from cevkf.layouts import load_layout
-from cevkf.pipeline.batch_job import run_batch
-from cevkf.pipeline.calibrate import fit_records, prior_document, read_record
-from cevkf.pipeline.smooth_job import run_smooth
+from cevkf.pipeline.offline.batch_job import run_batch
+from cevkf.pipeline.offline.smooth_job import run_smooth
+from cevkf.pipeline.recorded.calibrate import fit_records, prior_document, read_record
 from cevkf.progress import track
 from cevkf.shot.model import Shot
 from cevkf.sim.calibration import simulate_calibration

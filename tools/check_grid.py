@@ -7,7 +7,7 @@
 
 For every shot of the grid (``cevkf simulate``'s defaults with the given record
 length, frame rate, layout, pressure truth and seed) runs the checks ``cevkf check``
-runs (:func:`cevkf.pipeline.checks.run_checks` on the default smoothing job, EKF)
+runs (:func:`cevkf.pipeline.offline.checks.run_checks` on the default smoothing job, EKF)
 and prints, per check, how many shots it passed and the worst measured value
 against its limit. The deterministic checks -- (a) smoother = batch on the reset
 model, (b) EKF = UKF on the linear model, (c) the smoother's covariance below the
@@ -32,8 +32,8 @@ from _grid import add_grid_arguments, grid_shot, grid_specs
 
 def run_shot(spec: dict[str, Any], epochs: int) -> list[dict[str, Any]]:
     """The checks on one simulated shot: one row per check."""
-    from cevkf.pipeline.checks import run_checks
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.offline.checks import run_checks
+    from cevkf.pipeline.offline.smooth_job import run_smooth
 
     warnings.simplefilter("ignore")
     shot = grid_shot(spec)

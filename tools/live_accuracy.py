@@ -31,8 +31,8 @@ import pandas as pd
 
 from _shots import simulate
 from cevkf.estimators.batch import EstimationWarning
-from cevkf.pipeline.realtime import RealtimeOptions
-from cevkf.pipeline.replay_job import replay
+from cevkf.pipeline.live.realtime import RealtimeOptions
+from cevkf.pipeline.live.replay_job import replay
 from cevkf.shot.io import read_shot
 
 QUANTITIES = (

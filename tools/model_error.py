@@ -54,10 +54,10 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
     from cevkf.core.newtonian import fads_epsilon
     from cevkf.estimators.batch import EstimationWarning
     from cevkf.layouts import load_layout
-    from cevkf.pipeline.batch_job import run_batch
-    from cevkf.pipeline.model_error import OUTCOME_CALIBRATED, ModelErrorOptions
-    from cevkf.pipeline.scoring import score_batch, score_smoother
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.evaluation.scoring import score_batch, score_smoother
+    from cevkf.pipeline.models.model_error import OUTCOME_CALIBRATED, ModelErrorOptions
+    from cevkf.pipeline.offline.batch_job import run_batch
+    from cevkf.pipeline.offline.smooth_job import run_smooth
     from cevkf.sim.config import SimConfig
     from cevkf.sim.simulate import simulate_shot
 
@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulate without the transducers' static error curve (white noise of "
                     "the layout's sigma, 1379 Pa)")  # fmt: skip
     args = ap.parse_args(argv)
-    from cevkf.pipeline.metrics import chi2_ppf, pooled_rms
+    from cevkf.pipeline.quality.metrics import chi2_ppf, pooled_rms
 
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = [(t, s) for t in args.truths.split(",") for s in seeds]

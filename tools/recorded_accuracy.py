@@ -36,11 +36,11 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from cevkf.layouts import load_layout
-from cevkf.pipeline.batch_job import run_batch
-from cevkf.pipeline.coefficients import Flight, aero_coefficients, flight_from_angles
-from cevkf.pipeline.imu_angles import AnglesOptions, imu_radar_angles
-from cevkf.pipeline.preprocess import PreprocessOptions, preprocess_shot
-from cevkf.pipeline.smooth_job import run_smooth
+from cevkf.pipeline.offline.batch_job import run_batch
+from cevkf.pipeline.offline.smooth_job import run_smooth
+from cevkf.pipeline.recorded.coefficients import Flight, aero_coefficients, flight_from_angles
+from cevkf.pipeline.recorded.imu_angles import AnglesOptions, imu_radar_angles
+from cevkf.pipeline.recorded.preprocess import PreprocessOptions, preprocess_shot
 from cevkf.progress import track
 from cevkf.shot.model import Shot
 from cevkf.sim.config import SimConfig

@@ -36,12 +36,12 @@ from cevkf.aerodb import bind, default_database
 from cevkf.estimators.batch import EstimationWarning, solve_batch
 from cevkf.estimators.sequential import flight_estimate, smooth
 from cevkf.layouts import load_layout
-from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.filter_setup import filter_model
-from cevkf.pipeline.metrics import calibration_nees, score_flight, truth_flight
-from cevkf.pipeline.priors import build_prior
-from cevkf.pipeline.smooth_job import DEFAULT_ITERATIONS
-from cevkf.pipeline.stream_build import build_stream
+from cevkf.pipeline.inputs.ambient import shot_atmosphere
+from cevkf.pipeline.inputs.stream_build import build_stream
+from cevkf.pipeline.models.filter_setup import filter_model
+from cevkf.pipeline.models.priors import build_prior
+from cevkf.pipeline.offline.smooth_job import DEFAULT_ITERATIONS
+from cevkf.pipeline.quality.metrics import calibration_nees, score_flight, truth_flight
 from cevkf.sim.config import SimConfig
 from cevkf.sim.simulate import simulate_shot
 

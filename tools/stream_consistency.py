@@ -33,10 +33,10 @@ import numpy as np
 
 from cevkf.estimators.batch import EstimationWarning
 from cevkf.layouts import load_layout
-from cevkf.pipeline.metrics import pooled_chi2
-from cevkf.pipeline.model_error import ModelErrorOptions
-from cevkf.pipeline.scoring import score_filter, score_smoother
-from cevkf.pipeline.smooth_job import run_smooth
+from cevkf.pipeline.evaluation.scoring import score_filter, score_smoother
+from cevkf.pipeline.models.model_error import ModelErrorOptions
+from cevkf.pipeline.offline.smooth_job import run_smooth
+from cevkf.pipeline.quality.metrics import pooled_chi2
 from cevkf.sim.config import SimConfig
 from cevkf.sim.names import PRESSURE_TRUTHS
 from cevkf.sim.simulate import simulate_shot

@@ -60,10 +60,10 @@ def smooth_variants() -> list[str]:
 def run_shot(spec: dict[str, Any], variants: list[str], ukf_max_epochs: int) -> list[dict]:
     """Every asked variant on one simulated shot: one row per (variant, estimator)."""
     from cevkf.estimators.batch import EstimationWarning
-    from cevkf.pipeline.batch_job import run_batch
-    from cevkf.pipeline.model_error import ModelErrorOptions
-    from cevkf.pipeline.scoring import score_batch, score_filter, score_smoother
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.evaluation.scoring import score_batch, score_filter, score_smoother
+    from cevkf.pipeline.models.model_error import ModelErrorOptions
+    from cevkf.pipeline.offline.batch_job import run_batch
+    from cevkf.pipeline.offline.smooth_job import run_smooth
 
     warnings.simplefilter("ignore", EstimationWarning)
     warnings.simplefilter("ignore", RuntimeWarning)

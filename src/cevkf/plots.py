@@ -78,8 +78,8 @@ def plot_shot(shot: Shot, path: str | Path, *, dpi: int = 110, fmt: str | None =
         ax[5].legend(fontsize=7)
     # Mach three ways: the nose tap as a stagnation probe and the radar (thesis
     # figure 7.3), and the truth when the shot is simulated.
-    from cevkf.pipeline.ambient import radar_mach, shot_atmosphere
-    from cevkf.pipeline.batch_job import pressure_data, stagnation_mach
+    from cevkf.pipeline.inputs.ambient import radar_mach, shot_atmosphere
+    from cevkf.pipeline.offline.batch_job import pressure_data, stagnation_mach
 
     atm = shot_atmosphere(shot)
     data = pressure_data(shot, atm)

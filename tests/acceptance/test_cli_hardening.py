@@ -477,7 +477,7 @@ def test_no_scale_bias_writes_the_prior_sigma(tmp_path: Path) -> None:
 
 
 def test_estimates_say_which_instant_and_join_truth(tmp_path: Path) -> None:
-    from cevkf.pipeline.batch_job import truth_at_estimates
+    from cevkf.pipeline.offline.batch_job import truth_at_estimates
 
     r = run_cevkf("batch", SAMPLE, "-o", tmp_path / "o")
     assert r.returncode == 0, r.stderr

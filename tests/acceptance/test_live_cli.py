@@ -276,7 +276,7 @@ def test_a_foreign_packet_and_an_unusable_document_first_do_not_take_the_recepti
     import json
     import socket
 
-    from cevkf.pipeline.live_job import sender_tables
+    from cevkf.pipeline.live.live_job import sender_tables
     from cevkf.shot.io import read_shot
     from cevkf.telemetry.packets import encode_meta, encode_rows, meta_fragments
     from cevkf.telemetry.sender import telemetry_document

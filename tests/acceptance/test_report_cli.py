@@ -345,8 +345,8 @@ def test_the_report_renders_in_a_headless_browser(run_dir) -> None:  # type: ign
 def test_the_pages_nees_is_the_estimators_own(run_dir, shot_dir: Path) -> None:  # type: ignore[no-untyped-def]
     """The NEES the report computes from estimates.csv (sigmas and correlations) equals the
     one of the smoother's full covariances in memory (the metric the checks use)."""
-    from cevkf.pipeline.metrics import score_flight, truth_flight
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.offline.smooth_job import run_smooth
+    from cevkf.pipeline.quality.metrics import score_flight, truth_flight
     from cevkf.report.stats import nees
     from cevkf.shot.io import read_shot
 

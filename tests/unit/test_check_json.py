@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cevkf.cli import check_cmd
-from cevkf.pipeline.checks import CheckResult
+from cevkf.pipeline.offline.checks import CheckResult
 
 
 def _strict(name: str) -> None:
@@ -31,9 +31,9 @@ def test_check_json_numbers_are_numbers(
     ]
     monkeypatch.setattr("cevkf.shot.io.read_shot", lambda _: SimpleNamespace(
         meta=SimpleNamespace(shot_id="S1")))  # fmt: skip
-    monkeypatch.setattr("cevkf.pipeline.smooth_job.run_smooth",
+    monkeypatch.setattr("cevkf.pipeline.offline.smooth_job.run_smooth",
                         lambda *a, **k: SimpleNamespace(notes=[]))  # fmt: skip
-    monkeypatch.setattr("cevkf.pipeline.checks.run_checks", lambda *a, **k: rows)
+    monkeypatch.setattr("cevkf.pipeline.offline.checks.run_checks", lambda *a, **k: rows)
     args = argparse.Namespace(shot="S1", filter="ekf", imu=None, prior=None, database="default",
                               epochs=10, json=True, quiet=True)  # fmt: skip
     assert check_cmd.run(args) == 5

@@ -8,8 +8,8 @@ import pytest
 
 from cevkf.cli import build_parser
 from cevkf.core.modelerror import DEFAULT_SHAPES, MAX_SHAPES
-from cevkf.pipeline.model_error import ModelErrorOptions
-from cevkf.pipeline.realtime import RealtimeOptions
+from cevkf.pipeline.live.realtime import RealtimeOptions
+from cevkf.pipeline.models.model_error import ModelErrorOptions
 
 
 def _action(command: str, dest: str) -> argparse.Action:

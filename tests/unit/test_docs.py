@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cevkf.pipeline.priors import read_prior_file
+from cevkf.pipeline.models.priors import read_prior_file
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = sorted([*(ROOT / "docs").glob("*.md"), ROOT / "README.md"])

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from cevkf.campaign.summary import epoch_arrays
-from cevkf.pipeline.metrics import NOMINAL_COVERAGE, chi2_ppf, pooled_chi2
+from cevkf.pipeline.quality.metrics import NOMINAL_COVERAGE, chi2_ppf, pooled_chi2
 
 COLOURS = {"batch": "tab:blue", "filter": "tab:orange", "smoother": "tab:green"}
 

@@ -25,8 +25,8 @@ import numpy as np
 from cevkf.campaign.plan import RunSpec
 from cevkf.core.types import FloatArray
 from cevkf.errors import CevkfError
-from cevkf.pipeline.metrics import chi2_ppf
-from cevkf.pipeline.scoring import EstimatorScore
+from cevkf.pipeline.evaluation.scoring import EstimatorScore
+from cevkf.pipeline.quality.metrics import chi2_ppf
 
 RUN_FORMAT = 1
 TRACE_ENV = "CEVKF_CAMPAIGN_TRACE"
@@ -128,10 +128,10 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     """
     from cevkf.estimators.batch import EstimationWarning
     from cevkf.layouts import load_layout
-    from cevkf.pipeline.batch_job import run_batch
-    from cevkf.pipeline.model_error import ModelErrorOptions
-    from cevkf.pipeline.scoring import score_batch, score_filter, score_smoother
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.evaluation.scoring import score_batch, score_filter, score_smoother
+    from cevkf.pipeline.models.model_error import ModelErrorOptions
+    from cevkf.pipeline.offline.batch_job import run_batch
+    from cevkf.pipeline.offline.smooth_job import run_smooth
     from cevkf.sim.simulate import simulate_shot
 
     _trace(spec)

@@ -1,7 +1,7 @@
 """The campaign's table (one row per run and estimator) and its aggregates.
 
 Aggregates per pressure truth and estimator (and over every truth), computed
-with the functions the consistency tools use (:mod:`cevkf.pipeline.metrics`):
+with the functions the consistency tools use (:mod:`cevkf.pipeline.quality.metrics`):
 
 - ``rms_*``: RMS error over every epoch of every run (:func:`pooled_rms`);
 - ``cover1_*``, ``cover3_*``: fraction of epochs with the truth within 1 and 3
@@ -23,7 +23,7 @@ import pandas as pd
 
 from cevkf.campaign.plan import VARIABLES
 from cevkf.campaign.shot_run import SCORE_COLUMNS
-from cevkf.pipeline.metrics import PooledChi2, pooled_chi2, pooled_rms
+from cevkf.pipeline.quality.metrics import PooledChi2, pooled_chi2, pooled_rms
 
 SPEC_COLUMNS = ("run", "seed", "truth")
 ALL_TRUTHS = "all"

@@ -351,8 +351,8 @@ def add_preprocessing(p: argparse.ArgumentParser, *, running_mean_ms: float) -> 
 
 
 def preprocessing_options(args: argparse.Namespace) -> Any:
-    """The :class:`cevkf.pipeline.preprocess.PreprocessOptions` the arguments ask for."""
-    from cevkf.pipeline.preprocess import PreprocessOptions
+    """The :class:`cevkf.pipeline.recorded.preprocess.PreprocessOptions` the arguments ask for."""
+    from cevkf.pipeline.recorded.preprocess import PreprocessOptions
 
     return PreprocessOptions(
         rate_hz=args.rate,

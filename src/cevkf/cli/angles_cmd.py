@@ -65,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
 
     from cevkf.cli._args import shot_location
     from cevkf.outputs import check_output, output_directory
-    from cevkf.pipeline.angles_job import write_angles_outputs
-    from cevkf.pipeline.imu_angles import AnglesOptions, imu_radar_angles
+    from cevkf.pipeline.recorded.angles_job import write_angles_outputs
+    from cevkf.pipeline.recorded.imu_angles import AnglesOptions, imu_radar_angles
     from cevkf.progress import progress
     from cevkf.shot.io import read_shot
 

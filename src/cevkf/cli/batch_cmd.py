@@ -98,8 +98,8 @@ def register(sub: Any) -> None:
 def estimate(args: argparse.Namespace, shot: Any) -> Any:
     """Run the batch job the arguments ask for on a read shot (a ``BatchRun``)."""
     from cevkf.estimators.batch import BatchOptions
-    from cevkf.pipeline.batch_job import run_batch
-    from cevkf.pipeline.model_error import ModelErrorOptions
+    from cevkf.pipeline.models.model_error import ModelErrorOptions
+    from cevkf.pipeline.offline.batch_job import run_batch
     from cevkf.progress import progress
 
     opt = BatchOptions(max_iter=args.max_iter, tol=args.tol, outlier_sigma=args.outlier_sigma)
@@ -171,7 +171,7 @@ def write(
     """Write the result set into ``path`` (a staging directory)."""
     from cevkf import __version__
     from cevkf.cli._args import settings_of, shot_location
-    from cevkf.pipeline.batch_job import write_outputs
+    from cevkf.pipeline.offline.batch_job import write_outputs
 
     write_outputs(
         result,

@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from cevkf.outputs import check_output, output_file
 
     check_output(args.output, directory=False, force=args.force, inputs=args.records)
-    from cevkf.pipeline.calibrate import fit_records, prior_document, read_record
+    from cevkf.pipeline.recorded.calibrate import fit_records, prior_document, read_record
 
     records = [read_record(r, args.window_s, args.min_plateau_s) for r in args.records]
     fits = fit_records(records, args.degree)

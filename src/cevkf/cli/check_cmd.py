@@ -62,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from cevkf.errors import EXIT_CHECK_FAILED
-    from cevkf.pipeline.checks import run_checks
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.offline.checks import run_checks
+    from cevkf.pipeline.offline.smooth_job import run_smooth
     from cevkf.progress import progress
     from cevkf.shot.io import read_shot
 

@@ -110,9 +110,13 @@ def run(args: argparse.Namespace) -> int:
 
     from cevkf.cli._args import shot_location
     from cevkf.outputs import check_output, output_directory
-    from cevkf.pipeline.coefficients import aero_coefficients, flight_from_angles, read_flight
-    from cevkf.pipeline.coefficients_job import write_coefficients_outputs
-    from cevkf.pipeline.imu_angles import AnglesOptions, imu_radar_angles
+    from cevkf.pipeline.recorded.coefficients import (
+        aero_coefficients,
+        flight_from_angles,
+        read_flight,
+    )
+    from cevkf.pipeline.recorded.coefficients_job import write_coefficients_outputs
+    from cevkf.pipeline.recorded.imu_angles import AnglesOptions, imu_radar_angles
     from cevkf.progress import progress
     from cevkf.shot.io import read_shot
 

@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import pandas as pd
 
-    from cevkf.pipeline.layout_study import (
+    from cevkf.pipeline.evaluation.layout_study import (
         default_envelope,
         envelope_from_shot,
         ring_layout,

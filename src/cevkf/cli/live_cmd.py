@@ -85,9 +85,9 @@ def run(args: argparse.Namespace) -> int:
     from cevkf.cli.replay_cmd import _stop_flag, print_report, realtime_options
     from cevkf.errors import EXIT_BAD_INPUT, UsageError
     from cevkf.outputs import check_output, output_directory
-    from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
-    from cevkf.pipeline.live_job import LiveOptions, LiveSession, document_validator
-    from cevkf.pipeline.replay_job import warm_up
+    from cevkf.pipeline.live.estimate_writer import EstimateWriter, format_for
+    from cevkf.pipeline.live.live_job import LiveOptions, LiveSession, document_validator
+    from cevkf.pipeline.live.replay_job import warm_up
     from cevkf.progress import progress
     from cevkf.resources import data_path
     from cevkf.shot.io import read_shot

@@ -221,8 +221,8 @@ def realtime_options(args: argparse.Namespace, *, speed: float | None) -> Any:
     """The :class:`RealtimeOptions` of the shared arguments."""
     from pathlib import Path
 
-    from cevkf.pipeline.priors import read_prior_file
-    from cevkf.pipeline.realtime import RealtimeOptions
+    from cevkf.pipeline.live.realtime import RealtimeOptions
+    from cevkf.pipeline.models.priors import read_prior_file
 
     auto = args.frame_step == 0
     return RealtimeOptions(
@@ -278,7 +278,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
     from cevkf.cli._args import estimation_inputs
     from cevkf.errors import UsageError
     from cevkf.outputs import check_output
-    from cevkf.pipeline.estimate_writer import format_for
+    from cevkf.pipeline.live.estimate_writer import format_for
 
     if args.output != "-":
         check_output(
@@ -398,13 +398,13 @@ def _replay(args: argparse.Namespace) -> int:
     from cevkf.errors import EXIT_NOT_CONVERGED
     from cevkf.estimators.sequential import FilterDivergenceError
     from cevkf.outputs import output_file
-    from cevkf.pipeline.ambient import shot_atmosphere
-    from cevkf.pipeline.consistency import row_truth_scores, truth_notes
-    from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
-    from cevkf.pipeline.priors import radar_fix_sigma
-    from cevkf.pipeline.radar_check import radar_notes, row_radar_agreement
-    from cevkf.pipeline.realtime import RealtimeEstimator
-    from cevkf.pipeline.replay_job import replay, warm_up
+    from cevkf.pipeline.inputs.ambient import shot_atmosphere
+    from cevkf.pipeline.live.estimate_writer import EstimateWriter, format_for
+    from cevkf.pipeline.live.realtime import RealtimeEstimator
+    from cevkf.pipeline.live.replay_job import replay, warm_up
+    from cevkf.pipeline.models.priors import radar_fix_sigma
+    from cevkf.pipeline.quality.consistency import row_truth_scores, truth_notes
+    from cevkf.pipeline.quality.radar_check import radar_notes, row_radar_agreement
     from cevkf.progress import progress
     from cevkf.shot.checks import check_shot
     from cevkf.shot.io import read_shot
@@ -464,7 +464,7 @@ def _replay(args: argparse.Namespace) -> int:
     agree = row_radar_agreement(scored, shot, shot_atmosphere(shot),
                                 radar_fix_sigma(opts.prior_doc))  # fmt: skip
     if agree is not None:
-        # The causal filter's Mach against the radar's (cevkf.pipeline.radar_check).
+        # The causal filter's Mach against the radar's (cevkf.pipeline.quality.radar_check).
         rep["radar_mach"] = agree.as_dict()
         rep["warnings"] = [*rep.get("warnings", []), *radar_notes(agree, "causal filter")]
     truth = row_truth_scores(scored, shot)
@@ -488,7 +488,7 @@ def _send(args: argparse.Namespace) -> int:
     import numpy as np
 
     from cevkf.errors import UsageError
-    from cevkf.pipeline.live_job import sender_tables
+    from cevkf.pipeline.live.live_job import sender_tables
     from cevkf.shot.io import read_shot
     from cevkf.telemetry.faults import FaultInjector
     from cevkf.telemetry.sender import schedule, send_paced, telemetry_document

@@ -98,8 +98,8 @@ def register(sub: Any) -> None:
 
 def estimate(args: argparse.Namespace, shot: Any) -> Any:
     """Run the smoothing job the arguments ask for on a read shot (a ``SmoothRun``)."""
-    from cevkf.pipeline.model_error import ModelErrorOptions
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.models.model_error import ModelErrorOptions
+    from cevkf.pipeline.offline.smooth_job import run_smooth
     from cevkf.progress import progress
 
     with progress(f"smooth ({args.filter})", total=None, quiet=args.quiet):
@@ -127,7 +127,7 @@ def write(
     """Write the result set into ``path`` (a staging directory); returns the summary."""
     from cevkf import __version__
     from cevkf.cli._args import settings_of, shot_location
-    from cevkf.pipeline.smooth_job import write_smooth_outputs
+    from cevkf.pipeline.offline.smooth_job import write_smooth_outputs
 
     summary: dict[str, Any] = write_smooth_outputs(
         result,

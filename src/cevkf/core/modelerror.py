@@ -18,7 +18,7 @@ practice, Whitmore et al.):
   of its own (coarser than epsilon's). ``phi_0(u) = u^2`` is the **nose level**:
   a scale of ``Cp_max`` (Newtonian ``Cp`` is ``Cp_max u^2``), the departure at the
   stagnation point, which the pressures cannot tell from Mach (the estimators
-  consider it, :mod:`cevkf.pipeline.model_error`). ``phi_k(u) = u^2 (1 - u^2)
+  consider it, :mod:`cevkf.pipeline.models.model_error`). ``phi_k(u) = u^2 (1 - u^2)
   P_(k-1)(2 u^2 - 1)`` for ``k >= 1`` (Legendre polynomials in ``cos^2 eta``) are
   shapes that vanish at the stagnation point and towards the shadow; with
   epsilon's ``sin^2 eta`` and the level they span ``1, cos^2 eta, ...,

@@ -5,7 +5,7 @@ timestamp and applying a running mean to remove noise ... identifying a
 saturated section of data, then fitting a parabolic curve over this region
 that had slopes at the endpoints equivalent to the slopes of the data at the
 endpoints ... the sensor data was decimated". Each step here is one function;
-:mod:`cevkf.pipeline.preprocess` applies them to a shot and records what it did.
+:mod:`cevkf.pipeline.recorded.preprocess` applies them to a shot and records what it did.
 
 Times are in seconds, values in whatever unit the caller holds them in; no
 function keeps state or draws random numbers.

@@ -114,7 +114,7 @@ class Prior:
     g_sigma: FloatArray
     # The calibration's full covariance (2n, 2n) when its scales and biases are
     # correlated a priori (the transducers' static error shifts each tap's local
-    # line along a correlated direction: cevkf.pipeline.static_error); None: the
+    # line along a correlated direction: cevkf.pipeline.models.static_error); None: the
     # diagonal of g_sigma. Its diagonal is g_sigma squared.
     g_cov: FloatArray | None = None
 

@@ -307,7 +307,7 @@ def report_sections(inputs: ReportInputs, shot: ShotTables | None) -> list[Secti
 def truth_warnings(inputs: ReportInputs, shot: ShotTables | None) -> list[str]:
     """With truth, the estimators whose sigmas do not describe their errors, for the result
     sets whose jobs did not already say so (the batch method's; older smoother results)."""
-    from cevkf.pipeline.consistency import truth_notes
+    from cevkf.pipeline.quality.consistency import truth_notes
 
     if shot is None or shot.truth is None:
         return []

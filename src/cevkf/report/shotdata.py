@@ -49,8 +49,8 @@ class ShotTables:
 
 def shot_tables(shot: Shot) -> ShotTables:
     """Truth and Mach sources of ``shot``."""
-    from cevkf.pipeline.ambient import radar_mach, shot_atmosphere
-    from cevkf.pipeline.batch_job import pressure_data, stagnation_mach
+    from cevkf.pipeline.inputs.ambient import radar_mach, shot_atmosphere
+    from cevkf.pipeline.offline.batch_job import pressure_data, stagnation_mach
 
     truth = None
     if shot.truth is not None:

@@ -16,7 +16,7 @@ from cevkf.campaign.plan import CampaignSettings
 from cevkf.campaign.report import REPORT, write_products
 from cevkf.campaign.store import open_campaign
 from cevkf.campaign.summary import ALL_TRUTHS, campaign_summary, results_table
-from cevkf.pipeline.metrics import pooled_chi2, pooled_rms, score_flight
+from cevkf.pipeline.quality.metrics import pooled_chi2, pooled_rms, score_flight
 
 
 def _record(index: int, truth: str, rms_alpha: float, nees: list[float], cal: float) -> Any:

@@ -735,7 +735,7 @@ def test_simulated_shot_with_dropouts_and_bit_errors_matches_cold_fits(
 
     import cevkf.estimators.batch as batch_mod
     from cevkf.layouts import load_layout
-    from cevkf.pipeline.batch_job import run_batch
+    from cevkf.pipeline.offline.batch_job import run_batch
     from cevkf.sim.config import SimConfig
     from cevkf.sim.simulate import simulate_shot
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cevkf.estimators.crb import layout_bound
-from cevkf.pipeline.layout_study import ring_layout
+from cevkf.pipeline.evaluation.layout_study import ring_layout
 from cevkf.pressure import tap_pressures
 from tests.helpers import default_series
 

@@ -86,8 +86,8 @@ def test_over_a_vanishing_posterior_the_regressions_are_the_jacobians(frames, ki
 def longer():  # type: ignore[no-untyped-def]
     """20 ms of full-rate telemetry (230 frames): a posterior tight enough for the
     regressions to see little curvature."""
-    from cevkf.pipeline.ambient import shot_atmosphere
-    from cevkf.pipeline.stream_build import build_stream
+    from cevkf.pipeline.inputs.ambient import shot_atmosphere
+    from cevkf.pipeline.inputs.stream_build import build_stream
     from tests.unit.estimators.test_sequential import _shot
 
     shot = _shot(0.02)

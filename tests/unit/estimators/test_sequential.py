@@ -29,9 +29,9 @@ from cevkf.estimators.sequential import (
 )
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, KIND_RESET, StateLayout
 from cevkf.layouts import load_layout
-from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.priors import build_prior
-from cevkf.pipeline.stream_build import build_stream
+from cevkf.pipeline.inputs.ambient import shot_atmosphere
+from cevkf.pipeline.inputs.stream_build import build_stream
+from cevkf.pipeline.models.priors import build_prior
 from cevkf.sim.config import SimConfig
 from cevkf.sim.simulate import simulate_shot
 
@@ -396,8 +396,8 @@ def test_lost_frames_and_corrupt_words(method: str) -> None:
     stands out is gated and counted, IMU spikes are dropped, and the smoothed flight
     stays within its sigmas.
     """
-    from cevkf.pipeline.scoring import score_smoother
-    from cevkf.pipeline.smooth_job import run_smooth
+    from cevkf.pipeline.evaluation.scoring import score_smoother
+    from cevkf.pipeline.offline.smooth_job import run_smooth
 
     cfg = SimConfig()
     tel = dataclasses.replace(cfg.telemetry, duration_s=0.08, record_start_s=0.1,

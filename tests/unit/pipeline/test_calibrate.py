@@ -9,8 +9,8 @@ import pytest
 
 from cevkf.errors import InputError
 from cevkf.layouts import load_layout
-from cevkf.pipeline.calibrate import fit_records, prior_document, read_record
-from cevkf.pipeline.priors import apply_transducer_prior, read_prior_file
+from cevkf.pipeline.models.priors import apply_transducer_prior, read_prior_file
+from cevkf.pipeline.recorded.calibrate import fit_records, prior_document, read_record
 from cevkf.sim.calibration import simulate_calibration
 from cevkf.sim.config import SimConfig
 from cevkf.sim.sensors import StaticErrorCurve

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cevkf.estimators.statespace import IMU_INPUTS
-from cevkf.pipeline.causal_imu import CausalImu, merge_unique
-from cevkf.pipeline.imu_inputs import build_imu_inputs, robust_noise_sigma
-from cevkf.pipeline.rails import Rails
+from cevkf.pipeline.inputs.imu_inputs import build_imu_inputs, robust_noise_sigma
+from cevkf.pipeline.inputs.rails import Rails
+from cevkf.pipeline.live.causal_imu import CausalImu, merge_unique
 from cevkf.shot.model import Channel, Shot
 from tests.unit.pipeline.conftest import with_lever_arm
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import PchipInterpolator
 
-from cevkf.pipeline.coefficients import Flight, aero_coefficients, mach_bands, read_flight
+from cevkf.pipeline.recorded.coefficients import Flight, aero_coefficients, mach_bands, read_flight
 from cevkf.shot.io import read_shot
 from cevkf.shot.model import Shot
 

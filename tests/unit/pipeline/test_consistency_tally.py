@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from cevkf.pipeline.consistency import NOISE_TOLERANCE, NisTally, allowed_interval
+from cevkf.pipeline.quality.consistency import NOISE_TOLERANCE, NisTally, allowed_interval
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

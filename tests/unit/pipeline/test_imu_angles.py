@@ -11,8 +11,8 @@ from scipy.spatial.transform import Rotation
 from cevkf.core import attitude as att
 from cevkf.errors import InputError
 from cevkf.layouts import load_layout
-from cevkf.pipeline.imu_angles import AnglesOptions, imu_radar_angles, range_to_mag
-from cevkf.pipeline.preprocess import PreprocessOptions
+from cevkf.pipeline.recorded.imu_angles import AnglesOptions, imu_radar_angles, range_to_mag
+from cevkf.pipeline.recorded.preprocess import PreprocessOptions
 from cevkf.shot.model import Shot
 from cevkf.sim.config import SimConfig
 from cevkf.sim.simulate import simulate_shot

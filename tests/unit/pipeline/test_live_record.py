@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cevkf.pipeline.live_job import recordable
+from cevkf.pipeline.live.live_job import recordable
 from cevkf.resources import data_path
 from cevkf.shot.io import read_shot
 from cevkf.telemetry.receiver import document_time_columns

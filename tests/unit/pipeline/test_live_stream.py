@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import instant_frames
-from cevkf.pipeline.live_stream import CausalStream, frame_samples
-from cevkf.pipeline.priors import build_prior
-from cevkf.pipeline.rails import Rails
-from cevkf.pipeline.replay_job import ReplaySource
-from cevkf.pipeline.stream_build import build_stream
+from cevkf.pipeline.inputs.ambient import shot_atmosphere
+from cevkf.pipeline.inputs.rails import Rails
+from cevkf.pipeline.inputs.stream_build import build_stream
+from cevkf.pipeline.live.live_stream import CausalStream, frame_samples
+from cevkf.pipeline.live.replay_job import ReplaySource
+from cevkf.pipeline.models.priors import build_prior
+from cevkf.pipeline.offline.batch_job import instant_frames
 from cevkf.shot.model import Shot
 
 

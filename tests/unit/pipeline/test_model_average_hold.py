@@ -15,10 +15,10 @@ import warnings
 import numpy as np
 import pytest
 
-import cevkf.pipeline.batch_job as batch_job
-import cevkf.pipeline.model_error as model_error
-from cevkf.pipeline.batch_job import run_batch
-from cevkf.pipeline.model_error import ModelErrorOptions
+import cevkf.pipeline.models.model_error as model_error
+import cevkf.pipeline.offline.batch_job as batch_job
+from cevkf.pipeline.models.model_error import ModelErrorOptions
+from cevkf.pipeline.offline.batch_job import run_batch
 from cevkf.resources import data_path
 from cevkf.shot.io import read_shot
 

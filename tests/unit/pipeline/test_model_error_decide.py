@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2 as chi2_dist
 
-from cevkf.pipeline.model_error import (
+from cevkf.pipeline.models.model_error import (
     OUTCOME_CALIBRATED,
     OUTCOME_ESTIMATED,
     OUTCOME_NOT_SIGNIFICANT,
@@ -125,7 +125,7 @@ def test_a_noise_factor_scales_the_spread_from_noise_but_not_the_static_errors()
 
 
 def test_quantisation_factor_weights_the_taps_by_their_samples_and_never_goes_below_one() -> None:
-    from cevkf.pipeline.model_error import quantisation_factor
+    from cevkf.pipeline.models.model_error import quantisation_factor
 
     rng = np.random.default_rng(7)
     step = 300.0
@@ -174,7 +174,7 @@ def _log_evidence(y: np.ndarray, h: np.ndarray, r: np.ndarray, p0: np.ndarray, s
 )
 def test_model_weights_are_the_evidence_of_the_data_under_each_model(seed: int, theta) -> None:  # type: ignore[no-untyped-def]
     """Against the dense marginal likelihood of y under each model (theta_hat is sufficient)."""
-    from cevkf.pipeline.model_error import _models, averaged_parameters, model_weights
+    from cevkf.pipeline.models.model_error import _models, averaged_parameters, model_weights
 
     h, r, p0, y, est, post = _linear_gaussian(seed, np.array(theta))
     groups = [np.array([0, 1]), np.array([2])]
@@ -208,7 +208,7 @@ def test_model_weights_are_the_evidence_of_the_data_under_each_model(seed: int, 
 
 
 def test_the_full_model_alone_leaves_the_posterior_as_it_is() -> None:
-    from cevkf.pipeline.model_error import averaged_parameters
+    from cevkf.pipeline.models.model_error import averaged_parameters
 
     groups = [np.array([0, 1]), np.array([2])]
     mean, cov = averaged_parameters(
@@ -219,7 +219,7 @@ def test_the_full_model_alone_leaves_the_posterior_as_it_is() -> None:
 
 
 def test_widening_scales_the_noise_part_and_never_shrinks_a_covariance() -> None:
-    from cevkf.pipeline.model_error import widened
+    from cevkf.pipeline.models.model_error import widened
 
     rng = np.random.default_rng(5)
     a = rng.normal(size=(4, 4))
@@ -237,7 +237,7 @@ def test_widening_scales_the_noise_part_and_never_shrinks_a_covariance() -> None
 
 
 def test_the_averaged_values_move_with_the_estimate_as_a_finite_difference_says() -> None:
-    from cevkf.pipeline.model_error import averaged_parameters, averaged_response
+    from cevkf.pipeline.models.model_error import averaged_parameters, averaged_response
 
     groups = [np.array([0, 1]), np.array([2])]
     w = np.array([0.1, 0.2, 0.3, 0.4])
@@ -297,7 +297,7 @@ def test_the_nose_level_is_considered_as_a_dense_solve_with_it_fixed_says() -> N
 
 
 def test_flight_effect_is_the_rms_and_largest_change_in_degrees() -> None:
-    from cevkf.pipeline.model_error import flight_effect
+    from cevkf.pipeline.models.model_error import flight_effect
 
     table = np.zeros((4, 3))
     reported = np.array([[0.01, np.radians(0.1), 0.0], [-0.01, np.radians(-0.3), 0.0],

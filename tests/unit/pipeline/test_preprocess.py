@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cevkf.errors import InputError
-from cevkf.pipeline.preprocess import PreprocessOptions, preprocess_shot
+from cevkf.pipeline.recorded.preprocess import PreprocessOptions, preprocess_shot
 from cevkf.shot.model import Shot
 
 

@@ -1,4 +1,4 @@
-"""The check of an estimate's Mach against the radar's (cevkf.pipeline.radar_check).
+"""The check of an estimate's Mach against the radar's (cevkf.pipeline.quality.radar_check).
 
 The statistic against its closed form on a radar track of known speed, and
 through the batch job with the radar kept out of its prior: a radar whose
@@ -17,9 +17,9 @@ import pytest
 
 from cevkf.atmosphere import StandardAtmosphere
 from cevkf.layouts import load_layout
-from cevkf.pipeline.ambient import radar_fix_mach
-from cevkf.pipeline.batch_job import run_batch
-from cevkf.pipeline.radar_check import (
+from cevkf.pipeline.inputs.ambient import radar_fix_mach
+from cevkf.pipeline.offline.batch_job import run_batch
+from cevkf.pipeline.quality.radar_check import (
     RADAR_COMMON_REL,
     RADAR_Z_LIMIT,
     radar_agreement,

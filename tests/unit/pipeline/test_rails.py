@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cevkf.pipeline.rails import Rails
+from cevkf.pipeline.inputs.rails import Rails
 from cevkf.shot.model import Channel
 
 

@@ -16,10 +16,10 @@ from cevkf.core.modelerror import DEFAULT_SHAPES, shape_names
 from cevkf.estimators.batch import Prior
 from cevkf.estimators.sequential import flight_estimate, run_filter
 from cevkf.estimators.stream import SampleStream
-from cevkf.pipeline.estimate_writer import EstimateWriter, format_for
-from cevkf.pipeline.live_stream import CausalStream
-from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
-from cevkf.pipeline.replay_job import ReplaySource, make_stream, replay
+from cevkf.pipeline.live.estimate_writer import EstimateWriter, format_for
+from cevkf.pipeline.live.live_stream import CausalStream
+from cevkf.pipeline.live.realtime import RealtimeEstimator, RealtimeOptions
+from cevkf.pipeline.live.replay_job import ReplaySource, make_stream, replay
 
 
 def _processed_stream(cs: CausalStream, idx: np.ndarray) -> SampleStream:
@@ -367,8 +367,8 @@ def test_rows_whose_times_run_backwards_are_dropped_as_if_never_received(
     # A tenth of the rows of every table arrive with times 0.3 s too early (a corrupted
     # or foreign sender): the reception goes on, says how many it dropped, and estimates
     # exactly what it estimates when those rows never arrive.
-    import cevkf.pipeline.replay_job as replay_job
-    from cevkf.pipeline.live_stream import RADAR, TableRows, in_time_order, shot_rows
+    import cevkf.pipeline.live.replay_job as replay_job
+    from cevkf.pipeline.live.live_stream import RADAR, TableRows, in_time_order, shot_rows
 
     rows = shot_rows(faulty_shot)
     rng = np.random.default_rng(11)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cevkf.estimators.statespace import KIND_IMU, StateLayout
-from cevkf.pipeline.smooth_job import RUNAWAY_SHIFT_SIGMAS, runaway_shift
+from cevkf.pipeline.offline.smooth_job import RUNAWAY_SHIFT_SIGMAS, runaway_shift
 
 pytestmark = pytest.mark.unit
 

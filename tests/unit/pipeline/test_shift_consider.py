@@ -8,7 +8,7 @@ from scipy.optimize import least_squares
 
 from cevkf.aerodb import bind, load_database
 from cevkf.layouts import load_layout
-from cevkf.pipeline.batch_job import shift_consider
+from cevkf.pipeline.offline.batch_job import shift_consider
 from cevkf.pressure import ShiftedPressureModel, tap_pressures
 
 pytestmark = pytest.mark.unit

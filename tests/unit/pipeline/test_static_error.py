@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cevkf.estimators.batch import Prior
-from cevkf.pipeline.static_error import (
+from cevkf.pipeline.models.static_error import (
     ShapeTerm,
     local_prior,
     nominal_calibration,

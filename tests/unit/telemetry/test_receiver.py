@@ -9,7 +9,7 @@ import zlib
 import numpy as np
 import pytest
 
-from cevkf.pipeline.live_job import sender_tables
+from cevkf.pipeline.live.live_job import sender_tables
 from cevkf.resources import data_path
 from cevkf.shot.io import read_shot
 from cevkf.telemetry.faults import FaultInjector
@@ -202,8 +202,8 @@ def test_a_document_declaring_an_impossible_table_is_refused(table, match) -> No
 def test_the_stream_makes_room_for_declared_rows_up_to_a_bound(short_sim, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     # A sender declaring a huge record does not get its memory at once: the arrays start
     # at the bound (made small here) and grow as rows arrive.
-    import cevkf.pipeline.live_stream as live_stream
-    from cevkf.pipeline.ambient import shot_atmosphere
+    import cevkf.pipeline.live.live_stream as live_stream
+    from cevkf.pipeline.inputs.ambient import shot_atmosphere
 
     monkeypatch.setattr(live_stream, "MAX_RESERVED_ROWS", 4096)
     shot = short_sim.shot
@@ -236,7 +236,7 @@ def test_an_unusable_document_first_is_refused_and_the_real_one_taken(plan, sess
     """A whole, intact telemetry document whose shot has no taps (the live command's own
     validator refuses it), of the shot's session or another: counted, named, and the real
     stream that follows is received in full."""
-    from cevkf.pipeline.live_job import document_validator
+    from cevkf.pipeline.live.live_job import document_validator
     from cevkf.telemetry.sender import telemetry_document
 
     packets, tables, document = plan

@@ -8,7 +8,7 @@ departures of the pressure law (``tools/model_error.py --truths perturbed
 with sigma 0.006-0.008 on two draws of six, where its fit's chi-square per
 degree of freedom stayed inside the band the static error allows. The radar
 measures the speed independently of every pressure: its fixes turn into Mach
-through the shot's atmosphere (:func:`cevkf.pipeline.ambient.radar_fix_mach`).
+through the shot's atmosphere (:func:`cevkf.pipeline.inputs.ambient.radar_fix_mach`).
 
 The statistic is the mean over the fixes inside the estimate's span of the
 estimate (interpolated to each fix) minus the radar Mach, against its
@@ -37,7 +37,7 @@ import numpy as np
 
 from cevkf.atmosphere import AtmosphereModel
 from cevkf.core.types import FloatArray
-from cevkf.pipeline.ambient import radar_fix_mach
+from cevkf.pipeline.inputs.ambient import radar_fix_mach
 from cevkf.shot.model import Shot
 
 # Share of Mach in common to every radar fix (the speed of sound at a temperature known to

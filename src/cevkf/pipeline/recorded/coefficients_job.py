@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from cevkf.pipeline.coefficients import Coefficients
+from cevkf.pipeline.recorded.coefficients import Coefficients
 from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic

@@ -43,11 +43,9 @@ from cevkf.estimators.batch import (
     solve_batch,
 )
 from cevkf.estimators.sequential import FlightEstimate
-from cevkf.pipeline.ambient import flight_ambient, shot_atmosphere
-from cevkf.pipeline.consistency import truth_notes, truth_scores
-from cevkf.pipeline.frames import FrameGroups, group_frames, tap_samples
-from cevkf.pipeline.metrics import truth_flight
-from cevkf.pipeline.model_error import (
+from cevkf.pipeline.inputs.ambient import flight_ambient, shot_atmosphere
+from cevkf.pipeline.inputs.frames import FrameGroups, group_frames, tap_samples
+from cevkf.pipeline.models.model_error import (
     SHAPE_KNOT_SPACING,
     ModelCalibration,
     ModelErrorOptions,
@@ -59,14 +57,13 @@ from cevkf.pipeline.model_error import (
     tap_steps,
     widened,
 )
-from cevkf.pipeline.priors import (
+from cevkf.pipeline.models.priors import (
     apply_transducer_prior,
     build_prior,
     radar_fix_sigma,
     read_prior_file,
 )
-from cevkf.pipeline.radar_check import radar_agreement, radar_notes
-from cevkf.pipeline.static_error import (
+from cevkf.pipeline.models.static_error import (
     instant_readings,
     line_shape_cross,
     local_line_columns,
@@ -76,6 +73,9 @@ from cevkf.pipeline.static_error import (
     shape_terms,
     static_error_covariance,
 )
+from cevkf.pipeline.quality.consistency import truth_notes, truth_scores
+from cevkf.pipeline.quality.metrics import truth_flight
+from cevkf.pipeline.quality.radar_check import radar_agreement, radar_notes
 from cevkf.pressure import PressureModel
 from cevkf.progress import Task
 from cevkf.shot.checks import check_shot
@@ -98,7 +98,7 @@ INSTANT_TIME = (
 def instant_frames(shot: Shot, groups: FrameGroups | None = None) -> tuple[np.ndarray, FloatArray]:
     """Minor-frame number and frame start time (s) of every instant of :func:`pressure_data`.
 
-    The instants are the frames of :func:`cevkf.pipeline.frames.group_frames`,
+    The instants are the frames of :func:`cevkf.pipeline.inputs.frames.group_frames`,
     anchored on one tap channel's samples. With the shot's telemetry metadata
     (``frame_rate_hz``, ``record_start_s``, ``n_words``, ``word_slots``) the
     frame start is ``record_start_s + frame / frame_rate_hz``, the very formula
@@ -133,7 +133,7 @@ def pressure_data(
     """Synchronise the tap channels into one row per instant: one per telemetry frame.
 
     The taps of one frame form an instant whatever their word offsets
-    (:func:`cevkf.pipeline.frames.group_frames`), at the frame's mean tap
+    (:func:`cevkf.pipeline.inputs.frames.group_frames`), at the frame's mean tap
     sample time: every sample is used as it was taken, none is interpolated.
     A tap missing from a frame, or unusable there — saturated (at a rail) or
     out of range (beyond it by more than a few LSB: bad data) — has zero
@@ -198,7 +198,7 @@ def run_batch(
     """Run the thesis's batch method on a shot.
 
     ``model_error`` (default: estimate the FADS epsilon with the calibration,
-    consider what is not estimated; :mod:`cevkf.pipeline.model_error`) applies
+    consider what is not estimated; :mod:`cevkf.pipeline.models.model_error`) applies
     when the scales and biases are estimated; with them held, the model is
     taken as it is.
 
@@ -260,7 +260,7 @@ def run_batch(
             raise NotConvergedError(str(exc)) from None
     notes += [str(w.message) for w in caught if issubclass(w.category, EstimationWarning)]
     # The static error's shape: the same solve's response to each one-sigma shape
-    # component (the module docstring of cevkf.pipeline.static_error).
+    # component (the module docstring of cevkf.pipeline.models.static_error).
     responses = []
     terms = shape_terms(shot.meta.layout, shot.meta.calibration, readings)
     # The response: Gauss-Newton steps of each perturbed problem from the solution, the
@@ -344,8 +344,8 @@ def batch_consistency(
     notes: list[str],
 ) -> dict[str, Any]:
     """The solution's Mach against the radar's and, on a simulated shot, its errors against
-    the truth (:mod:`cevkf.pipeline.radar_check`, :mod:`cevkf.pipeline.consistency`); every
-    one outside its band becomes a note."""
+    the truth (:mod:`cevkf.pipeline.quality.radar_check`,
+    :mod:`cevkf.pipeline.quality.consistency`); every one outside its band becomes a note."""
     ok = sol.valid
     sig = np.sqrt(np.maximum(sol.x_cov[:, 0, 0], 0.0))
     agree = radar_agreement(shot, atmosphere, data.t_s[ok], sol.x[ok, 0], sig[ok], fix_sigma)
@@ -360,7 +360,7 @@ def batch_consistency(
 
 
 def _quantisation(shot: Shot, data: PressureData, residual_pa: FloatArray) -> float:
-    """:func:`~cevkf.pipeline.model_error.quantisation_factor` of the solution's fit."""
+    """:func:`~cevkf.pipeline.models.model_error.quantisation_factor` of the solution's fit."""
     n = data.n_taps
     usable = (data.weight > 0) & np.isfinite(residual_pa)
     return quantisation_factor(

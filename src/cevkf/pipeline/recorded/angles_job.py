@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cevkf.pipeline.imu_angles import ImuAngles
+from cevkf.pipeline.recorded.imu_angles import ImuAngles
 from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic

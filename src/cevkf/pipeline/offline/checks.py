@@ -32,10 +32,10 @@ from cevkf.estimators.batch import BatchOptions, PressureData, Prior, solve_batc
 from cevkf.estimators.sequential import run_filter, run_smoother, smooth
 from cevkf.estimators.statespace import KIND_RESET, StateLayout
 from cevkf.estimators.stream import SampleStream
-from cevkf.pipeline import consistency
-from cevkf.pipeline.consistency import nis_statistics
-from cevkf.pipeline.metrics import calibration_nees, chi2_ppf, score_flight, truth_flight
-from cevkf.pipeline.smooth_job import SmoothRun
+from cevkf.pipeline.offline.smooth_job import SmoothRun
+from cevkf.pipeline.quality import consistency
+from cevkf.pipeline.quality.consistency import nis_statistics
+from cevkf.pipeline.quality.metrics import calibration_nees, chi2_ppf, score_flight, truth_flight
 from cevkf.shot.model import Shot
 
 
@@ -238,7 +238,7 @@ def nis_allowed_interval(
     run: SmoothRun, shot: Shot, nis: dict[str, Any] | None = None
 ) -> tuple[float, float, float]:
     """The interval the shot's NIS / dof may lie in, and the static error's share in it
-    (:func:`cevkf.pipeline.consistency.nis_allowed_interval` for a smoothing run)."""
+    (:func:`cevkf.pipeline.quality.consistency.nis_allowed_interval` for a smoothing run)."""
     nis = nis_statistics(run.filtered) if nis is None else nis
     return consistency.nis_allowed_interval(nis, run.build.instants, shot)
 

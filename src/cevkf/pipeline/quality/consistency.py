@@ -28,8 +28,8 @@ import numpy as np
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import PressureData
 from cevkf.estimators.sequential import FilterResult, FlightEstimate
-from cevkf.pipeline.metrics import chi2_ppf, score_flight, truth_flight
-from cevkf.pipeline.static_error import instant_readings, shape_terms
+from cevkf.pipeline.models.static_error import instant_readings, shape_terms
+from cevkf.pipeline.quality.metrics import chi2_ppf, score_flight, truth_flight
 from cevkf.shot.model import Shot
 
 # Relative tolerance on the shot's overall NIS / dof for a tap noise sigma known to 1 %.
@@ -99,7 +99,7 @@ def nis_statistics(filt: FilterResult) -> dict[str, Any]:
 def static_nis_excess(instants: PressureData, shot: Shot) -> float:
     """Expected relative rise of NIS / dof from the taps' static-error shape.
 
-    Each tap's shape components (:mod:`cevkf.pipeline.static_error`; independent,
+    Each tap's shape components (:mod:`cevkf.pipeline.models.static_error`; independent,
     one sigma each) add ``<phi^2>`` over its readings to the variance of its
     innovations beyond the white noise the filter assumes; weighted by the samples
     of each tap.

@@ -1,6 +1,6 @@
 """A shot -> the sample stream of the sequential estimators (and the batch method's instants).
 
-Epochs are the shot's telemetry frames (:mod:`cevkf.pipeline.frames`); every
+Epochs are the shot's telemetry frames (:mod:`cevkf.pipeline.inputs.frames`); every
 pressure sample keeps its own timestamp; saturated or non-finite samples stay
 in the stream marked unusable; ambient pressure and speed of sound follow
 the radar altitude when there is radar, else the launch altitude.
@@ -15,9 +15,9 @@ import numpy as np
 from cevkf.atmosphere import AtmosphereModel
 from cevkf.estimators.batch import PressureData
 from cevkf.estimators.stream import SampleStream
-from cevkf.pipeline.ambient import flight_ambient
-from cevkf.pipeline.frames import FrameGroups, group_frames, tap_samples
-from cevkf.pipeline.imu_inputs import ImuBuild, build_imu_inputs
+from cevkf.pipeline.inputs.ambient import flight_ambient
+from cevkf.pipeline.inputs.frames import FrameGroups, group_frames, tap_samples
+from cevkf.pipeline.inputs.imu_inputs import ImuBuild, build_imu_inputs
 from cevkf.shot.model import Shot
 
 
@@ -83,7 +83,7 @@ def build_stream(shot: Shot, atmosphere: AtmosphereModel, *, with_imu: bool = Tr
         imu.inputs if imu is not None else None,
     )
     weight = np.where(ok_all, 1.0 / layout.noise_sigma_pa[None, :] ** 2, 0.0)
-    # The batch method's instants: the same frames (cevkf.pipeline.batch_job.pressure_data).
+    # The batch method's instants: the same frames (cevkf.pipeline.offline.batch_job.pressure_data).
     instants = PressureData(groups.epoch_t_s, v_all, weight, p_inf)
     sin_fp = flight_path_sine(shot, float(groups.epoch_t_s[0]))
     return StreamBuild(stream, instants, groups, imu, sin_fp, notes)

@@ -1,12 +1,12 @@
 """Replay of a recorded shot through the causal filter, paced by its timestamps.
 
 The shot's table rows are handed to a
-:class:`~cevkf.pipeline.live_stream.CausalStream` when they would have
+:class:`~cevkf.pipeline.live.live_stream.CausalStream` when they would have
 arrived — a telemetry row (a minor frame) once its last word is sampled, a
 radar fix at its time — mapped to the wall clock at ``speed`` times real
 time, or as fast as possible (``speed=None``: the rows are handed over
 ``chunk_s`` of shot time at a time, 200 ms by default). The
-:class:`~cevkf.pipeline.realtime.RealtimeEstimator` takes the epochs as they
+:class:`~cevkf.pipeline.live.realtime.RealtimeEstimator` takes the epochs as they
 become ready.
 
 Before the clock starts the compiled kernels are loaded and exercised on the
@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.causal_imu import DEFAULT_WARMUP
-from cevkf.pipeline.live_stream import RADAR, CausalStream, TableRows, shot_rows, table_layouts
-from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions, mach_prior_sigma
+from cevkf.pipeline.inputs.ambient import shot_atmosphere
+from cevkf.pipeline.live.causal_imu import DEFAULT_WARMUP
+from cevkf.pipeline.live.live_stream import RADAR, CausalStream, TableRows, shot_rows, table_layouts
+from cevkf.pipeline.live.realtime import RealtimeEstimator, RealtimeOptions, mach_prior_sigma
 from cevkf.progress import Task
 from cevkf.shot.model import Shot
 

@@ -1,12 +1,12 @@
 """Aerodynamic coefficients of a shot (thesis §3.2, §7.4), static derivatives per Mach band.
 
 The flight (Mach, alpha, beta) comes from the IMU/radar path
-(:mod:`cevkf.pipeline.imu_angles`) or from a pressure-based estimate (the
+(:mod:`cevkf.pipeline.recorded.imu_angles`) or from a pressure-based estimate (the
 ``estimates.csv`` of ``cevkf batch`` or ``cevkf smooth``); the dynamic
 pressure from the radar (``rho V^2 / 2``, the atmosphere's density at the
 radar altitude) or from the flight's Mach (``gamma p_inf M^2 / 2``, the
 pressure path). Accelerometers and gyros are preprocessed
-(:mod:`cevkf.pipeline.preprocess`), the gyros differentiated and smoothed
+(:mod:`cevkf.pipeline.recorded.preprocess`), the gyros differentiated and smoothed
 over 5 ms, the lever arm of an IMU off the CG (``vehicle.imu_position_m``)
 removed.
 
@@ -42,9 +42,9 @@ from cevkf.core import preprocess as pp
 from cevkf.core.angles import total_angle_of_attack
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
-from cevkf.pipeline.ambient import flight_ambient, shot_atmosphere
-from cevkf.pipeline.imu_angles import ImuAngles, Vehicle, _radar_velocity, shot_vehicle
-from cevkf.pipeline.preprocess import Preprocessed, PreprocessOptions, preprocess_shot
+from cevkf.pipeline.inputs.ambient import flight_ambient, shot_atmosphere
+from cevkf.pipeline.recorded.imu_angles import ImuAngles, Vehicle, _radar_velocity, shot_vehicle
+from cevkf.pipeline.recorded.preprocess import Preprocessed, PreprocessOptions, preprocess_shot
 from cevkf.shot.model import Shot
 
 DEFAULT_MACH_EDGES = (0.9, 1.1, 1.5, 2.0)

@@ -9,7 +9,7 @@ frame), ``launch.azimuth_deg`` and ``launch.altitude_m``, ``magnetic_field``
 ``launch.wind_m_s`` (range frame) is subtracted from the radar velocity when
 given (no wind otherwise).
 
-1. :mod:`cevkf.pipeline.preprocess` puts the channels on one time base
+1. :mod:`cevkf.pipeline.recorded.preprocess` puts the channels on one time base
    (default: a 10 ms running mean, :data:`ANGLES_RUNNING_MEAN_S`).
 2. ``theta``, ``phi`` from the normalised field; ``psi`` integrated from the
    gyros (:mod:`cevkf.core.attitude`) from an unknown ``psi0``.
@@ -50,9 +50,9 @@ from cevkf.core.aerocoef import lever_arm_acceleration
 from cevkf.core.angles import alpha_beta_from_velocity, total_angle_of_attack
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError, is_number
-from cevkf.pipeline.ambient import flight_ambient, shot_atmosphere
-from cevkf.pipeline.imu_inputs import robust_noise_sigma
-from cevkf.pipeline.preprocess import Preprocessed, PreprocessOptions, preprocess_shot
+from cevkf.pipeline.inputs.ambient import flight_ambient, shot_atmosphere
+from cevkf.pipeline.inputs.imu_inputs import robust_noise_sigma
+from cevkf.pipeline.recorded.preprocess import Preprocessed, PreprocessOptions, preprocess_shot
 from cevkf.progress import NULL_TASK, Task
 from cevkf.shot.model import Shot
 

@@ -1,7 +1,7 @@
 """The causal filter driven as the epochs become ready: blocks, degraded mode, latency.
 
 :class:`RealtimeEstimator` takes the ready epochs of a
-:class:`~cevkf.pipeline.live_stream.CausalStream` a block at a time and runs
+:class:`~cevkf.pipeline.live.live_stream.CausalStream` a block at a time and runs
 the compiled EKF or UKF over them through
 :class:`cevkf.estimators.sequential.Stepper`, writes decimated estimates as
 they come, and measures how long each estimate took.
@@ -64,12 +64,17 @@ from cevkf.estimators.sequential import (
 from cevkf.estimators.statespace import KIND_IMU, StateLayout, flight_batch
 from cevkf.estimators.stream import SampleStream
 from cevkf.layouts import TapLayout
-from cevkf.pipeline.consistency import NisTally, allowed_interval, nis_notes, static_nis_excess
-from cevkf.pipeline.filter_setup import filter_model
-from cevkf.pipeline.live_stream import CausalStream
-from cevkf.pipeline.model_error import model_parameter_table
-from cevkf.pipeline.priors import DEFAULT_LOCAL_PRIOR, build_prior
-from cevkf.pipeline.stream_build import build_stream
+from cevkf.pipeline.inputs.stream_build import build_stream
+from cevkf.pipeline.live.live_stream import CausalStream
+from cevkf.pipeline.models.filter_setup import filter_model
+from cevkf.pipeline.models.model_error import model_parameter_table
+from cevkf.pipeline.models.priors import DEFAULT_LOCAL_PRIOR, build_prior
+from cevkf.pipeline.quality.consistency import (
+    NisTally,
+    allowed_interval,
+    nis_notes,
+    static_nis_excess,
+)
 from cevkf.pressure import SeriesPressureModel
 from cevkf.shot.model import Shot
 from cevkf.telemetry.buffers import GrowingArray
@@ -131,7 +136,7 @@ class RealtimeOptions:
         As for ``cevkf smooth``.
     cost_per_epoch_s : float or None
         The filter's cost per epoch measured before the clock starts (the
-        warm-up run, :func:`cevkf.pipeline.replay_job.warm_up`): an adaptive
+        warm-up run, :func:`cevkf.pipeline.live.replay_job.warm_up`): an adaptive
         paced run starts at the smallest power-of-two step predicted to keep
         up with it (``START_OTHER_LOAD`` assumed for the loop's other work),
         instead of at ``frame_step`` with a backlog until the step is raised.
@@ -213,7 +218,7 @@ def causal_mach_range(data: PressureData) -> FloatArray:
     """The Mach range the in-flight FADS epsilon's knots cover, from the start of the record.
 
     The offline job spreads its knots over the shot's whole Mach range
-    (:func:`cevkf.pipeline.model_error.epsilon_knots`, from the radar Mach
+    (:func:`cevkf.pipeline.models.model_error.epsilon_knots`, from the radar Mach
     prior); a causal filter must fix them before it knows where the flight
     goes. A gun-launched capsule only slows down, so the range runs from the
     Mach at the start — the median over the first ``START_INSTANTS`` instants of

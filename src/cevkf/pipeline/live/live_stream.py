@@ -2,13 +2,13 @@
 
 :class:`CausalStream` takes the rows of a shot's tables in the order they
 arrive and builds the sequential estimators' epochs the way
-:func:`cevkf.pipeline.stream_build.build_stream` builds them from a whole
+:func:`cevkf.pipeline.inputs.stream_build.build_stream` builds them from a whole
 shot — one epoch per telemetry frame at the frame's mean tap sample time,
 every pressure sample at its own time, saturated or out-of-range samples kept
 and marked unusable — but using nothing from the future:
 
 * an epoch is **ready** once its frame has arrived and the held IMU inputs are
-  settled past its instant (:class:`cevkf.pipeline.causal_imu.CausalImu`:
+  settled past its instant (:class:`cevkf.pipeline.live.causal_imu.CausalImu`:
   about two IMU samples after it);
 * ambient pressure and speed of sound follow the launch altitude plus the
   height of the last radar fix at or before the epoch, moved on by its climb
@@ -38,10 +38,10 @@ from cevkf.atmosphere import AtmosphereModel
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError, is_number
 from cevkf.estimators.statespace import IMU_INPUTS
-from cevkf.pipeline.ambient import ambient_at
-from cevkf.pipeline.causal_imu import DEFAULT_WARMUP, CausalImu
-from cevkf.pipeline.frames import tap_channels
-from cevkf.pipeline.rails import Rails
+from cevkf.pipeline.inputs.ambient import ambient_at
+from cevkf.pipeline.inputs.frames import tap_channels
+from cevkf.pipeline.inputs.rails import Rails
+from cevkf.pipeline.live.causal_imu import DEFAULT_WARMUP, CausalImu
 from cevkf.shot.model import Channel, RadarTrack, Shot
 from cevkf.telemetry.buffers import GrowingArray
 
@@ -78,7 +78,7 @@ def frame_samples(
     first tap's time, its samples from ``first0 + n (r + 1)`` on — and its ``n``
     samples sorted by time (stable: ties keep the tap order, as
     ``np.argsort(kind="stable")``), unusable ones (non-finite, at or beyond a
-    rail: :class:`cevkf.pipeline.rails.Rails`) read as 0 and marked.
+    rail: :class:`cevkf.pipeline.inputs.rails.Rails`) read as 0 and marked.
     """
     lo, hi, tol, eps, limit = rails
     kk = times.shape[0]
@@ -161,7 +161,7 @@ def table_layouts(shot: Shot) -> dict[str, TableLayout]:
 
 
 def frame_numbering(shot: Shot) -> tuple[float, float, float | None]:
-    """``(rate_hz, offset_s, start_s)`` of :func:`cevkf.pipeline.batch_job.instant_frames`.
+    """``(rate_hz, offset_s, start_s)`` of :func:`cevkf.pipeline.offline.batch_job.instant_frames`.
 
     Frame ``rint((t_anchor - offset - start) * rate)`` of the first tap's sample
     time ``t_anchor``; ``start`` None: the first frame's own start (set by the stream).
@@ -254,7 +254,7 @@ class CausalStream:
     skeleton : Shot
         The shot's metadata and channel list (the channels' samples are not used).
     atmosphere : AtmosphereModel
-        The shot's atmosphere (:func:`cevkf.pipeline.ambient.shot_atmosphere`).
+        The shot's atmosphere (:func:`cevkf.pipeline.inputs.ambient.shot_atmosphere`).
     with_imu : bool or None
         Build IMU inputs (None: when the shot has a full IMU; True: it must).
     imu_warmup : int

@@ -13,8 +13,8 @@ from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.estimators.sequential import FilterModel, ImuPrior, ProcessNoise
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout
-from cevkf.pipeline.model_error import SHAPE_KNOT_SPACING, epsilon_knots
-from cevkf.pipeline.stream_build import StreamBuild
+from cevkf.pipeline.inputs.stream_build import StreamBuild
+from cevkf.pipeline.models.model_error import SHAPE_KNOT_SPACING, epsilon_knots
 from cevkf.pressure import SeriesPressureModel
 from cevkf.shot.model import Shot
 
@@ -40,7 +40,7 @@ def filter_model(
     stagnation-point shift (:mod:`cevkf.core.modelerror`), their a priori
     from ``uncertainty`` (the database's, by default the table's own); with ``shapes``
     that many shape functions of the model error, each with coefficients at Mach
-    knots :data:`~cevkf.pipeline.model_error.SHAPE_KNOT_SPACING` apart.
+    knots :data:`~cevkf.pipeline.models.model_error.SHAPE_KNOT_SPACING` apart.
     """
     has_imu = build.imu is not None
     if imu is True and not has_imu:

@@ -41,23 +41,10 @@ from cevkf.estimators.sequential import (
 )
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR
 from cevkf.estimators.stream import SampleStream
-from cevkf.pipeline.ambient import shot_atmosphere
-from cevkf.pipeline.batch_job import (
-    INSTANT_TIME,
-    correlation_columns,
-    instant_frames,
-    shift_consider,
-)
-from cevkf.pipeline.consistency import (
-    nis_allowed_interval,
-    nis_notes,
-    nis_statistics,
-    truth_notes,
-    truth_scores,
-)
-from cevkf.pipeline.filter_setup import filter_model
-from cevkf.pipeline.metrics import truth_flight
-from cevkf.pipeline.model_error import (
+from cevkf.pipeline.inputs.ambient import shot_atmosphere
+from cevkf.pipeline.inputs.stream_build import StreamBuild, build_stream
+from cevkf.pipeline.models.filter_setup import filter_model
+from cevkf.pipeline.models.model_error import (
     OUTCOME_MISFIT,
     ModelCalibration,
     ModelErrorOptions,
@@ -66,14 +53,13 @@ from cevkf.pipeline.model_error import (
     tap_steps,
     widened,
 )
-from cevkf.pipeline.priors import (
+from cevkf.pipeline.models.priors import (
     apply_transducer_prior,
     build_prior,
     radar_fix_sigma,
     read_prior_file,
 )
-from cevkf.pipeline.radar_check import radar_agreement, radar_notes
-from cevkf.pipeline.static_error import (
+from cevkf.pipeline.models.static_error import (
     instant_readings,
     line_shape_cross,
     local_line_columns,
@@ -84,7 +70,21 @@ from cevkf.pipeline.static_error import (
     shape_terms,
     static_error_covariance,
 )
-from cevkf.pipeline.stream_build import StreamBuild, build_stream
+from cevkf.pipeline.offline.batch_job import (
+    INSTANT_TIME,
+    correlation_columns,
+    instant_frames,
+    shift_consider,
+)
+from cevkf.pipeline.quality.consistency import (
+    nis_allowed_interval,
+    nis_notes,
+    nis_statistics,
+    truth_notes,
+    truth_scores,
+)
+from cevkf.pipeline.quality.metrics import truth_flight
+from cevkf.pipeline.quality.radar_check import radar_agreement, radar_notes
 from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
 from cevkf.tables import atomic_path, write_csv_atomic
@@ -152,7 +152,7 @@ class SmoothRun:
     static_cov: FloatArray | None = None
     # Consider covariances of the static error's shape (None: not considered).
     static_consider: StaticConsider | None = None
-    # The consistency statistics (pipeline.consistency) as summary.json stores them.
+    # The consistency statistics (pipeline.quality.consistency) as summary.json stores them.
     consistency: dict[str, Any] = field(default_factory=dict)
     # Pressure-only: the a priori sigma of the stagnation-point shift, which the pressures
     # cannot tell from the flow angles' scale, carried as consider covariance (0: none).
@@ -171,7 +171,7 @@ class SmoothRun:
 
     def calibration(self) -> tuple[FloatArray, FloatArray]:
         """Smoothed tap scales and biases (s..., b...) and their covariance against the
-        transducers' own calibration (:mod:`cevkf.pipeline.static_error`)."""
+        transducers' own calibration (:mod:`cevkf.pipeline.models.static_error`)."""
         g, cov = self.local_calibration()
         if self.static_consider is not None:
             cov = cov + self.static_consider.calibration
@@ -240,7 +240,7 @@ def run_smooth(
 
     ``model_error`` (default: calibrate in flight, consider what is not
     estimated) says what to do about the pressure model's error
-    (:mod:`cevkf.pipeline.model_error`). ``iterations`` defaults to
+    (:mod:`cevkf.pipeline.models.model_error`). ``iterations`` defaults to
     :data:`DEFAULT_ITERATIONS`, or to what the engine supports
     (:data:`ENGINE_ITERATIONS`: one pass for filterpy; more is a ``ValueError``).
     """
@@ -288,7 +288,7 @@ def run_smooth(
                           iterations=iters, tol_sigma=tol)  # fmt: skip
     raw = (filt, sm)
     # The static error's shape: the same filter and smoother's response to each
-    # one-sigma shape component (the module docstring of cevkf.pipeline.static_error).
+    # one-sigma shape component (the module docstring of cevkf.pipeline.models.static_error).
     terms = shape_terms(shot.meta.layout, shot.meta.calibration, readings)
     responses = []
     iterated = iters > 1
@@ -372,7 +372,7 @@ def correction_misfit(
 
     With the model parameters estimated, the filter's NIS / dof is a goodness-of-fit
     test of the whole model family: above the band the shot's noise and static error
-    allow (:func:`~cevkf.pipeline.consistency.nis_allowed_interval`), the residuals
+    allow (:func:`~cevkf.pipeline.quality.consistency.nis_allowed_interval`), the residuals
     hold an error the family cannot describe (a table's own per-tap fit error, say).
     Estimating the family's parameters then bends the flow angles to fit what they
     cannot: measured on the ``series`` table over Newtonian truth, alpha 0.77 deg RMS
@@ -398,7 +398,7 @@ def consistency_of(run: SmoothRun, shot: Shot, fix_sigma: float) -> dict[str, An
     """The run's consistency statistics; every one outside its band becomes a note.
 
     ``fix_sigma``: one radar fix's Mach sigma, for the check of the smoother's Mach
-    against the radar's (:mod:`cevkf.pipeline.radar_check`)."""
+    against the radar's (:mod:`cevkf.pipeline.quality.radar_check`)."""
     nis = nis_statistics(run.filtered)
     lo, hi, share = nis_allowed_interval(nis, run.build.instants, shot)
     run.notes.extend(nis_notes(nis, lo, hi, f"causal {run.filtered.method.upper()}"))
@@ -439,7 +439,7 @@ def _static_consider(
     The responses are held like the run itself, with the run's covariances (the
     linearised map), so they are what the reported estimates would have moved. The
     calibration's also carries the shapes' correlation with the local lines' shift
-    (:func:`cevkf.pipeline.static_error.line_shape_cross`).
+    (:func:`cevkf.pipeline.models.static_error.line_shape_cross`).
     """
     st = model.state
 
@@ -602,7 +602,7 @@ def write_smooth_outputs(
         "nis_gate": run.model.gate_nis,
         "nis": nis_statistics(filt),
         # What cevkf check accepts: the chi-square interval widened for the noise figure's
-        # tolerance and the static error's share (pipeline.consistency).
+        # tolerance and the static error's share (pipeline.quality.consistency).
         "nis_allowed": {
             "nis_per_dof_interval": run.consistency.get("nis_per_dof_allowed"),
             "static_error_share": run.consistency.get("static_error_share"),

@@ -4,7 +4,7 @@ Shared by the batch and sequential estimators so that both see the same
 static pressure (eq. 5.6 needs it) and speed of sound (the IMU-aided model
 turns airspeed into Mach with it); and the radar's Mach, its speed over that
 speed of sound (the batch method's Mach prior, the check of every estimate's
-Mach in :mod:`cevkf.pipeline.radar_check`).
+Mach in :mod:`cevkf.pipeline.quality.radar_check`).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from cevkf.atmosphere import AtmosphereModel
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError, is_number
 from cevkf.estimators.batch import PressureData, Prior
-from cevkf.pipeline.ambient import radar_mach
+from cevkf.pipeline.inputs.ambient import radar_mach
 from cevkf.shot.model import Shot
 from cevkf.tables import read_json_object
 

@@ -5,8 +5,8 @@ builds the shot's skeleton from the metadata document through the shot reader
 itself (:func:`cevkf.shot.io.read_shot` with the document and empty tables:
 the same validation as a shot directory), converts released rows to memory
 units exactly as the reader does (``value * factor``), and feeds them to a
-:class:`~cevkf.pipeline.live_stream.CausalStream` and a
-:class:`~cevkf.pipeline.realtime.RealtimeEstimator` — the same code a file
+:class:`~cevkf.pipeline.live.live_stream.CausalStream` and a
+:class:`~cevkf.pipeline.live.realtime.RealtimeEstimator` — the same code a file
 replay runs, so that on a clean link the estimates are those of
 ``cevkf replay --asap`` of the recorded shot.
 
@@ -29,10 +29,10 @@ import pandas as pd
 
 from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
-from cevkf.pipeline.causal_imu import DEFAULT_WARMUP
-from cevkf.pipeline.live_stream import CausalStream, in_time_order
-from cevkf.pipeline.realtime import RealtimeEstimator, RealtimeOptions
-from cevkf.pipeline.replay_job import make_stream
+from cevkf.pipeline.live.causal_imu import DEFAULT_WARMUP
+from cevkf.pipeline.live.live_stream import CausalStream, in_time_order
+from cevkf.pipeline.live.realtime import RealtimeEstimator, RealtimeOptions
+from cevkf.pipeline.live.replay_job import make_stream
 from cevkf.shot.io import METADATA_FILE, RADAR_COLUMNS, read_shot
 from cevkf.shot.model import CHANNEL_KINDS, PHYSICAL_LIMIT, Shot
 from cevkf.tables import read_json_object
@@ -316,7 +316,7 @@ class LiveSession:
     def received_tables(self) -> dict[str, pd.DataFrame]:
         """Every table as received (file columns and units, rows in order), made a table
         the shot reader accepts: rows whose times are not finite or run backwards left
-        out (:func:`~cevkf.pipeline.live_stream.in_time_order`), non-finite samples
+        out (:func:`~cevkf.pipeline.live.live_stream.in_time_order`), non-finite samples
         written beyond the sensor's physical limit (bad data to the reader: counted,
         warned about, never used; :func:`recordable`). What was changed is counted in
         :attr:`recorded_changes`."""

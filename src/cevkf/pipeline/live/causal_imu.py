@@ -1,6 +1,6 @@
 """Held IMU inputs built causally, as the samples arrive (live replay and reception).
 
-The same inputs as :func:`cevkf.pipeline.imu_inputs.build_imu_inputs` — the
+The same inputs as :func:`cevkf.pipeline.inputs.imu_inputs.build_imu_inputs` — the
 same screening (out-of-range and non-finite samples dropped, saturated ones
 held at the rail with a quarter of the range as noise, spikes beyond
 ``spike_sigma`` noise sigmas from the median of their +-2 neighbours dropped),
@@ -36,8 +36,8 @@ import numpy as np
 from cevkf.core.types import FloatArray
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.estimators.stream import ImuInputs
-from cevkf.pipeline.imu_inputs import ChannelReport, robust_noise_sigma
-from cevkf.pipeline.rails import Rails
+from cevkf.pipeline.inputs.imu_inputs import ChannelReport, robust_noise_sigma
+from cevkf.pipeline.inputs.rails import Rails
 from cevkf.shot.model import Channel
 from cevkf.telemetry.buffers import GrowingArray
 

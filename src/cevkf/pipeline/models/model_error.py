@@ -592,7 +592,7 @@ def decide_estimated(
     options : ModelErrorOptions
     extra : ndarray (m, m), optional
         Consider covariance of the estimate from the transducers' static error
-        (:mod:`cevkf.pipeline.static_error`): in the significance test and the
+        (:mod:`cevkf.pipeline.models.static_error`): in the significance test and the
         reported sigma.
     noise_factor : float
         The noise's low-frequency excess (:func:`quantisation_factor`), which

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cevkf.core.types import FloatArray
-from cevkf.pipeline.batch_job import BatchRun
-from cevkf.pipeline.metrics import FlightScore, calibration_nees, score_flight, truth_flight
-from cevkf.pipeline.smooth_job import SmoothRun
-from cevkf.pipeline.static_error import nominal_calibration
+from cevkf.pipeline.models.static_error import nominal_calibration
+from cevkf.pipeline.offline.batch_job import BatchRun
+from cevkf.pipeline.offline.smooth_job import SmoothRun
+from cevkf.pipeline.quality.metrics import FlightScore, calibration_nees, score_flight, truth_flight
 from cevkf.shot.model import Shot
 
 
@@ -55,7 +55,8 @@ def _truth_taps(shot: Shot) -> tuple[FloatArray, FloatArray]:
 
 
 def score_batch(run: BatchRun, shot: Shot) -> EstimatorScore:
-    """Score a batch solution (:func:`cevkf.pipeline.batch_job.run_batch`) on its valid instants."""
+    """Score a batch solution (:func:`cevkf.pipeline.offline.batch_job.run_batch`) on its
+    valid instants."""
     scale, bias = _truth_taps(shot)
     sol = run.solution
     ok = sol.valid
