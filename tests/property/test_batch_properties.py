@@ -73,7 +73,7 @@ def test_solution_does_not_depend_on_the_per_instant_starts(
     # from the cold start reaches.
     from unittest import mock
 
-    import cevkf.estimators.batch as batch_mod
+    import cevkf.estimators.batch.localfit as batch_mod
 
     data, prior, _ = _problem(seed, 500.0, 1e-12)
     rng = np.random.default_rng(seed + 1)

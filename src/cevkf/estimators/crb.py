@@ -16,7 +16,8 @@ import numpy as np
 
 from cevkf.core.linalg import batched_cho_solve, batched_cholesky
 from cevkf.core.types import FloatArray
-from cevkf.estimators.batch import PressureData, _linearise, arrow_step
+from cevkf.estimators.batch import PressureData, arrow_step
+from cevkf.estimators.batch.model import _linearise
 from cevkf.pressure import PressureModel
 
 

@@ -14,11 +14,11 @@ from cevkf.estimators.batch import (
     ModelParameters,
     PressureData,
     Prior,
-    _linearise,
     arrow_step,
     linear_responses,
     solve_batch,
 )
+from cevkf.estimators.batch.model import _linearise
 from cevkf.pressure import tap_pressures
 from tests.helpers import default_series
 
@@ -518,7 +518,7 @@ def test_a_step_that_never_lowers_the_cost_is_rejected() -> None:
 
 
 def test_lm_step_kernel_is_the_damped_normal_equations() -> None:
-    from cevkf.estimators.batch import _lm_step_kernel
+    from cevkf.estimators.batch.localfit import _lm_step_kernel
 
     rng = np.random.default_rng(21)
     m, n = 30, 9
@@ -550,7 +550,7 @@ def test_lm_step_kernel_is_the_damped_normal_equations() -> None:
 def test_arrow_step_summed_over_many_chunks_equals_dense_solve(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import cevkf.estimators.batch as batch_mod
+    import cevkf.estimators.batch.arrow as batch_mod
 
     rng = np.random.default_rng(22)
     n_inst, n = 37, 4
@@ -587,7 +587,7 @@ def test_arrow_step_summed_over_many_chunks_equals_dense_solve(
 
 
 def test_runs_break_at_gaps_and_skipped_instants_and_seeds_bracket_them() -> None:
-    from cevkf.estimators.batch import _run_ids, _seed_positions
+    from cevkf.estimators.batch.localfit import _run_ids, _seed_positions
 
     t = np.arange(100) / 11500.0
     t[60:] += 0.01  # a dropout of about 115 frames before instant 60
@@ -655,8 +655,8 @@ class _Spy:
 def test_warm_starts_across_a_gap_and_corrupted_frames_match_cold_fits(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import cevkf.estimators.batch as batch_mod
-    from cevkf.estimators.batch import _run_ids
+    import cevkf.estimators.batch.localfit as batch_mod
+    from cevkf.estimators.batch.localfit import _run_ids
 
     model, data, truth, prior = _fast_flight((0.03, 0.05), 31)
     run = _run_ids(data.t_s, np.arange(data.n_instants))
@@ -694,7 +694,7 @@ def test_warm_starts_across_a_gap_and_corrupted_frames_match_cold_fits(
 
 
 def test_wrong_warm_starts_are_caught_by_the_cold_refit(monkeypatch: pytest.MonkeyPatch) -> None:
-    import cevkf.estimators.batch as batch_mod
+    import cevkf.estimators.batch.localfit as batch_mod
 
     model, data, _, prior = _fast_flight(None, 32)
     opt = BatchOptions(outlier_sigma=0.0)
@@ -733,7 +733,7 @@ def test_simulated_shot_with_dropouts_and_bit_errors_matches_cold_fits(
     # instant from the cold start ends.
     import dataclasses
 
-    import cevkf.estimators.batch as batch_mod
+    import cevkf.estimators.batch.localfit as batch_mod
     from cevkf.layouts import load_layout
     from cevkf.pipeline.offline.batch_job import run_batch
     from cevkf.sim.config import SimConfig
@@ -782,7 +782,7 @@ def test_a_nan_in_the_model_stops_the_solve_instead_of_leaving_nan() -> None:
 def test_a_non_finite_covariance_is_an_error_not_an_output(monkeypatch: pytest.MonkeyPatch) -> None:
     import dataclasses
 
-    import cevkf.estimators.batch as batch_mod
+    import cevkf.estimators.batch.solve as batch_mod
 
     model, data, _, prior = _synthetic(30, 13)
     real = batch_mod.arrow_step
@@ -801,7 +801,7 @@ def test_a_non_finite_covariance_is_an_error_not_an_output(monkeypatch: pytest.M
 
 
 def test_angle_aliases_map_to_the_canonical_range_with_the_same_pressures() -> None:
-    from cevkf.estimators.batch import _canonical_angles
+    from cevkf.estimators.batch.localfit import _canonical_angles
 
     model = default_series("9tap")
     x = np.array(
