@@ -4,10 +4,11 @@ of its solution."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 import warnings
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -117,9 +118,6 @@ def solve_batch(
     theta = np.zeros(n_theta)
     theta_info = np.zeros(0) if mp is None else 1.0 / mp.prior_sigma**2
 
-    def model_of(th: FloatArray) -> PressureModel:
-        return model if mp is None else mp.corrected(model, th)
-
     # Instants with fewer than three usable taps cannot determine (M, alpha, beta).
     n_used = np.sum(w > 0, axis=1)
     valid = n_used >= 3
@@ -174,37 +172,9 @@ def solve_batch(
     cost_prior = prior if use_prior else None
     x_ref = prior.x_mean if use_prior else None
 
-    def total_cost(r: FloatArray, x: FloatArray, g: FloatArray, th: FloatArray) -> float:
-        c = _cost(
-            r, w, x, g, cost_prior, x_info if use_prior else None, g_info if use_prior else None
-        ).sum()
-        return float(c + np.sum(theta_info * th * th))
-
-    def linearise(x: FloatArray, g: FloatArray, th: FloatArray) -> _Linearisation:
-        return _linearise(model_of(th), data, x, g, mp is not None)
-
-    def normal_step(
-        lin: _Linearisation, r: FloatArray, x: FloatArray, g: FloatArray, th: FloatArray
-    ) -> _Step:
-        # Without a priori the local prior terms vanish: x_info is zero except on
-        # invalid instants, whose reference is then their own value.
-        return arrow_step(
-            lin.p,
-            lin.b,
-            w,
-            r,
-            x,
-            g,
-            x_info,
-            x if x_ref is None else x_ref,
-            g_info,
-            prior.g_mean,
-            free_g,
-            lin_e=lin.e,
-            theta=th,
-            theta_info=theta_info,
-        )
-
+    prob = _Problem(model, data, mp, w, x_info, g_info, theta_info, prior, cost_prior,
+                    use_prior, free_g, x_ref)  # fmt: skip
+    total_cost, linearise, normal_step = prob.cost, prob.linearise, prob.step
     lin = linearise(x, g, theta)
     r = data.y_pa - lin.h
     task = progress
@@ -252,21 +222,8 @@ def solve_batch(
                 * float(np.sum(w * np.abs(r) * np.abs(lin.h)))
             )
             band = 1e-12 * cost + floor
-            trials: dict[float, tuple[Any, ...]] = {}
-
-            def along(t: float, step: _Step = step, x: FloatArray = x, g: FloatArray = g,
-                      theta: FloatArray = theta,
-                      trials: dict[float, tuple[Any, ...]] = trials) -> float:  # fmt: skip
-                x_t = x + t * step.dx
-                x_t[:, 0] = np.maximum(x_t[:, 0], MACH_MIN)
-                g_t = g + t * step.dg
-                th_t = theta + t * step.dtheta
-                lin_t = linearise(x_t, g_t, th_t)
-                r_t = data.y_pa - lin_t.h
-                c_t = total_cost(r_t, x_t, g_t, th_t)
-                trials[t] = (x_t, g_t, th_t, lin_t, r_t, c_t)
-                return c_t
-
+            trials: dict[float, _Trial] = {}
+            along = functools.partial(_trial_cost, prob, step, x, g, theta, trials)
             frac, _ = line_search(along, cost, band)
             if frac == 0.0:
                 # No fraction of the step lowers the cost: reject it, keep the current point.
@@ -278,24 +235,20 @@ def solve_batch(
                     and np.all(np.abs(step.dtheta) <= opt.tol * st)
                 )
                 predicted = cost - _model_cost(lin, r, x, g, theta, step, total_cost)
-                if full_small or predicted <= band:
-                    converged = True
-                    criterion = (
-                        f"|step| < {opt.tol:g} sigma for every parameter (cost flat to rounding)"
-                        if full_small
-                        else f"cost at its minimum to rounding (the step's predicted decrease "
-                        f"{predicted:.3g} is within the cost's rounding {band:.3g})"
-                    )
-                else:
-                    stalled = True
-                    criterion = (
-                        f"line search failed: no fraction of the step lowered the cost "
-                        f"{cost:.6g} (its predicted decrease {predicted:.3g}); the step was "
-                        "rejected"
-                    )
+                converged, criterion = rejected_step_verdict(full_small, predicted, band, cost,
+                                                             opt.tol)  # fmt: skip
+                stalled = not converged
                 break
-            x_t, g_t, th_t, lin_t, r_t, c_t = trials[frac]
-            x, g, theta, lin, r, cost_before, cost = x_t, g_t, th_t, lin_t, r_t, cost, c_t
+            tr = trials[frac]
+            x, g, theta, lin, r, cost_before, cost = (
+                tr.x,
+                tr.g,
+                tr.theta,
+                tr.lin,
+                tr.r,
+                cost,
+                tr.cost,
+            )
             small_x = np.all(np.abs(frac * step.dx[valid]) <= opt.tol * sx[valid])
             small_g = np.all(np.abs(frac * step.dg[free_g]) <= opt.tol * sg[free_g]) and np.all(
                 np.abs(frac * step.dtheta) <= opt.tol * st
@@ -320,6 +273,8 @@ def solve_batch(
             break
         n_outliers += found
         x_info[~valid] = 1.0
+        prob = dataclasses.replace(prob, w=w)
+        total_cost, linearise, normal_step = prob.cost, prob.linearise, prob.step
     # Final covariance at the converged point (lin and r are already there).
     final = normal_step(lin, r, x, g, theta)
     # chi2 of the data term alone, against the degrees of freedom of the data
@@ -390,6 +345,107 @@ def solve_batch(
             else np.zeros((n_inst, 3, 0))
         ),
     )
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """The batch problem at fixed sample weights: its cost, linearisation and normal step.
+
+    ``w`` and ``x_info`` are the solver's own arrays (an instant the solver drops is
+    zeroed in them in place); ``prior_cost`` is None for least squares, and ``x_ref``
+    the local prior means (None: each instant's own value, as without a priori).
+    """
+
+    model: PressureModel
+    data: PressureData
+    mp: ModelParameters | None
+    w: FloatArray
+    x_info: FloatArray
+    g_info: FloatArray
+    theta_info: FloatArray
+    prior: Prior
+    prior_cost: Prior | None
+    use_prior: bool
+    free_g: np.ndarray
+    x_ref: FloatArray | None
+
+    def model_of(self, theta: FloatArray) -> PressureModel:
+        """The pressure model with the model parameters ``theta`` applied."""
+        return self.model if self.mp is None else self.mp.corrected(self.model, theta)
+
+    def cost(self, r: FloatArray, x: FloatArray, g: FloatArray, theta: FloatArray) -> float:
+        """Weighted squared residuals ``r`` plus the priors' terms at ``(x, g, theta)``."""
+        c = _cost(r, self.w, x, g, self.prior_cost, self.x_info if self.use_prior else None,
+                  self.g_info if self.use_prior else None).sum()  # fmt: skip
+        return float(c + np.sum(self.theta_info * theta * theta))
+
+    def linearise(self, x: FloatArray, g: FloatArray, theta: FloatArray) -> _Linearisation:
+        """Predicted readings and their derivatives at ``(x, g, theta)``."""
+        return _linearise(self.model_of(theta), self.data, x, g, self.mp is not None)
+
+    def step(
+        self, lin: _Linearisation, r: FloatArray, x: FloatArray, g: FloatArray, theta: FloatArray
+    ) -> _Step:
+        """The Gauss-Newton step and covariances by the block-arrow back-substitution."""
+        # Without a priori the local prior terms vanish: x_info is zero except on
+        # invalid instants, whose reference is then their own value.
+        return arrow_step(lin.p, lin.b, self.w, r, x, g, self.x_info,
+                          x if self.x_ref is None else self.x_ref, self.g_info,
+                          self.prior.g_mean, self.free_g, lin_e=lin.e, theta=theta,
+                          theta_info=self.theta_info)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """A point of the line search and what was computed there."""
+
+    x: FloatArray
+    g: FloatArray
+    theta: FloatArray
+    lin: _Linearisation
+    r: FloatArray
+    cost: float
+
+
+def _trial_cost(
+    prob: _Problem,
+    step: _Step,
+    x: FloatArray,
+    g: FloatArray,
+    theta: FloatArray,
+    trials: dict[float, _Trial],
+    t: float,
+) -> float:
+    """The cost a fraction ``t`` along ``step`` (Mach kept above :data:`MACH_MIN`), kept in
+    ``trials`` for the point the line search takes."""
+    x_t = x + t * step.dx
+    x_t[:, 0] = np.maximum(x_t[:, 0], MACH_MIN)
+    g_t = g + t * step.dg
+    th_t = theta + t * step.dtheta
+    lin_t = prob.linearise(x_t, g_t, th_t)
+    r_t = prob.data.y_pa - lin_t.h
+    c_t = prob.cost(r_t, x_t, g_t, th_t)
+    trials[t] = _Trial(x_t, g_t, th_t, lin_t, r_t, c_t)
+    return c_t
+
+
+def rejected_step_verdict(
+    full_small: bool, predicted: float, band: float, cost: float, tol: float
+) -> tuple[bool, str]:
+    """Whether a step no fraction of which lowered the cost ends the iteration converged.
+
+    At the minimum to rounding if the whole step is below the tolerance
+    (``full_small``), or if the Gauss-Newton model's own predicted decrease is within
+    the cost's rounding ``band``; otherwise the line search failed. Returns
+    (converged, the criterion as the solution reports it).
+    """
+    if full_small:
+        return True, f"|step| < {tol:g} sigma for every parameter (cost flat to rounding)"
+    if predicted <= band:
+        return True, (f"cost at its minimum to rounding (the step's predicted decrease "
+                      f"{predicted:.3g} is within the cost's rounding {band:.3g})")  # fmt: skip
+    return False, (f"line search failed: no fraction of the step lowered the cost {cost:.6g} "
+                   f"(its predicted decrease {predicted:.3g}); the step was rejected")  # fmt: skip
 
 
 def linear_responses(
