@@ -16,20 +16,14 @@ finite flight-parameter sigmas as per-epoch pseudo-measurements (the
 
 from __future__ import annotations
 
-import dataclasses
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from cevkf.core.flow import mach_from_stagnation_ratio
-from cevkf.core.kinematics import velocity_from_flight
-from cevkf.core.linalg import unpack_upper
 from cevkf.core.types import FloatArray
-from cevkf.errors import EXIT_NOT_CONVERGED, CevkfError
 from cevkf.estimators.batch import Prior
-from cevkf.estimators.consider import Hold, condition_packed, condition_smoother_arrays
 from cevkf.estimators.ekf import STATUS_GATED
 from cevkf.estimators.filtermodel import (
     FilterModel,
@@ -41,363 +35,28 @@ from cevkf.estimators.filtermodel import (
     kernel_tuple,
     output_tuple,
 )
-from cevkf.estimators.startfit import fit_starts
+from cevkf.estimators.initial import fit_epoch, initial_prior
+from cevkf.estimators.results import (
+    FilterDivergenceError,
+    FilterResult,
+    FlightEstimate,
+    PassRecord,
+    SmootherResult,
+    flight_estimate,
+    flight_means,
+    hold_parameters,
+)
 from cevkf.estimators.statespace import (
     KIND_IMU,
     KIND_NCR,
     KIND_RESET,
-    StateLayout,
-    flight_batch,
 )
 from cevkf.estimators.stream import SampleStream
 
 METHODS = ("ekf", "ukf")
+
+
 ENGINES = ("compiled", "filterpy")
-
-
-class FilterDivergenceError(CevkfError):
-    """The filter's state became non-finite or its covariance indefinite."""
-
-    exit_code = EXIT_NOT_CONVERGED
-
-
-@dataclass(frozen=True)
-class FilterResult:
-    """Causal estimates at every epoch.
-
-    Attributes
-    ----------
-    method : str
-        ``ekf`` or ``ukf``.
-    engine : str
-        ``compiled`` or ``filterpy``.
-    state : StateLayout
-        What the state vector holds.
-    epoch_t_s : ndarray (K,)
-    x : ndarray (K, n)
-        Filtered means.
-    p_packed : ndarray (K, n (n + 1) / 2)
-        Filtered covariances, upper triangles.
-    x_pred : ndarray (K, n)
-        Predicted means (before each epoch's data).
-    phi : ndarray (K, L, L), or (K, 0, 0) for the UKF
-        EKF: transitions of the lead block into each epoch (zero at the first).
-    q : ndarray (K, L, L)
-        Process noise of the lead block into each epoch (zero at the first).
-    sample_nis : ndarray (Ns,)
-        Normalised innovation squared of every pressure sample (NaN if unusable).
-    sample_status : ndarray of int8 (Ns,)
-        0 used, 1 unusable (saturated, lost), 2 rejected by the NIS gate.
-    epoch_nis : ndarray (K,)
-        Sum of the NIS of the measurements used at each epoch (the epoch's
-        innovation chi-square), with ``epoch_m`` (K,) their number.
-    timing_s : float
-    """
-
-    method: str
-    engine: str
-    state: StateLayout
-    epoch_t_s: FloatArray
-    x: FloatArray
-    p_packed: FloatArray
-    x_pred: FloatArray
-    phi: FloatArray
-    q: FloatArray
-    sample_nis: FloatArray
-    sample_status: np.ndarray
-    epoch_nis: FloatArray
-    epoch_m: np.ndarray
-    timing_s: float
-    nominal: FloatArray | None = None
-
-    def covariance(self, k: int) -> FloatArray:
-        """Full filtered covariance at epoch ``k``."""
-        n = self.state.n
-        out = np.empty((n, n))
-        unpack_upper(self.p_packed[k], out)
-        return out
-
-    def lead_covariances(self) -> FloatArray:
-        """Lead blocks (K, L, L) of the filtered covariances."""
-        lead, n = self.state.lead, self.state.n
-        idx = np.array([[_packed_index(i, j, n) for j in range(lead)] for i in range(lead)])
-        out: FloatArray = self.p_packed[:, idx]
-        return out
-
-    def calibration_covariance(self, k: int = -1) -> FloatArray:
-        """Covariance of the tap scales and biases (2n, 2n) at epoch ``k``."""
-        cal = self.state.cal
-        return self.covariance(k)[cal:, cal:]
-
-
-@dataclass(frozen=True)
-class PassRecord:
-    """One linearisation of the iterated smoother (``SmootherResult.history``).
-
-    ``cost`` is the whole-trajectory cost (:mod:`cevkf.estimators.trajectory`) at the
-    trajectory the pass started from and ``cost_after`` at the one it moved to,
-    ``step_sigma`` the largest move of any state in its smoothed sigmas, ``step_length``
-    the fraction of the Gauss-Newton step taken (1: the whole step; halved until the
-    cost fell), ``gated`` the samples held out by the gate, ``regated`` whether the gated
-    set was decided afresh before this pass.
-    """
-
-    cost: float
-    cost_after: float
-    step_sigma: float
-    step_length: float
-    gated: int
-    regated: bool = False
-
-    def as_dict(self) -> dict[str, float | int | bool]:
-        return dataclasses.asdict(self)
-
-
-@dataclass(frozen=True)
-class SmootherResult:
-    """Smoothed estimates at every epoch.
-
-    Attributes
-    ----------
-    x : ndarray (K, n)
-        Smoothed means.
-    p_head : ndarray (K, H, H)
-        Leading blocks of the smoothed covariances: the lead states and the
-        pressure-model states (``H = lead + n_model``).
-    p_first, p_last : ndarray (n, n)
-        Full smoothed covariances at the first and last epochs.
-    iterations : int
-        Linearisations (1: one filter-smoother pass).
-    converged : bool
-        Iterated smoother: the last pass moved every state by less than its
-        tolerance in sigmas without raising the cost, on a gated set that the
-        converged trajectory confirmed.
-    timing_s : float
-    history : tuple of PassRecord
-        Iterated smoother: every pass's cost, step and line search.
-    criterion : str
-        Why the iteration stopped.
-    """
-
-    x: FloatArray
-    p_head: FloatArray
-    p_first: FloatArray
-    p_last: FloatArray
-    lead: int
-    iterations: int = 1
-    converged: bool = True
-    timing_s: float = 0.0
-    history: tuple[PassRecord, ...] = ()
-    criterion: str = ""
-    # Every epoch's full smoothed covariance, packed (K, n (n + 1) / 2), when kept.
-    p_full: FloatArray | None = None
-
-    @property
-    def p_lead(self) -> FloatArray:
-        """Lead blocks of the smoothed covariances (K, L, L) (a view)."""
-        return self.p_head[:, : self.lead, : self.lead]
-
-    def calibration_covariance(self, cal: int) -> FloatArray:
-        """Smoothed covariance of the tap scales and biases (2n, 2n); ``cal``: ``state.cal``."""
-        return self.p_first[cal:, cal:]
-
-
-def hold_parameters(
-    filt: FilterResult, sm: SmootherResult | None, hold: Hold
-) -> tuple[FilterResult, SmootherResult | None]:
-    """Filter and smoother results with model parameters held (:mod:`cevkf.estimators.consider`).
-
-    The held run is what the estimators report had they been given the held
-    values, with the held values' covariance carried as consider covariance.
-    """
-    if hold.index.shape[0] == 0:
-        return filt, sm
-    x, p = condition_packed(filt.x, filt.p_packed, hold)
-    f2 = replace(filt, x=x, p_packed=p)
-    if sm is None:
-        return f2, None
-    xs, ph, pf, pl = condition_smoother_arrays(sm.x, sm.p_head, sm.p_first, sm.p_last,
-                                               filt.state, hold)  # fmt: skip
-    return f2, replace(sm, x=xs, p_head=ph, p_first=pf, p_last=pl)
-
-
-def _packed_index(i: int, j: int, n: int) -> int:
-    if i > j:
-        i, j = j, i
-    return i * n - i * (i - 1) // 2 + (j - i)
-
-
-@dataclass(frozen=True)
-class FlightEstimate:
-    """Mach, alpha, beta and their covariances at every epoch, from either result."""
-
-    x: FloatArray  # (K, 3): Mach, rad, rad
-    cov: FloatArray  # (K, 3, 3)
-
-    @property
-    def sigma(self) -> FloatArray:
-        """One-sigma (K, 3)."""
-        out: FloatArray = np.sqrt(np.maximum(np.einsum("kii->ki", self.cov), 0.0))
-        return out
-
-
-def flight_means(
-    state: StateLayout, stream: SampleStream, x: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """(M, alpha, beta) (K, 3) of states ``x`` (K, n) and their Jacobians (K, 3, lead)."""
-    kk = x.shape[0]
-    out = np.empty((kk, 3))
-    jac = np.empty((kk, 3, state.lead))
-    flight_batch(state.kind, np.ascontiguousarray(x[:, : state.lead]),
-                 np.ascontiguousarray(stream.sound_speed_m_s[:kk], dtype=float),
-                 state.imu_scales, out, jac)  # fmt: skip
-    return out, jac
-
-
-def flight_estimate(
-    state: StateLayout, stream: SampleStream, x: FloatArray, p_lead: FloatArray
-) -> FlightEstimate:
-    """(M, alpha, beta) and covariance from lead-block means and covariances."""
-    out, jac = flight_means(state, stream, x)
-    cov = np.einsum("kil,klm,kjm->kij", jac, p_lead, jac, optimize=True)
-    return FlightEstimate(out, cov)
-
-
-# --- the initial distribution ------------------------------------------------------------------
-
-
-def fit_epoch(
-    model: FilterModel, stream: SampleStream, k: int, g_mean: FloatArray
-) -> tuple[float, float, float]:
-    """Least-squares (M, alpha, beta) of one epoch's samples with the calibration at ``g_mean``.
-
-    Several starts (the nose tap's stagnation Mach; total angle of attack 0-30
-    deg in eight wind directions), each fitted by a compiled
-    Levenberg-Marquardt (:func:`cevkf.estimators.startfit.fit_starts`), and
-    the best fit kept: the pressure model is not convex in the flow angles.
-    """
-    n = model.state.n_taps
-    sl = slice(int(stream.first[k]), int(stream.first[k + 1]))
-    ok = stream.ok[sl]
-    taps = stream.tap[sl][ok]
-    if np.unique(taps).shape[0] < 3:
-        raise CevkfError(
-            f"epoch {k} (t = {stream.epoch_t_s[k]:.6f} s) has fewer than 3 usable taps: "
-            "cannot start the filter there"
-        )
-    y = (stream.p_pa[sl][ok] - g_mean[n + taps]) / g_mean[taps]
-    sig = np.asarray(model.noise_sigma_pa)[taps]
-    pinf = float(stream.p_inf_pa[k])
-    cone = model.pressure.layout.cone_rad[taps]
-    nose = int(np.argmin(cone))
-    m0 = float(mach_from_stagnation_ratio(np.array([max(y[nose] / pinf, 1.0 + 1e-9)]))[0])
-
-    # All starts at once: Levenberg-Marquardt vectorised over them.
-    starts = [(0.0, 0.0)]
-    for at_deg in (10.0, 20.0, 30.0):
-        for cw_deg in range(0, 360, 45):
-            at, cw = np.radians(at_deg), np.radians(cw_deg)
-            starts.append(
-                (float(np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))),
-                 float(np.arcsin(np.sin(at) * np.cos(cw))))
-            )  # fmt: skip
-    z0 = np.array([[max(m0, 0.1), a0, b0] for a0, b0 in starts])
-    pm = model.pressure
-    phi = pm.layout.clock_rad
-    z, cost = fit_starts(
-        z0,
-        pm.splines.knots,
-        pm.splines.poly,
-        np.cos(phi),
-        np.sin(phi),
-        float(pm.gamma),
-        np.ascontiguousarray(taps, dtype=np.int64),
-        np.ascontiguousarray(y, dtype=float),
-        np.ascontiguousarray(sig, dtype=float),
-        pinf,
-    )
-    best = int(np.argmin(cost))
-    # The canonical pair of the wind direction (a far start can end on an alias).
-    ca, sa, cb, sb = np.cos(z[best, 1]), np.sin(z[best, 1]), np.cos(z[best, 2]), np.sin(z[best, 2])
-    return float(z[best, 0]), float(np.arctan2(sa * cb, ca * cb)), float(np.arcsin(sb))
-
-
-def initial_prior(
-    model: FilterModel, stream: SampleStream, prior: Prior
-) -> tuple[FloatArray, FloatArray]:
-    """Mean and covariance of the state at the first epoch, before its data.
-
-    Calibration: the prior's ``g_mean, g_sigma``. Pressure-model parameters:
-    zero with ``eps_sigma`` and ``kappa_sigma``. Flight parameters: the
-    ``reset`` model takes the prior of epoch 0 as it is (it must be finite);
-    the others start at the first epoch's own least-squares fit with the wide
-    ``start_sigma`` (a linearisation point: the data then decide), rates at
-    zero. IMU-aided: velocity from (M, alpha, beta), gravity of known
-    magnitude at its known angle to the velocity when radar gives the flight
-    path (else in any direction), IMU errors zero with the ``imu_prior`` sigmas.
-    """
-    st = model.state
-    n, lead = st.n, st.lead
-    x0 = np.zeros(n)
-    p0 = np.zeros((n, n))
-    cal = st.cal
-    x0[cal:] = prior.g_mean
-    p0[cal:, cal:] = prior.g_covariance()
-    for kb in range(st.n_eps):
-        p0[lead + kb, lead + kb] = model.eps_sigma**2
-    if st.kappa:
-        p0[lead + st.n_eps, lead + st.n_eps] = model.kappa_sigma**2
-    for kb in range(st.shape_start, st.shape_start + st.n_shape_terms):
-        p0[kb, kb] = model.shape_sigma**2
-    xs = np.broadcast_to(np.asarray(prior.x_sigma, dtype=float), (stream.n_epochs, 3))
-    if st.kind == KIND_RESET:
-        if not np.all(np.isfinite(xs[0])):
-            raise ValueError("the reset model needs a finite a priori sigma on M, alpha and beta")
-        x0[:3] = prior.x_mean[0]
-        p0[:3, :3] = np.diag(xs[0] ** 2)
-        return x0, p0
-    m, a, b = fit_epoch(model, stream, 0, np.asarray(prior.g_mean, dtype=float))
-    var = np.asarray(model.start_sigma, dtype=float) ** 2
-    if st.kind == KIND_NCR:
-        x0[:3] = (m, a, b)
-        p0[:3, :3] = np.diag(var)
-        p0[3:6, 3:6] = np.diag(np.asarray(model.start_rate_sigma, dtype=float) ** 2)
-        return x0, p0
-    sound = float(stream.sound_speed_m_s[0])
-    v = velocity_from_flight(m, a, b, sound)
-    # d v / d (M, alpha, beta)
-    speed = m * sound
-    ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
-    tj = np.array(
-        [
-            [sound * ca * cb, -speed * sa * cb, -speed * ca * sb],
-            [sound * sb, 0.0, speed * cb],
-            [sound * sa * cb, speed * ca * cb, -speed * sa * sb],
-        ]
-    )
-    x0[:3] = v
-    p0[:3, :3] = tj @ np.diag(var) @ tj.T
-    ip = model.imu_prior
-    gmag = ip.gravity_m_s2
-    vhat = v / np.linalg.norm(v)
-    if ip.sin_flight_path is None:
-        p0[3:6, 3:6] = np.eye(3) * gmag**2 / 3.0
-    else:
-        par = -gmag * float(ip.sin_flight_path)
-        perp_var = max(gmag**2 - par**2, 0.0) / 2.0
-        x0[3:6] = par * vhat
-        along = np.outer(vhat, vhat)
-        # A small spread along the velocity: the angle of attack is not exact.
-        p0[3:6, 3:6] = perp_var * (np.eye(3) - along) + (0.05 * gmag) ** 2 * along
-    p0[6:9, 6:9] = np.eye(3) * ip.gyro_bias_sigma_rad_s**2
-    p0[9:12, 9:12] = np.eye(3) * ip.accel_bias_sigma_m_s2**2
-    if st.imu_scales:
-        p0[12:15, 12:15] = np.eye(3) * ip.gyro_scale_sigma**2
-        p0[15:18, 15:18] = np.eye(3) * ip.accel_scale_sigma**2
-    return x0, p0
-
-
-# --- running the estimators ------------------------------------------------------------------
 
 
 def _check_state(state: np.ndarray, ep_t: FloatArray, what: str) -> None:
@@ -896,108 +555,6 @@ def smooth_about(
     return filt, run_smoother(model, stream, prior, filt)
 
 
-@dataclass
-class Stepper:
-    """Drive the compiled EKF or UKF a block of epochs at a time (live replay).
-
-    ``advance(k1)`` processes epochs up to ``k1`` (exclusive) of ``stream``,
-    which may grow between calls as telemetry arrives; the state is carried
-    in between. Create it with :meth:`start`.
-
-    With ``reuse_outputs`` the arrays of the result are the stepper's own,
-    overwritten by the next :meth:`advance` (copy what is kept): a block then
-    allocates nothing, which spares a live run the cost of touching fresh
-    memory for every block (a page fault per 4 KiB, more than the filter's
-    own work on some machines). With ``lean`` the result has no predicted
-    means, transitions or process noises (zero rows: no smoother can follow)
-    and covariances only at the epochs :meth:`advance` is asked for (and the
-    last one): :class:`~cevkf.estimators.filtermodel.ForwardOutputs`.
-    """
-
-    model: FilterModel
-    method: str
-    x: FloatArray
-    p: FloatArray
-    k: int = 0
-    state: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=np.int64))
-    reuse_outputs: bool = False
-    lean: bool = False
-    _out: ForwardOutputs | None = field(default=None, repr=False)
-
-    @classmethod
-    def start(
-        cls,
-        model: FilterModel,
-        stream: SampleStream,
-        prior: Prior,
-        method: str = "ekf",
-        *,
-        reuse_outputs: bool = False,
-        lean: bool = False,
-    ) -> Stepper:
-        """A stepper positioned before the first epoch."""
-        x0, p0 = initial_prior(model, stream, prior)
-        return cls(model, method, x0.copy(), p0.copy(), reuse_outputs=reuse_outputs, lean=lean)
-
-    def _outputs(self, kk: int, ns: int) -> ForwardOutputs:
-        """Outputs for ``kk`` epochs and ``ns`` samples: new, or the kept ones (cleared as
-        :meth:`ForwardOutputs.allocate` leaves them) when they are large enough."""
-        st = self.model.state
-        if not self.reuse_outputs:
-            return ForwardOutputs.allocate(kk, st.n, st.lead, ns, self.method, lean=self.lean)
-        buf = self._out
-        if buf is None or buf.x.shape[0] < kk or buf.s_nis.shape[0] < ns:
-            k_cap = kk if buf is None else max(kk, buf.x.shape[0])
-            s_cap = ns if buf is None else max(ns, buf.s_nis.shape[0])
-            buf = self._out = ForwardOutputs.allocate(
-                k_cap, st.n, st.lead, s_cap, self.method, lean=self.lean
-            )
-        out = ForwardOutputs(
-            buf.x[:kk], buf.p[:kk], buf.xpred[:kk], buf.f[:kk], buf.q[:kk],
-            buf.s_nis[:ns], buf.s_status[:ns], buf.ep_nis[:kk], buf.ep_m[:kk],
-            buf.p_keep[:kk],
-        )  # fmt: skip
-        out.p_keep.fill(False)
-        out.f[:1] = 0.0
-        out.q[:1] = 0.0
-        out.s_nis.fill(np.nan)
-        out.s_status.fill(1)
-        out.ep_nis.fill(0.0)
-        out.ep_m.fill(0)
-        return out
-
-    def advance(
-        self, stream: SampleStream, prior: Prior, k1: int, p_rows: np.ndarray | None = None
-    ) -> FilterResult:
-        """Process epochs ``self.k .. k1 - 1``; returns their filtered estimates.
-
-        ``p_rows`` (lean steppers): the rows of the result (epoch minus
-        ``self.k``) whose covariance is wanted; the last row's always is.
-        """
-        k0 = self.k
-        if k1 <= k0:
-            raise ValueError("nothing to advance")
-        t0 = time.perf_counter()
-        ki = kernel_inputs(self.model, stream, prior)
-        st = self.model.state
-        # Epoch outputs for this block only (rows k - k0); sample outputs by sample.
-        out = self._outputs(k1 - k0, stream.n_samples)
-        if self.lean:
-            if p_rows is not None:
-                out.p_keep[p_rows] = True
-            out.p_keep[-1] = True
-        self.state[3] = k0
-        _forward(self.model, self.method, ki, self.x, self.p, k0, k1, None, out, self.state)
-        _check_state(self.state, ki.ep_t, self.method.upper())
-        self.k = k1
-        a, b = int(stream.first[k0]), int(stream.first[k1])
-        return FilterResult(
-            self.method, "compiled", st, stream.epoch_t_s[k0:k1], out.x, out.p, out.xpred,
-            out.f, out.q, out.s_nis[a:b], out.s_status[a:b], out.ep_nis, out.ep_m,
-            time.perf_counter() - t0,
-        )  # fmt: skip
-
-
 __all__ = [
     "ENGINES",
     "KIND_IMU",
@@ -1009,10 +566,13 @@ __all__ = [
     "FilterResult",
     "FlightEstimate",
     "ImuPrior",
+    "PassRecord",
     "ProcessNoise",
     "SmootherResult",
-    "Stepper",
+    "fit_epoch",
     "flight_estimate",
+    "flight_means",
+    "hold_parameters",
     "initial_prior",
     "run_filter",
     "run_smoother",

@@ -22,12 +22,12 @@ from cevkf.estimators.sequential import (
     FilterModel,
     ImuPrior,
     ProcessNoise,
-    Stepper,
     run_filter,
     run_smoother,
     smooth,
 )
 from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, KIND_RESET, StateLayout
+from cevkf.estimators.stepper import Stepper
 from cevkf.layouts import load_layout
 from cevkf.pipeline.inputs.ambient import shot_atmosphere
 from cevkf.pipeline.inputs.stream_build import build_stream

@@ -59,9 +59,9 @@ from cevkf.estimators.sequential import (
     FilterModel,
     FilterResult,
     FlightEstimate,
-    Stepper,
 )
 from cevkf.estimators.statespace import KIND_IMU, StateLayout, flight_batch
+from cevkf.estimators.stepper import Stepper
 from cevkf.estimators.stream import SampleStream
 from cevkf.layouts import TapLayout
 from cevkf.pipeline.inputs.stream_build import build_stream
