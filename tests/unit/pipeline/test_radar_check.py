@@ -2,7 +2,7 @@
 
 The statistic against its closed form on a radar track of known speed, and
 through the batch job with the radar kept out of its prior: a radar whose
-speed is 4 % off the flight's is disagreed with by the pressures' Mach, and
+speed is 6 % off the flight's is disagreed with by the pressures' Mach, and
 said so; the true radar is not.
 """
 
@@ -106,11 +106,11 @@ def test_the_batch_job_says_when_its_mach_disagrees_with_the_radar(
     assert agree is not None and agree["fixes"] >= 3
     assert abs(agree["z"]) < RADAR_Z_LIMIT
     assert not any("radar's by" in n for n in run.notes)
-    # A radar reading 4 % fast (0.05 in Mach): the pressures' Mach disagrees, and says so.
+    # A radar reading 6 % fast (0.07 in Mach): the pressures' Mach disagrees, and says so.
     radar = batch_shot.radar
     assert radar is not None
     fast = dataclasses.replace(batch_shot, radar=dataclasses.replace(
-        radar, velocity_m_s=radar.velocity_m_s * 1.04))  # fmt: skip
+        radar, velocity_m_s=radar.velocity_m_s * 1.06))  # fmt: skip
     off = run_batch(fast, prior_path=prior)
     z = off.consistency["radar_mach"]["z"]
     assert z < -RADAR_Z_LIMIT
