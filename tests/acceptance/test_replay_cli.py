@@ -263,3 +263,14 @@ def test_an_interrupted_replay_keeps_complete_lines_and_reports(tmp_path: Path) 
     assert 0 < len(lines) < 100
     for line in lines:
         json.loads(line)  # every line written is whole
+
+
+def test_the_sigmas_say_they_are_a_lower_bound(replayed) -> None:  # type: ignore[no-untyped-def]
+    """Every line, the report and the command line say the live sigmas are a lower bound,
+    and why: the white shot has no static error, so only the single pass's linearisation."""
+    d, stderr = replayed
+    est = pd.read_csv(d / "est.csv")
+    assert (est["sigma_lower_bound"] == 1).all()
+    reasons = json.loads((d / "report.json").read_text())["sigma_lower_bound"]
+    assert len(reasons) == 1 and "linearisation" in reasons[0]
+    assert "the sigmas are a lower bound" in stderr

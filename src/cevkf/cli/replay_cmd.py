@@ -379,6 +379,11 @@ def print_report(
               f"{tr['beta_rms_deg']:.3f} deg; within 3 sigma {w3['mach']:.0%}, {w3['alpha']:.0%}, "
               f"{w3['beta']:.0%}; mean NEES {tr['mean_nees']:.3g} (diagonal, 3 when consistent)",
               file=out)  # fmt: skip
+    limits = rep.get("sigma_lower_bound")
+    if limits:
+        print(f"{name}: note: the sigmas are a lower bound of the errors: " + "; ".join(limits)
+              + " (docs/replay.md, Limits; the recorded shot's cevkf smooth is the estimate to "
+              "defend)", file=out)  # fmt: skip
     for w in rep.get("warnings", []):
         print(f"{name}: warning: {w}", file=out)
 

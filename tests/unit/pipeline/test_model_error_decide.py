@@ -174,7 +174,7 @@ def _log_evidence(y: np.ndarray, h: np.ndarray, r: np.ndarray, p0: np.ndarray, s
 )
 def test_model_weights_are_the_evidence_of_the_data_under_each_model(seed: int, theta) -> None:  # type: ignore[no-untyped-def]
     """Against the dense marginal likelihood of y under each model (theta_hat is sufficient)."""
-    from cevkf.pipeline.models.model_error import _models, averaged_parameters, model_weights
+    from cevkf.pipeline.models.model_average import _models, averaged_parameters, model_weights
 
     h, r, p0, y, est, post = _linear_gaussian(seed, np.array(theta))
     groups = [np.array([0, 1]), np.array([2])]

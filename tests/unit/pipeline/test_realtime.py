@@ -428,3 +428,14 @@ def test_the_shot_duration_is_the_telemetry_record_not_from_the_first_radar_fix(
         assert float(faulty_shot.radar.t_s[0]) < first - 2 * frame  # the case it is about
     if rep["age_ms"] is not None:
         assert rep["age_max_ms"] >= rep["age_ms"]["max"]
+
+
+def test_a_static_error_adds_its_reason_to_the_lower_bound() -> None:
+    from cevkf.pipeline.live.realtime import LIMIT_LINEARISATION, LIMIT_STATIC_ERROR
+    from cevkf.pipeline.live.replay_job import make_stream
+    from cevkf.shot.io import read_shot
+
+    shot = read_shot("data/sample_shot")  # its transducers carry a static error
+    assert np.any(shot.meta.calibration.static_error_bounds(shot.meta.layout.full_scale_pa) > 0)
+    est = RealtimeEstimator(make_stream(shot, RealtimeOptions()), RealtimeOptions())
+    assert est.sigma_limits() == [LIMIT_LINEARISATION, LIMIT_STATIC_ERROR]

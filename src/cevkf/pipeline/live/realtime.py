@@ -83,6 +83,13 @@ from cevkf.telemetry.buffers import GrowingArray
 
 Clock = Callable[[], float]
 
+# Why the causal filter's sigmas are a lower bound (docs/replay.md, Limits).
+LIMIT_LINEARISATION = (
+    "one pass keeps its first linearisation in the constants (on simulated shots a Mach bias of "
+    "several sigma that the smoothing job's re-linearised pass does not have)"
+)
+LIMIT_STATIC_ERROR = "the transducers' static error is taken as white noise, which it is not"
+
 
 # Share of the wall time assumed for the loop's other work (feeding rows, IMU screening,
 # ambient, windows, output) when the first frame step is chosen before it is measured: what
@@ -266,6 +273,7 @@ class RealtimeEstimator:
             "frame_step",
             "latency_ms",
             "age_ms",
+            "sigma_lower_bound",
         ]
         for tap in self.stream.layout.tap_ids:
             cols += [f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa", f"bias_{tap}_sigma_pa"]
@@ -684,6 +692,7 @@ class RealtimeEstimator:
             .reshape(out.shape[0], 4 * n)
             .tolist()
         )
+        lower = 1 if self.sigma_limits() else 0
         for i in range(out.shape[0]):
             now = self.clock()
             head = [
@@ -701,12 +710,27 @@ class RealtimeEstimator:
                 self.step,
                 1e3 * (now - c_ready[i]),
                 None if self.to_wall is None else 1e3 * (now - self.to_wall(c_t[i])),
+                lower,
             ]
             row: dict[str, Any] = dict(zip(cols, head + c_cal[i], strict=True))
             self.last_row = row
             self.rows_written += 1
             if self.emit is not None:
                 self.emit(row)
+
+    def sigma_limits(self) -> list[str]:
+        """Why the filter's sigmas are a lower bound of its errors (empty: they are not).
+
+        What the causal filter leaves out, measured (docs/replay.md, Limits): the
+        single pass's first linearisation, always; the transducers' static error,
+        taken as white noise, when the shot's calibration has one.
+        """
+        out = [LIMIT_LINEARISATION]
+        meta = self.stream.skeleton.meta
+        bounds = meta.calibration.static_error_bounds(meta.layout.full_scale_pa)
+        if np.any(np.asarray(bounds, dtype=float) > 0):
+            out.append(LIMIT_STATIC_ERROR)
+        return out
 
     # --- the end --------------------------------------------------------------------------
 
@@ -816,6 +840,7 @@ class RealtimeEstimator:
             "max_lag_allowed_ms": 1e3 * self.opt.max_lag_s,
             "kept_up": kept_up,
             "model_error": self._model_report(),
+            "sigma_lower_bound": self.sigma_limits(),
             "frame_step_initial": self.step_initial,
             "frame_step_final": self.step,
             "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},

@@ -9,4 +9,6 @@ Modules:
 - ``filter_setup``
 - ``static_error``
 - ``model_error``
+- ``model_average``
+- ``quantisation``
 """

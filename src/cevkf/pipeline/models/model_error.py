@@ -33,7 +33,6 @@ import numpy as np
 import pandas as pd
 
 from cevkf.core.modelerror import DEFAULT_SHAPES, MAX_SHAPES
-from cevkf.core.quantisation import low_frequency_excess
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import PressureData, initial_mach
 from cevkf.estimators.consider import Hold, condition
@@ -42,23 +41,50 @@ from cevkf.estimators.sequential import (
     FilterResult,
     SmootherResult,
 )
-from cevkf.shot.model import Shot
+from cevkf.pipeline.models.model_average import (
+    _group_names,
+    _group_of,
+    _models,
+    averaged_parameters,
+    averaged_response,
+    model_weights,
+    parameter_groups,
+    widened,
+)
+from cevkf.pipeline.models.quantisation import QUANTISATION_BLOCK_S, quantisation_factor, tap_steps
 
 # Spacing of the in-flight FADS epsilon's Mach knots, and their margin beyond the shot's Mach.
 EPS_KNOT_SPACING = 0.3
+
+
 EPS_KNOT_MARGIN = 0.05
+
+
 # Spacing of the shape coefficients' Mach knots: coarser than epsilon's (up to four terms
 # per knot, and a shape's change with Mach is slower than the flight's sweep through it).
 SHAPE_KNOT_SPACING = 0.6
 
+
 OUTCOME_CALIBRATED = "calibrated"
+
+
 OUTCOME_NOT_SIGNIFICANT = "no significant correction"
+
+
 OUTCOME_ESTIMATED = "estimated, correction not significant"
+
+
 OUTCOME_CONSIDERED = "held at the table, considered"
+
+
 # Estimated, the correction left the pressure residuals above their band: the error is
 # not of a form the estimators carry, so the table is reported as it is, considered.
 OUTCOME_MISFIT = "held at the table, considered: the correction does not fit the residuals"
+
+
 OUTCOME_EXACT = "held at the table, taken as exact"
+
+
 OUTCOME_OFF = "off"
 
 
@@ -250,30 +276,6 @@ def epsilon_knots(
     return tuple(float(v) for v in np.linspace(lo, hi, k))
 
 
-def widened(post: FloatArray, prior_cov: FloatArray, noise_factor: float) -> FloatArray:
-    """A posterior covariance with its noise part scaled by ``noise_factor``.
-
-    ``P = (P0^-1 + I)^-1`` of a zero-mean a priori ``P0`` and the data's information
-    ``I``; the noise reaches the estimate as ``P I P = P - P P0^-1 P``. Noise whose
-    low-frequency level exceeds the white one the estimators assume
-    (:func:`quantisation_factor`) scales that part: ``P + (f - 1) (P - P P0^-1 P)``.
-    A parameter without a priori (an infinite variance) is all noise part. Where
-    ``post`` exceeds the a priori (consider covariance added to it) the noise part's
-    negative directions are dropped, so the result is never below ``post``.
-    """
-    if noise_factor <= 1.0 or post.size == 0:
-        return post
-    finite = np.all(np.isfinite(prior_cov))
-    data = post - post @ np.linalg.solve(prior_cov, post) if finite else post
-    # A covariance beyond its a priori in some direction (a held parameter's uncertainty
-    # considered in it) is not a posterior there: no noise part to widen (the formula's
-    # negative part clipped; it would otherwise subtract).
-    w, v = np.linalg.eigh(0.5 * (data + data.T))
-    data = (v * np.maximum(w, 0.0)) @ v.T
-    out: FloatArray = post + (noise_factor - 1.0) * data
-    return out
-
-
 def _correction_test(
     est: FloatArray,
     post: FloatArray,
@@ -352,157 +354,6 @@ def _insignificant_shift(
     _, dof, p_value = _correction_test(estimate[[k]], post[one], prior[one], extra[one],
                                        noise_factor)  # fmt: skip
     return k if dof > 0 and p_value >= options.significance else None
-
-
-def parameter_groups(names: tuple[str, ...]) -> list[np.ndarray]:
-    """Indices of the parameter groups a model includes or leaves out together.
-
-    The FADS epsilon knots are one group (one departure from the table, in Mach),
-    the stagnation-point shift another, the shape coefficients a third.
-    """
-    return [g for _, g in _named_groups(names)]
-
-
-def _group_of(name: str) -> str:
-    if name == "stagnation_shift":
-        return "stagnation_shift"
-    if name.startswith("nose_level_"):
-        return "nose_level"
-    return "shape" if name.startswith("model_shape_") else "epsilon"
-
-
-def _named_groups(names: tuple[str, ...]) -> list[tuple[str, np.ndarray]]:
-    """The groups of :func:`parameter_groups` with their names (epsilon, shift, shape)."""
-    out = []
-    for group in ("epsilon", "stagnation_shift", "shape", "nose_level"):
-        idx = np.array([i for i, n in enumerate(names) if _group_of(n) == group], dtype=int)
-        if idx.size:
-            out.append((group, idx))
-    return out
-
-
-def _group_names(names: tuple[str, ...]) -> tuple[str, ...]:
-    return tuple(g for g, _ in _named_groups(names))
-
-
-def _models(n_groups: int) -> list[tuple[bool, ...]]:
-    """Every model: which groups it includes (the first is the table, the last the full one)."""
-    return [tuple(bool(k >> g & 1) for g in range(n_groups)) for k in range(2**n_groups)]
-
-
-def model_weights(
-    est: FloatArray,
-    post: FloatArray,
-    prior: FloatArray,
-    extra: FloatArray,
-    noise_factor: float,
-    groups: list[np.ndarray],
-) -> FloatArray:
-    """Posterior probabilities of the models that include or leave out each group.
-
-    With the data's information ``I = P^-1 - P0^-1`` the estimate is
-    ``theta_hat = A theta + n``, ``A = I - P P0^-1``, ``n ~ N(0, P I P)`` (the
-    noise's part, widened for the quantisation, plus the static error's
-    ``extra``: the correction test's spread). A model that includes the groups
-    ``J`` has ``theta_J ~ N(0, P0_J)`` and the rest zero, so under it
-    ``theta_hat ~ N(0, S + A_J P0_J A_J^T)``: the models' evidence, compared in
-    the directions the data inform (those of the test), with equal a priori
-    probabilities. The Occam factor of a wide a priori favours the table when
-    the estimate is within noise; a real departure, even one the 1 % test does
-    not find, takes most of the weight.
-    """
-    m = est.shape[0]
-    spread = widened(post, prior, noise_factor) - post @ np.linalg.solve(prior, post) + extra
-    spread = 0.5 * (spread + spread.T)
-    w, v = np.linalg.eigh(spread)
-    keep = w > 1e-9 * max(float(w.max()), 0.0)
-    models = _models(len(groups))
-    if not np.any(keep):
-        out = np.zeros(len(models))
-        out[-1] = 1.0
-        return out
-    basis = v[:, keep]
-    z = basis.T @ est
-    a = np.eye(m) - np.linalg.solve(prior, post).T  # I - P P0^-1 (both symmetric)
-    logs = []
-    for inc in models:
-        chosen = [g for g, on in zip(groups, inc, strict=True) if on]
-        sel = np.concatenate(chosen) if chosen else np.zeros(0, dtype=int)
-        c = spread.copy()
-        if sel.size:
-            a_j = a[:, sel]
-            c = c + a_j @ prior[np.ix_(sel, sel)] @ a_j.T
-        cz = basis.T @ c @ basis
-        cz = 0.5 * (cz + cz.T)
-        lower = np.linalg.cholesky(cz)
-        y = np.linalg.solve(lower, z)
-        logs.append(-0.5 * float(y @ y) - float(np.sum(np.log(np.diag(lower)))))
-    lg = np.array(logs)
-    out_w = np.exp(lg - lg.max())
-    res: FloatArray = out_w / out_w.sum()
-    return res
-
-
-def averaged_parameters(
-    est: FloatArray, post: FloatArray, groups: list[np.ndarray], weights: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Mean and covariance of the parameters averaged over the models.
-
-    Under the model that leaves out the groups ``L`` the parameters are the
-    run's posterior conditioned on ``theta_L = 0`` (exact: holding is
-    conditioning), mean ``mu`` and covariance ``Sigma``; the mixture has mean
-    ``sum w mu`` and covariance ``sum w (Sigma + (mu - mean)(mu - mean)^T)``.
-    :func:`decide` holds the parameters at that mean (the flight is then the
-    models' average, to first order in the parameters), but with the full model's
-    posterior about its estimate, offset by the average's move, as the held
-    value's covariance: the mixture's own covariance takes a left-out group as
-    exactly zero, which the a priori does not say. The full model alone (weight
-    1) leaves the run as it is either way.
-    """
-    m = est.shape[0]
-    means, covs = [], []
-    for inc in _models(len(groups)):
-        out = [g for g, on in zip(groups, inc, strict=True) if not on]
-        if not out:
-            means.append(est.copy())
-            covs.append(post.copy())
-            continue
-        o = np.concatenate(out)
-        gain = np.linalg.solve(post[np.ix_(o, o)], post[o, :]).T  # P[:, o] P[o, o]^-1
-        mu = est - gain @ est[o]
-        sig = post - gain @ post[o, :]
-        mu[o] = 0.0
-        sig[o, :] = 0.0
-        sig[:, o] = 0.0
-        means.append(mu)
-        covs.append(0.5 * (sig + sig.T))
-    mean = np.sum([w * mu for w, mu in zip(weights, means, strict=True)], axis=0)
-    cov = np.zeros((m, m))
-    for w, mu, sig in zip(weights, means, covs, strict=True):
-        d = mu - mean
-        cov += w * (sig + np.outer(d, d))
-    return mean, 0.5 * (cov + cov.T)
-
-
-def averaged_response(
-    post: FloatArray, groups: list[np.ndarray], weights: FloatArray
-) -> FloatArray:
-    """``d mean / d estimate`` of :func:`averaged_parameters` with the weights fixed.
-
-    Each model's mean is linear in the estimate, ``mu = (I - P[:, o] P[o, o]^-1 E_o^T)
-    theta_hat`` with its rows ``o`` zero, so the average's is ``sum w`` of those maps.
-    """
-    m = post.shape[0]
-    out = np.zeros((m, m))
-    for w, inc in zip(weights, _models(len(groups)), strict=True):
-        left = [g for g, on in zip(groups, inc, strict=True) if not on]
-        a = np.eye(m)
-        if left:
-            o = np.concatenate(left)
-            a[:, o] -= np.linalg.solve(post[np.ix_(o, o)], post[o, :]).T
-            a[o, :] = 0.0
-        out += w * a
-    return out
 
 
 def decide(
@@ -792,55 +643,33 @@ def hold_batch(
     return x_out, cov_out, gc[0, :n2], gpc[0, :n2, :n2]
 
 
-# Blocks of this length (s) measure the quantisation error's low-frequency level: a few
-# cycles of the pitching motion and far shorter than a Mach band of the epsilon knots.
-QUANTISATION_BLOCK_S = 0.05
-
-
-def quantisation_factor(
-    step_pa: FloatArray,
-    noise_sigma_pa: FloatArray,
-    t_s: FloatArray,
-    tap: np.ndarray,
-    values_pa: FloatArray,
-    predicted_pa: FloatArray,
-    usable: np.ndarray,
-) -> float:
-    """How much more noise slow parameters see than white noise, from the quantisation.
-
-    Every tap's :func:`cevkf.core.quantisation.low_frequency_excess` over blocks
-    of :data:`QUANTISATION_BLOCK_S`, weighted by its usable samples; at least 1
-    (a quantisation error that averages out faster than white noise is not
-    taken as extra information).
-
-    Parameters
-    ----------
-    step_pa, noise_sigma_pa : ndarray (n_taps,)
-        Each tap's quantisation step (NaN: unknown) and noise per sample (Pa).
-    t_s, tap, values_pa, predicted_pa, usable : ndarray (Ns,)
-        The samples (time order within each tap), their taps, readings, an
-        estimator's prediction of them, and which were usable.
-    """
-    num = den = 0.0
-    for j in range(step_pa.shape[0]):
-        m = (tap == j) & usable & np.isfinite(predicted_pa)
-        n = int(np.count_nonzero(m))
-        if n < 2 or not np.isfinite(step_pa[j]):
-            continue
-        span = float(t_s[m][-1] - t_s[m][0])
-        block = max(round(QUANTISATION_BLOCK_S * (n - 1) / span) if span > 0 else 0, 2)
-        f = low_frequency_excess(values_pa[m], predicted_pa[m], float(step_pa[j]),
-                                 float(noise_sigma_pa[j]), block)  # fmt: skip
-        num += n * max(f, 1.0)
-        den += n
-    return num / den if den > 0 else 1.0
-
-
-def tap_steps(shot: Shot) -> FloatArray:
-    """Each tap's quantisation step (Pa) from its channel's ``resolution``; NaN if unknown."""
-    layout = shot.meta.layout
-    out = np.full(layout.n_taps, np.nan)
-    for ch in shot.channels_of("pressure"):
-        if ch.tap is not None and ch.tap in layout.tap_ids:
-            out[layout.index(ch.tap)] = ch.resolution
-    return out
+__all__ = [
+    "EPS_KNOT_MARGIN",
+    "EPS_KNOT_SPACING",
+    "OUTCOME_CALIBRATED",
+    "OUTCOME_CONSIDERED",
+    "OUTCOME_ESTIMATED",
+    "OUTCOME_EXACT",
+    "OUTCOME_MISFIT",
+    "OUTCOME_NOT_SIGNIFICANT",
+    "OUTCOME_OFF",
+    "QUANTISATION_BLOCK_S",
+    "SHAPE_KNOT_SPACING",
+    "ModelCalibration",
+    "ModelErrorOptions",
+    "averaged_parameters",
+    "averaged_response",
+    "decide",
+    "decide_estimated",
+    "epsilon_knots",
+    "flight_effect",
+    "hold_batch",
+    "model_error_hold",
+    "model_parameter_table",
+    "model_weights",
+    "off_calibration",
+    "parameter_groups",
+    "quantisation_factor",
+    "tap_steps",
+    "widened",
+]
