@@ -62,9 +62,13 @@ def compare_json(a: Any, b: Any, skip: re.Pattern[str], path: str = "") -> list[
 def compare_csv(a: Path, b: Path, skip: re.Pattern[str]) -> str:
     """One line: identical, or how many values differ and by how much."""
     da, db = pd.read_csv(a), pd.read_csv(b)
-    cols = [c for c in da.columns if not skip.search(c)]
-    if list(da.columns) != list(db.columns) or da.shape != db.shape:
-        return f"shape or columns differ: {da.shape} {list(da.columns)[:4]}... against {db.shape}"
+    extra = [c for c in list(da.columns) + list(db.columns)
+             if not (c in da.columns and c in db.columns) and not skip.search(c)]  # fmt: skip
+    if extra:
+        return f"columns in one only: {extra}"
+    if da.shape[0] != db.shape[0]:
+        return f"{da.shape[0]} against {db.shape[0]} rows"
+    cols = [c for c in da.columns if c in db.columns and not skip.search(c)]
     n_diff, worst_abs, worst_rel, where = 0, 0.0, 0.0, ""
     for c in cols:
         x, y = da[c].to_numpy(), db[c].to_numpy()
