@@ -40,10 +40,10 @@ from cevkf.estimators.ekf import (
     STATUS_UNUSABLE,
     STATUS_USED,
     KernelTuple,
-    predict_covariance_inplace,
     scalar_update,
     store_epoch,
 )
+from cevkf.estimators.ekf_predict import predict_covariance_inplace
 from cevkf.estimators.statespace import (
     KIND_IMU,
     KIND_NCR,

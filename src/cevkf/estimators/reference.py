@@ -34,8 +34,8 @@ from cevkf.estimators.ekf import (
     STATUS_UNUSABLE,
     STATUS_USED,
     exclude_worst,
-    predict_lead,
 )
+from cevkf.estimators.ekf_predict import predict_lead
 from cevkf.estimators.filtermodel import measurement_tuple, pressure_tuple
 from cevkf.estimators.statespace import (
     KIND_IMU,
