@@ -44,7 +44,7 @@ from cevkf.estimators.statespace import (
     segment_index,
     tap_measurement,
 )
-from cevkf.estimators.ukf import _process_noise, _propagate_points
+from cevkf.estimators.ukf_predict import _process_noise, _propagate_points
 
 if TYPE_CHECKING:
     from cevkf.estimators.filtermodel import FilterModel, ForwardOutputs, KernelInputs
