@@ -25,7 +25,8 @@ coverage (the least of M, alpha, beta) and the share of draws whose alpha and be
 RMS are no larger than the reference's on the same draw, and the largest
 per-draw factor of those RMS over the reference's; the fraction within +-1 sigma
 (0.683 when calibrated: far above it, sigma wider than the error) and the mean
-NEES of (M, alpha, beta) (3 when calibrated). Then, per truth, the
+NEES of (M, alpha, beta) (3 when calibrated). ``--radar`` lists every draw's
+Mach against the radar (the check's z) beside its Mach coverage. Then, per truth, the
 estimated epsilon at each knot against the simulator's (``--no-eps-table`` omits it).
 """
 
@@ -89,12 +90,16 @@ def run_one(truth: str, seed: int, args: argparse.Namespace) -> list[dict[str, A
                     b = run_batch(shot, database=args.database, model_error=opt)
                     sc = score_batch(b, shot)
                     mc = b.model_calibration
+                    radar = b.consistency.get("radar_mach")
                 else:
                     s = run_smooth(shot, database=args.database, model_error=opt)
                     sc = score_smoother(s, shot)
                     mc = s.model_calibration
-                rows.append(_row(truth, seed, est, label, sc.flight, sc.calibration_nees,
-                                 mc, OUTCOME_CALIBRATED, fads_epsilon))  # fmt: skip
+                    radar = s.consistency.get("radar_mach")
+                row = _row(truth, seed, est, label, sc.flight, sc.calibration_nees, mc,
+                           OUTCOME_CALIBRATED, fads_epsilon)  # fmt: skip
+                row["radar_z"] = float("nan") if radar is None else float(radar["z"])
+                rows.append(row)
     return rows
 
 
@@ -159,6 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--estimators", default="batch,smoother", help="batch, smoother or both")
     ap.add_argument("--no-eps-table", action="store_true", help="omit the per-parameter table")
+    ap.add_argument("--radar", action="store_true",
+                    help="also list every draw's Mach against the radar (cevkf.pipeline.quality."
+                    "radar_check: z of the mean difference, a warning beyond 3) beside its Mach "
+                    "coverage")  # fmt: skip
     ap.add_argument(
         "--runs",
         default="",
@@ -216,6 +225,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{chi2:8.1f}{kept:>4}/{len(rs)}{gain[1]:6.2f}{gain[2]:6.2f}{worst:7.3f}"
               f"{win:6.2f}{worst_ratio:8.2f}{in1[0]:7.3f}{in1[1]:7.3f}{in1[2]:7.3f}"
               f"{flight_nees:7.2f}")  # fmt: skip
+    if args.radar:
+        print("\nper draw: Mach against the radar (z; |z| > 3 is a warning) and within 3 sigma:")
+        print(f"{'truth':<10}{'estimator':<10}{'mode':<14}{'seed':>5}{'radar z':>9}{'M in3':>7}")
+        for r in rows:
+            flag = "  WARNED" if abs(r["radar_z"]) > 3.0 else ""
+            print(f"{r['truth']:<10}{r['estimator']:<10}{r['mode']:<14}{r['seed']:>5}"
+                  f"{r['radar_z']:9.2f}{r['in3'][0]:7.3f}{flag}")  # fmt: skip
     if args.no_eps_table:
         return 0
     print("\nepsilon at the knots and the stagnation shift kappa (cal+consider; estimate +- sigma,"
