@@ -438,4 +438,4 @@ def test_a_static_error_adds_its_reason_to_the_lower_bound() -> None:
     shot = read_shot("data/sample_shot")  # its transducers carry a static error
     assert np.any(shot.meta.calibration.static_error_bounds(shot.meta.layout.full_scale_pa) > 0)
     est = RealtimeEstimator(make_stream(shot, RealtimeOptions()), RealtimeOptions())
-    assert est.sigma_limits() == [LIMIT_LINEARISATION, LIMIT_STATIC_ERROR]
+    assert est.sigma_limits == [LIMIT_LINEARISATION, LIMIT_STATIC_ERROR]

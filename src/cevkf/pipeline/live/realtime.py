@@ -37,6 +37,7 @@ time to the wall clock (paced replay, live reception) — from its instant
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -692,7 +693,7 @@ class RealtimeEstimator:
             .reshape(out.shape[0], 4 * n)
             .tolist()
         )
-        lower = 1 if self.sigma_limits() else 0
+        lower = 1 if self.sigma_limits else 0
         for i in range(out.shape[0]):
             now = self.clock()
             head = [
@@ -718,12 +719,14 @@ class RealtimeEstimator:
             if self.emit is not None:
                 self.emit(row)
 
+    @functools.cached_property
     def sigma_limits(self) -> list[str]:
         """Why the filter's sigmas are a lower bound of its errors (empty: they are not).
 
         What the causal filter leaves out, measured (docs/replay.md, Limits): the
         single pass's first linearisation, always; the transducers' static error,
-        taken as white noise, when the shot's calibration has one.
+        taken as white noise, when the shot's calibration has one. A property of the
+        shot's metadata: found once, not for every block of estimate lines.
         """
         out = [LIMIT_LINEARISATION]
         meta = self.stream.skeleton.meta
@@ -840,7 +843,7 @@ class RealtimeEstimator:
             "max_lag_allowed_ms": 1e3 * self.opt.max_lag_s,
             "kept_up": kept_up,
             "model_error": self._model_report(),
-            "sigma_lower_bound": self.sigma_limits(),
+            "sigma_lower_bound": self.sigma_limits,
             "frame_step_initial": self.step_initial,
             "frame_step_final": self.step,
             "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from cevkf.aerodb import bind, load_database
+from cevkf.atmosphere import AtmosphereModel
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import Prior
 from cevkf.estimators.consider import Hold
@@ -361,7 +362,7 @@ def run_smooth(
     run = SmoothRun(build, prior, source, model, filt, sm, timings, notes, calibration,
                     estimated, s_cov, consider, shift_sigma=shift_sigma,
                     noise_factor=noise)  # fmt: skip
-    run.consistency.update(consistency_of(run, shot, radar_fix_sigma(doc)))
+    run.consistency.update(consistency_of(run, shot, atmosphere, radar_fix_sigma(doc)))
     return run
 
 
@@ -394,11 +395,14 @@ def correction_misfit(
     )
 
 
-def consistency_of(run: SmoothRun, shot: Shot, fix_sigma: float) -> dict[str, Any]:
+def consistency_of(
+    run: SmoothRun, shot: Shot, atmosphere: AtmosphereModel, fix_sigma: float
+) -> dict[str, Any]:
     """The run's consistency statistics; every one outside its band becomes a note.
 
-    ``fix_sigma``: one radar fix's Mach sigma, for the check of the smoother's Mach
-    against the radar's (:mod:`cevkf.pipeline.quality.radar_check`)."""
+    ``atmosphere`` (the shot's, as the run used it) and ``fix_sigma`` (one radar fix's
+    Mach sigma) are for the check of the smoother's Mach against the radar's
+    (:mod:`cevkf.pipeline.quality.radar_check`)."""
     nis = nis_statistics(run.filtered)
     lo, hi, share = nis_allowed_interval(nis, run.build.instants, shot)
     run.notes.extend(nis_notes(nis, lo, hi, f"causal {run.filtered.method.upper()}"))
@@ -409,15 +413,13 @@ def consistency_of(run: SmoothRun, shot: Shot, fix_sigma: float) -> dict[str, An
         "fraction_of_epochs_in_95_bounds": nis["fraction_of_epochs_in_95_bounds"],
     }
     sm = run.smoothed_flight
-    agree = radar_agreement(shot, shot_atmosphere(shot), run.build.stream.epoch_t_s, sm.x[:, 0],
+    agree = radar_agreement(shot, atmosphere, run.build.stream.epoch_t_s, sm.x[:, 0],
                             np.sqrt(np.maximum(sm.cov[:, 0, 0], 0.0)), fix_sigma)  # fmt: skip
     run.notes.extend(radar_notes(agree, "smoother"))
     out["radar_mach"] = None if agree is None else agree.as_dict()
     if shot.truth is not None:
         truth = truth_flight(shot, run.build.stream.epoch_t_s)
-        scores = truth_scores(
-            {"smoother": run.smoothed_flight, "causal filter": run.filtered_flight}, truth
-        )
+        scores = truth_scores({"smoother": sm, "causal filter": run.filtered_flight}, truth)
         run.notes.extend(truth_notes(scores))
         out["against_truth"] = scores
     return out
