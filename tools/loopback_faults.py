@@ -19,6 +19,15 @@
 4. the recorded shot read back: ``cevkf show`` and ``cevkf smooth`` exit codes,
    and the received rows against the sent ones, bit for bit;
 5. the receiver's own figures: whether it kept up, latency.
+
+``--scenarios all`` (or a comma-separated list) runs instead the crafted attacks of
+``tools/_attacks.py`` — packets built by the tool from the documented format, slipped
+in or changed by a proxy between the sender and ``cevkf live``: time columns running
+backwards, non-finite samples, row numbers jumping, a flood of rows without metadata,
+a document without taps, a foreign packet first, a document of 60 036 columns and 1e9
+rows, forged end packets, sequence numbers wrapping. One line each: the receiver's
+exit code and peak RSS, what stopped it, the heading that counts the attack, rows
+received of those sent, and whether the recorded shot reads back and smooths.
 """
 
 from __future__ import annotations
@@ -54,7 +63,10 @@ def _cli(*args: str, timeout: float = 600.0) -> subprocess.CompletedProcess[str]
     )
 
 
-def _live(out: Path, est: Path, frame_step: str) -> tuple[subprocess.Popen[str], int]:
+def _live(
+    out: Path, est: Path, frame_step: str, idle: str = "30", log: Path | None = None
+) -> tuple[subprocess.Popen[str], int]:
+    err: Any = subprocess.PIPE if log is None else log.open("w")
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -72,23 +84,29 @@ def _live(out: Path, est: Path, frame_step: str) -> tuple[subprocess.Popen[str],
             "--frame-step",
             frame_step,
             "--idle-timeout",
-            "30",
+            idle,
         ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE if log is None else subprocess.DEVNULL,
+        stderr=err,
         text=True,
         env=ENV,
     )
-    assert proc.stderr is not None
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stderr], [], [], 1.0)
-        if ready:
-            line = proc.stderr.readline()
-            m = re.search(r"listening on udp://127\.0\.0\.1:(\d+)", line)
+        if log is not None:
+            m = re.search(r"listening on udp://127\.0\.0\.1:(\d+)", log.read_text())
             if m:
                 return proc, int(m.group(1))
-        if proc.poll() is not None:
+            time.sleep(0.05)
+        else:
+            assert proc.stderr is not None
+            ready, _, _ = select.select([proc.stderr], [], [], 1.0)
+            if ready:
+                line = proc.stderr.readline()
+                m = re.search(r"listening on udp://127\.0\.0\.1:(\d+)", line)
+                if m:
+                    return proc, int(m.group(1))
+        if log is None and proc.poll() is not None:
             break
     proc.kill()
     raise SystemExit("cevkf live did not start")
@@ -117,8 +135,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument(f"--{name}", default=value)
     ap.add_argument("--seed", default="4")
     ap.add_argument("--frame-step", default="1", help="the receiver's (auto: degraded mode)")
+    ap.add_argument(
+        "--scenarios", help="crafted attacks instead: all, or names (tools/_attacks.py)"
+    )
     ap.add_argument("-q", "--quiet", action="store_true")
     args = ap.parse_args(argv)
+    if args.scenarios:
+        return _attack(args)
     with tempfile.TemporaryDirectory(prefix="cevkf-loopback-") as tmp:
         work = Path(tmp)
         with progress("simulating", quiet=args.quiet):
@@ -243,6 +266,69 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'stopped by':<28}{summary['stopped_by']}")
         del live_out
     return 0
+
+
+def _attack(args: argparse.Namespace) -> int:
+    """Every crafted attack against its own ``cevkf live``: one line each."""
+    from _attacks import Proxy, scenarios
+
+    table = scenarios()
+    names = list(table) if args.scenarios == "all" else args.scenarios.split(",")
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise SystemExit(f"unknown scenarios {unknown}; known: {', '.join(table)}")
+    with tempfile.TemporaryDirectory(prefix="cevkf-attacks-") as tmp:
+        work = Path(tmp)
+        with progress("simulating", quiet=args.quiet):
+            shot_dir = Path(args.shot) if args.shot else simulate(work, args.duration)
+        print(f"shot {shot_dir}; every attack on its own cevkf live (idle timeout 3 s)\n")
+        head = (f"{'scenario':<15}{'exit':>5}{'RSS MB':>8}  {'stopped by':<20}{'counted':<34}"
+                f"{'rows recv/sent':>16}{'show':>6}{'smooth':>7}")  # fmt: skip
+        print(head)
+        for name in names:
+            make, what, heading = table[name]
+            d = work / name
+            d.mkdir()
+            log = d / "live.log"
+            proc, port = _live(d / "out", d / "est.jsonl", "auto", idle="3", log=log)
+            proxy = Proxy(("127.0.0.1", port), make(), seed=int(args.seed))
+            sent = _cli("replay", str(shot_dir), "--send", f"udp://127.0.0.1:{proxy.port}",
+                        "--speed", args.speed)  # fmt: skip
+            _, status, usage = os.wait4(proc.pid, 0)
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            proxy.close()
+            rss_mb = usage.ru_maxrss / 1024
+            if not (d / "out" / "summary.json").exists():
+                tail = log.read_text().strip().splitlines()[-1:]
+                print(f"{name:<15}{proc.returncode:>5}{rss_mb:>8.0f}  nothing written: {tail}")
+                continue
+            summary = json.loads((d / "out" / "summary.json").read_text())
+            rec = summary["reception"]
+            tabs = rec["tables"]
+            counted = _counted(heading, rec)
+            recv = sum(t["rows_received"] for t in tabs.values())
+            sent_rows = sum(t["rows_sent"] or 0 for t in tabs.values())
+            show = _cli("show", str(d / "out" / "shot"), "--no-figure").returncode
+            smooth = _cli("smooth", str(d / "out" / "shot"), "-o", str(d / "sm"), "-q").returncode
+            print(f"{name:<15}{proc.returncode:>5}{rss_mb:>8.0f}  {summary['stopped_by']:<20}"
+                  f"{counted:<34}{f'{recv}/{sent_rows}':>16}{show:>6}{smooth:>7}")  # fmt: skip
+            del sent, what
+        print("\n" + "\n".join(f"{n}: {table[n][1]}" for n in names))
+    return 0
+
+
+def _counted(heading: str, rec: dict[str, Any]) -> str:
+    """The reception's figure for an attack's heading."""
+    tabs = rec["tables"]
+    if heading in ("rows_left_out", "samples_not_finite", "rows_implausible"):
+        key = "rows_left_out_of_record" if heading == "rows_left_out" else heading
+        return f"{heading} {sum(t.get(key, 0) for t in tabs.values())}"
+    if heading == "dropped+foreign":
+        return f"dropped {rec['dropped']}, foreign {rec['foreign']}"
+    if heading == "packets_lost = 0":  # the numbers below the first were never sent
+        below = (1 << 32) - 700
+        return f"lost after the first {rec['packets_lost'] - below}"
+    return f"{heading} {rec[heading]}"
 
 
 if __name__ == "__main__":

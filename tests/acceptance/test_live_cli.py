@@ -306,3 +306,61 @@ def test_a_foreign_packet_and_an_unusable_document_first_do_not_take_the_recepti
     assert "layout" in rec["rejections"][0]
     for name, t in rec["tables"].items():
         assert t["rows_missing"] == 0 and t["rows_received"] == t["rows_sent"], name
+
+
+def test_a_killed_receiver_is_recovered_from_its_journal(tmp_path: Path) -> None:
+    """SIGKILL in the middle of a shot (nothing is written then): the journal beside OUT
+    holds what had arrived up to its flush interval; ``--recover`` makes it a shot that
+    reads back and smooths, its rows those sent, bit for bit; the next reception to the
+    same OUT refuses to overwrite the journal without --force."""
+    out = tmp_path / "out"
+    est = tmp_path / "e.csv"
+    proc, port = _start_live("-o", str(out), "--estimates", str(est))
+    sender = subprocess.Popen(
+        cevkf_command("replay", white_sample_shot(), "--send", f"udp://127.0.0.1:{port}",
+                      "--speed", "0.25"),
+        stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 900
+        while time.monotonic() < deadline and (not est.exists() or est.stat().st_size < 5000):
+            time.sleep(0.05)
+        time.sleep(0.5)  # past the journal's flush interval
+        proc.send_signal(signal.SIGKILL)
+        _finish(proc)
+    finally:
+        sender.kill()
+        sender.communicate()
+        proc.kill()
+    journal = Path(str(out) + ".journal")
+    assert not out.exists() and journal.is_file()
+    res = _cevkf("live", "--recover", str(journal), "-o", str(tmp_path / "rec"))
+    assert res.returncode == 0, res.stderr
+    shot = tmp_path / "rec" / "shot"
+    summary = json.loads((tmp_path / "rec" / "summary.json").read_text())
+    assert summary["stopped_by"] == "recovered from a journal"
+    tel = pd.read_csv(shot / "telemetry.csv")
+    orig = pd.read_csv(Path(white_sample_shot()) / "telemetry.csv")
+    idx = np.searchsorted(orig["t_P0_s"].to_numpy(), tel["t_P0_s"].to_numpy())
+    assert np.array_equal(orig.to_numpy()[idx], tel.to_numpy())
+    # The rows behind the estimates streamed before the kill were journaled, but for the
+    # last flush interval (sent at a quarter of real time: that much wall time, / 4).
+    from cevkf.telemetry.journal import FLUSH_INTERVAL_S
+
+    streamed = pd.read_csv(est)
+    lag_s = FLUSH_INTERVAL_S * 0.25 + 2e-3
+    assert len(streamed) > 0 and tel["t_P0_s"].max() >= streamed["t_s"].max() - lag_s
+    assert _cevkf("show", str(shot), "--no-figure").returncode == 0
+    assert _cevkf("smooth", str(shot), "-o", str(tmp_path / "sm"), "-q").returncode == 0
+    res = _cevkf("live", "--listen", "udp://127.0.0.1:0", "-o", str(out),
+                 "--first-packet-timeout", "0.5")  # fmt: skip
+    assert res.returncode == 3 and "--recover" in res.stderr and journal.is_file()
+
+
+@pytest.mark.parametrize("content", [b"", b"garbage\n"])
+def test_recovering_what_is_not_a_journal_is_bad_input(tmp_path: Path, content: bytes) -> None:
+    j = tmp_path / "x.journal"
+    j.write_bytes(content)
+    res = _cevkf("live", "--recover", str(j), "-o", str(tmp_path / "out"))
+    assert res.returncode == 3 and str(j) in res.stderr and "journal" in res.stderr
+    assert not (tmp_path / "out").exists()

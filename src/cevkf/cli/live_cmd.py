@@ -27,8 +27,9 @@ def register(sub: Any) -> None:
         "complete and stream the estimates as 'cevkf replay' does. Stops at the end-of-shot "
         "packet, on SIGINT/SIGTERM or after --idle-timeout, and then writes OUT: shot/ (what "
         "was received, a shot 'cevkf show' and 'cevkf smooth' read), estimates.csv (every "
-        "estimate streamed) and summary.json (counts, latency, whether it kept up). "
-        "docs/replay.md.",
+        "estimate streamed) and summary.json (counts, latency, whether it kept up); an error "
+        "of the filter still writes OUT first. Every packet is journaled on disk as it "
+        "arrives: after a kill, --recover JOURNAL makes OUT from it. docs/replay.md.",
     )
     p.add_argument(
         "--listen",
@@ -72,18 +73,40 @@ def register(sub: Any) -> None:
         help="stop when no packet at all came in the first S seconds after the receiver is "
         "ready (default: wait for the shot however long, until a signal)",
     )
+    p.add_argument(
+        "--journal",
+        metavar="FILE",
+        help="where every packet is journaled as it arrives, for --recover after a kill "
+        "(default: OUT.journal; removed once OUT is written)",
+    )
+    p.add_argument(
+        "--recover",
+        metavar="JOURNAL",
+        help="do not listen: make OUT from the journal a killed reception left (its shot "
+        "and counts; the estimates streamed are in --estimates' file)",
+    )
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Warm up, listen, receive and estimate until stopped, write OUT."""
+    """Warm up, listen, receive and estimate until stopped, write OUT (or recover OUT)."""
+    if args.recover is not None:
+        return _recover(args)
+    return _receive(args)
+
+
+def _journal_path(args: argparse.Namespace) -> str:
+    return args.journal or str(args.output).rstrip("/\\") + ".journal"
+
+
+def _receive(args: argparse.Namespace) -> int:
     import contextlib
     import time
     from pathlib import Path
 
-    from cevkf.cli.replay_cmd import _stop_flag, print_report, realtime_options
-    from cevkf.errors import EXIT_BAD_INPUT, UsageError
+    from cevkf.cli.replay_cmd import _stop_flag, realtime_options
+    from cevkf.errors import EXIT_BAD_INPUT, OutputError, UsageError
     from cevkf.outputs import check_output, output_directory
     from cevkf.pipeline.live.estimate_writer import EstimateWriter, format_for
     from cevkf.pipeline.live.live_job import LiveOptions, LiveSession, document_validator
@@ -91,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     from cevkf.progress import progress
     from cevkf.resources import data_path
     from cevkf.shot.io import read_shot
+    from cevkf.telemetry.journal import JournalWriter
     from cevkf.telemetry.receiver import TelemetryReceiver
     from cevkf.telemetry.udp import EarlyBuffer, is_loopback, open_listener, parse_udp_url
 
@@ -111,6 +135,14 @@ def run(args: argparse.Namespace) -> int:
         check_output(
             args.estimates, directory=False, force=args.force, inputs=inputs, what="estimate stream"
         )
+    journal_path = Path(_journal_path(args))
+    if journal_path.exists() and not args.force:
+        raise OutputError(
+            "a journal of an earlier reception is there: make it a shot with "
+            f"'cevkf live --recover {journal_path} -o DIR', or give --force to replace it",
+            path=journal_path,
+        )
+    check_output(journal_path, directory=False, force=args.force, inputs=inputs, what="journal")
     try:
         fmt = format_for(args.estimates, args.format)
     except ValueError as exc:
@@ -118,12 +150,17 @@ def run(args: argparse.Namespace) -> int:
     opts = realtime_options(args, speed=1.0)
     opts.restart_on_divergence = True
     # Listen first: packets sent while the filter compiles (tens of seconds on a cold cache)
-    # are kept by a thread draining the socket, not lost.
+    # are kept by a thread draining the socket, not lost, and journaled.
     sock = open_listener(host, port)
     bound = sock.getsockname()
     shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
     label = f"udp://{shown}:{bound[1]}"
-    early = EarlyBuffer(sock)
+    try:
+        journal = JournalWriter(journal_path, label)
+    except OSError as exc:
+        sock.close()
+        raise OutputError(f"cannot write the journal: {exc.strerror}", path=journal_path) from None
+    early = EarlyBuffer(sock, journal=journal.record)
     if not args.quiet:
         where = "" if is_loopback(host) else " (not loopback: reachable from the network)"
         print(f"{NAME}: listening on {label}{where}", file=sys.stderr, flush=True)
@@ -135,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
         )
     finally:
         kept = early.stop()
+        journal.tick()
     if not args.quiet:
         print(f"{NAME}: ready after {t_warm:.1f} s ({len(kept)} datagrams kept meanwhile"
               + (f", {early.dropped} dropped beyond {early.max_bytes >> 20} MB" if early.dropped
@@ -142,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
     window = args.reorder_ms / 1e3
     rx = TelemetryReceiver(sock, window_s=window, window_wall_s=4 * window,
                            validate=document_validator(label))  # fmt: skip
+    rx.journal = journal.record
     for data, t_arrival in kept:
         rx.handle(data, t_arrival)
     lopts = LiveOptions(
@@ -152,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
         first_packet_timeout_s=args.first_packet_timeout,
     )
     flag, restore = _stop_flag()
+    failure: BaseException | None = None
     with contextlib.ExitStack() as stack:
         fh = (
             sys.stdout
@@ -174,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
                 shown = [0.0]
 
                 def should_stop() -> bool:
+                    journal.tick()
                     now = time.perf_counter()
                     if now - shown[0] > 0.5:
                         shown[0] = now
@@ -186,9 +227,14 @@ def run(args: argparse.Namespace) -> int:
 
                 session.run(should_stop)
             session.finish()
+        except Exception as exc:  # a fault of the filter: what was received is written first
+            failure = exc
+            session.stop_reason = f"error: {type(exc).__name__}: {exc}"
+            rx.finish()
         finally:
             restore()
             sock.close()
+            journal.close()
     if rx.shot_doc is None:
         refused = (
             f"; {rx.counts.rejected_documents} document(s) refused: "
@@ -201,6 +247,9 @@ def run(args: argparse.Namespace) -> int:
             f"datagrams{refused}): nothing to estimate or record",
             file=sys.stderr,
         )
+        journal_path.unlink(missing_ok=True)
+        if failure is not None:
+            raise failure
         return EXIT_BAD_INPUT
     with output_directory(args.output, **rules) as out:
         summary = session.write(
@@ -210,11 +259,75 @@ def run(args: argparse.Namespace) -> int:
                 "warm_up_s": t_warm,
                 "datagrams_kept_during_warm_up": len(kept),
                 "datagrams_dropped_during_warm_up": early.dropped,
+                "journal": journal.summary(),
             },
         )
+    # OUT holds everything the journal does now.
+    journal_path.unlink(missing_ok=True)
+    _print_summary(summary, session.stop_reason, args.output, paced=True)
+    if failure is not None:
+        print(f"{NAME}: what was received is in {args.output}; the filter failed:",
+              file=sys.stderr)  # fmt: skip
+        raise failure
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    """``--recover JOURNAL``: the shot and counts a killed reception's journal holds."""
+    from pathlib import Path
+
+    from cevkf.errors import EXIT_BAD_INPUT, InputError
+    from cevkf.outputs import check_output, output_directory
+    from cevkf.pipeline.live.live_job import recovered_session
+    from cevkf.telemetry.journal import JournalError, read_journal
+
+    journal_path = Path(args.recover)
+    rules = {
+        "force": args.force,
+        "inputs": [journal_path],
+        "marker": RESULT_MARKER,
+        "what": "live result set",
+    }
+    check_output(args.output, **rules)
+    try:
+        contents = read_journal(journal_path)
+    except OSError as exc:
+        raise InputError(f"cannot read the journal: {exc.strerror}", path=journal_path) from None
+    except JournalError as exc:
+        raise InputError(str(exc), path=journal_path) from None
+    session = recovered_session(contents, str(journal_path), window_s=args.reorder_ms / 1e3)
+    rx = session.rx
+    if rx.shot_doc is None:
+        print(
+            f"{NAME}: error: {journal_path}: no usable metadata in the journal "
+            f"({len(contents.datagrams)} datagrams): nothing to record",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    extra = {
+        "listen": contents.header.get("listen"),
+        "recovered_from": str(journal_path),
+        "journal_started_utc": contents.header.get("started_utc"),
+        "journal_torn_bytes": contents.torn_bytes,
+    }
+    with output_directory(args.output, **rules) as out:
+        summary = session.write(out.path, extra)
+    _print_summary(summary, session.stop_reason, args.output, paced=False)
+    if contents.torn_bytes:
+        print(
+            f"{NAME}: note: the journal's last {contents.torn_bytes} bytes were a record cut "
+            "short (the process was killed while writing it): left out",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _print_summary(summary: dict[str, Any], stopped: str, output: str, *, paced: bool) -> None:
+    from cevkf.cli.replay_cmd import print_report
+
     rec = summary["reception"]
     print(
-        f"{NAME}: stopped ({session.stop_reason}): {rec['datagrams']} datagrams: "
+        f"{NAME}: stopped ({stopped}): {rec['datagrams']} datagrams: "
         f"{rec['in_order']} in order, {rec['reordered']} reordered, {rec['duplicate']} "
         f"duplicate, {rec['garbage']} garbage, {rec['truncated']} truncated, {rec['corrupt']} "
         f"corrupt, {rec['foreign']} of another session; {rec['packets_lost']} of "
@@ -230,8 +343,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if summary["estimation"] is not None:
-        print_report(summary["estimation"], NAME, paced_by_sender=True)
+        print_report(summary["estimation"], NAME, paced_by_sender=paced)
     for note in summary["notes"]:
         print(f"{NAME}: warning: {note}", file=sys.stderr)
-    print(f"{NAME}: received shot, estimates and summary in {args.output}", file=sys.stderr)
-    return 0
+    print(f"{NAME}: received shot, estimates and summary in {output}", file=sys.stderr)

@@ -9,10 +9,9 @@ heading:
 ``truncated``  a packet cut short
 ``corrupt``    the right length but a wrong checksum
 ``foreign``    a valid packet of another sender run (session)
-``duplicate``  a sequence number already received
-``late``       valid, but further behind the newest sequence number than the
-               receiver remembers (:data:`SEQ_WINDOW`): it cannot tell a new
-               packet from a duplicate, and its rows would come too late
+``duplicate``  a sequence number already received (every number is
+               remembered, :class:`~cevkf.telemetry.seqset.SeqSet`, so a packet
+               a forged number left far behind is still told from a duplicate)
 ``implausible`` valid, but its sequence number jumps more than
                :data:`MAX_SEQ_JUMP` past the newest, or an end packet that
                declares fewer packets or rows than were received
@@ -22,6 +21,13 @@ heading:
 ``reordered``  valid, new, but older than the newest sequence number seen
 ``in_order``   valid, new, newest so far
 =============  ==============================================================
+
+Memory is bounded whatever the packets claim: the packets kept before a usable
+document (:data:`MAX_EARLY_BYTES`), the documents in progress, the sequence numbers
+remembered (runs, at most :data:`cevkf.telemetry.seqset.MAX_RUNS`), and every
+table's rows (:func:`table_row_limit`:
+the rows the sender declared and 1024 more, within :data:`MAX_RECEIVED_BYTES` for
+all tables; rows beyond are counted in the table's ``rows_implausible``).
 
 and, once the end-of-shot packet (or the highest sequence number) says how
 many were sent, ``lost``: sequence numbers never received intact.
@@ -67,6 +73,7 @@ from cevkf.telemetry.packets import (
 )
 from cevkf.telemetry.reorder import TableBuffer
 from cevkf.telemetry.sender import DOCUMENT_FORMAT, DOCUMENT_VERSION
+from cevkf.telemetry.seqset import SeqSet
 
 # What a metadata document may declare: as many columns as a shot's table may hold
 # (cevkf.shot.io.MAX_COLUMNS), and rows for 2.4 hours at full rate (11 500 a second).
@@ -76,11 +83,14 @@ MAX_DECLARED_ROWS = 100_000_000
 # assembled at once, and the largest document: bounds on what a stream with no usable
 # metadata, or a flood of fragments, can take.
 MAX_EARLY_BYTES = 64 * 2**20
+# What the tables' rows may take in all (their values, 8 bytes each, and 9 bytes of
+# bookkeeping a row), shared equally between the document's tables; a table the sender
+# declared the rows of holds those and 1024 more at most.
+MAX_RECEIVED_BYTES = 2 * 2**30
 MAX_DOCUMENTS = 8
 MAX_DOCUMENT_BYTES = 16 * 2**20
 # Sequence numbers remembered behind the newest (duplicates are told within them), and the
 # largest forward jump believed (a million packets: minutes of a full-rate stream).
-SEQ_WINDOW = 1 << 16
 MAX_SEQ_JUMP = 1 << 20
 
 
@@ -99,7 +109,6 @@ class ReceiverCounts:
     corrupt: int = 0
     foreign: int = 0
     duplicate: int = 0
-    late: int = 0
     implausible: int = 0
     dropped: int = 0
     refused: int = 0
@@ -179,6 +188,14 @@ def parse_document(data: bytes) -> tuple[dict[str, Any], list[TableInfo]]:
     return shot, out
 
 
+def table_row_limit(table: TableInfo, n_tables: int) -> int:
+    """The rows of ``table`` the receiver keeps at most (see :data:`MAX_RECEIVED_BYTES`)."""
+    by_memory = MAX_RECEIVED_BYTES // max(n_tables, 1) // (8 * max(len(table.columns), 1) + 9)
+    if table.rows is not None and table.rows >= 0:
+        return int(min(table.rows + 1024, by_memory))
+    return int(by_memory)
+
+
 def document_time_columns(shot: dict[str, Any]) -> set[str]:
     """The columns of a shot document's tables that hold times (s): every channel's
     ``time_column`` and the radar's ``t_s``. Not every name ending in ``_s``: a gyro's
@@ -196,8 +213,9 @@ class TelemetryReceiver:
 
     Parameters
     ----------
-    sock : socket.socket
-        A bound, non-blocking UDP socket.
+    sock : socket.socket or None
+        A bound, non-blocking UDP socket (None: datagrams are given to :meth:`handle`,
+        as a journal's are on recovery).
     window_s, window_wall_s : float
         How long a gap in a table's rows is waited for (shot time, wall time).
     clock : callable
@@ -210,7 +228,7 @@ class TelemetryReceiver:
 
     def __init__(
         self,
-        sock: socket.socket,
+        sock: socket.socket | None,
         *,
         window_s: float = 5e-3,
         window_wall_s: float = 0.02,
@@ -224,8 +242,8 @@ class TelemetryReceiver:
         self.validate = validate
         self.counts = ReceiverCounts()
         self.session: int | None = None
-        # Sequence numbers received within SEQ_WINDOW of the newest, and how many in all.
-        self._seen: set[int] = set()  # packets other than end packets
+        # Sequence numbers received (packets other than end packets), and how many.
+        self._seen = SeqSet()
         self._end_seqs: set[int] = set()
         self._unique = 0
         self._max_seq = -1
@@ -245,6 +263,8 @@ class TelemetryReceiver:
         self.metadata_wall: float | None = None
         self.clock_offset = float("inf")  # min over packets of (arrival wall - packet t_s)
         self.idle_s = 0.0  # time spent waiting for datagrams
+        # Gets every datagram read off the socket with its arrival time (a journal).
+        self.journal: Callable[[bytes, float], None] | None = None
 
     # --- reading --------------------------------------------------------------------------
 
@@ -252,6 +272,7 @@ class TelemetryReceiver:
         """Wait up to ``timeout_s`` for datagrams, then take all that wait; returns how many."""
         import select
 
+        assert self.sock is not None, "a receiver without a socket is fed by handle()"
         t0 = self.clock()
         ready, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
         self.idle_s += self.clock() - t0
@@ -266,7 +287,10 @@ class TelemetryReceiver:
             except ConnectionRefusedError:  # an ICMP error of an earlier send: ignore
                 continue
             n += 1
-            self.handle(data, self.clock())
+            now = self.clock()
+            if self.journal is not None:
+                self.journal(data, now)
+            self.handle(data, now)
         return n
 
     def handle(self, data: bytes, now: float) -> None:
@@ -354,7 +378,14 @@ class TelemetryReceiver:
             tcols = [i for i, name in enumerate(t.columns) if name in names]
             cap = min(t.rows, 1_000_000) + 16 if t.rows is not None and t.rows >= 0 else 1024
             self.buffers.append(
-                TableBuffer(len(t.columns), tcols, self.window_s, self.window_wall_s, cap)
+                TableBuffer(
+                    len(t.columns),
+                    tcols,
+                    self.window_s,
+                    self.window_wall_s,
+                    cap,
+                    max_rows=table_row_limit(t, len(tables)),
+                )
             )
         kept, self._pre, self._pre_bytes, self._frags = self._pre, [], 0, {}
         for pk, now in kept:
@@ -391,9 +422,6 @@ class TelemetryReceiver:
             c.note(f"packet {h.seq}: {seq - self._max_seq} past the newest "
                    f"({self._max_seq}; at most {MAX_SEQ_JUMP}): dropped")  # fmt: skip
             return
-        if seq < self._max_seq - SEQ_WINDOW:
-            c.late += 1
-            return
         # End packets have sequence numbers of their own to be told apart by: one forged
         # with a data packet's number must not make that packet a duplicate.
         is_end = isinstance(pk, End)
@@ -418,9 +446,6 @@ class TelemetryReceiver:
             # An end does not move the newest data packet (a forged one would make the rest
             # of the stream look late).
             self._max_seq = self._max_seq if is_end else seq
-            if len(self._seen) > 2 * SEQ_WINDOW:
-                floor = self._max_seq - SEQ_WINDOW
-                self._seen = {q for q in self._seen if q >= floor}
         if self.end is not None and not is_end and seq >= self._end_packets:
             # A packet the end said was never sent: that end was not the sender's last word.
             c.note(f"packet {h.seq} comes after an end packet that counted {self.end.packets}: "
@@ -478,9 +503,9 @@ class TelemetryReceiver:
         c = self.counts
         sent = self._end_packets if self.end is not None else self._max_seq + 1
         c.sent = int(sent)
-        # Packets received with sequence numbers the end says were sent (those beyond it are
-        # among the newest, so within the window remembered; end packets are not counted).
-        got = self._unique - sum(1 for q in self._seen if q >= sent)
+        # Packets received with sequence numbers the end says were sent (end packets are not
+        # counted).
+        got = self._unique - self._seen.count_at_least(sent)
         c.lost = max(int(sent) - got, 0)
         totals = self.end.rows if self.end is not None else ()
         for i, buf in enumerate(self.buffers):

@@ -6,6 +6,11 @@ not received) once the rows after it reach ``window_s`` of shot time past the
 gap, or ``window_wall_s`` of wall time after the gap was first seen, or at the
 end. Released-over rows that arrive later are kept (the recorded shot holds
 everything received) but counted as late and not released.
+
+Its memory is bounded by ``max_rows`` (the receiver derives it from the rows the
+sender declared and :data:`cevkf.telemetry.receiver.MAX_RECEIVED_BYTES`), never by
+a row number a packet claims: rows beyond it, or further than :data:`MAX_ROW_JUMP`
+past the highest row seen, are counted as implausible and not kept.
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ class TableBuffer:
         How long a gap is waited for, in shot time and in wall time.
     capacity : int
         Rows to make room for at the start (the sender's count, when known).
+    max_rows : int, optional
+        Row numbers at or beyond this are not kept (counted in ``rows_implausible``).
     """
 
     def __init__(
@@ -41,12 +48,16 @@ class TableBuffer:
         window_s: float,
         window_wall_s: float,
         capacity: int = 1024,
+        max_rows: int | None = None,
     ) -> None:
         self.n_cols = n_cols
         self.time_cols = np.asarray(time_cols, dtype=np.int64)
         self.window_s = float(window_s)
         self.window_wall_s = float(window_wall_s)
+        self.max_rows = None if max_rows is None else max(int(max_rows), 1)
         cap = max(int(capacity), 16)
+        if self.max_rows is not None:
+            cap = min(cap, self.max_rows)
         self._values = np.empty((cap, n_cols))
         self._present = np.zeros(cap, dtype=bool)
         self._row_t = np.full(cap, np.nan)
@@ -67,6 +78,8 @@ class TableBuffer:
             return
         while cap < n:
             cap *= 2
+        if self.max_rows is not None:
+            cap = min(cap, self.max_rows)
         for name, fill in (("_values", None), ("_present", False), ("_row_t", np.nan)):
             old = getattr(self, name)
             new = np.empty((cap, *old.shape[1:]), dtype=old.dtype)
@@ -80,7 +93,11 @@ class TableBuffer:
         n = values.shape[0]
         if n == 0:
             return
-        if values.shape[1] != self.n_cols or first_row + n > self.size + MAX_ROW_JUMP:
+        if (
+            values.shape[1] != self.n_cols
+            or first_row + n > self.size + MAX_ROW_JUMP
+            or (self.max_rows is not None and first_row + n > self.max_rows)
+        ):
             self.rows_implausible += n
             return
         end = first_row + n

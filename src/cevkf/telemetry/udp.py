@@ -112,11 +112,13 @@ class EarlyBuffer:
     ``cevkf live`` listens before its filter is compiled (tens of seconds on a cold
     cache): this thread drains the socket meanwhile, so packets sent then are kept
     (with their arrival times) rather than overflowing the system's receive buffer.
-    Beyond ``max_bytes`` further datagrams are counted in :attr:`dropped`.
+    Beyond ``max_bytes`` further datagrams are counted in :attr:`dropped`. ``journal``,
+    if given, gets every datagram read with its arrival time (also those dropped), so
+    that what arrived while the filter compiled is on disk too.
     """
 
     def __init__(self, sock: socket.socket, clock: Any = time.perf_counter,
-                 max_bytes: int = MAX_BUFFERED_BYTES) -> None:  # fmt: skip
+                 max_bytes: int = MAX_BUFFERED_BYTES, journal: Any = None) -> None:  # fmt: skip
         import threading
 
         self.sock = sock
@@ -125,6 +127,7 @@ class EarlyBuffer:
         self.datagrams: list[tuple[bytes, float]] = []
         self.bytes = 0
         self.dropped = 0
+        self.journal = journal
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="cevkf-early-buffer", daemon=True)
         self._thread.start()
@@ -141,10 +144,13 @@ class EarlyBuffer:
                     break
                 except ConnectionRefusedError:
                     continue
+                now = self.clock()
+                if self.journal is not None:
+                    self.journal(data, now)
                 if self.bytes + len(data) > self.max_bytes:
                     self.dropped += 1
                     continue
-                self.datagrams.append((data, self.clock()))
+                self.datagrams.append((data, now))
                 self.bytes += len(data)
 
     def stop(self) -> list[tuple[bytes, float]]:

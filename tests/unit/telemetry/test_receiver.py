@@ -295,15 +295,14 @@ def test_what_is_kept_before_a_document_and_behind_the_newest_is_bounded(  # typ
     for k in range(50):
         rx.handle(encode_meta(99, 10_000 + k, 0.0, 0, 3, document + bytes([k]), b"x"), 0.0)
     assert len(rx._frags) <= receiver.MAX_DOCUMENTS
-    # Behind the newest sequence number by more than the window: late, not a new packet.
+    # Far behind the newest sequence number: still told from a new packet (a duplicate),
+    # and the numbers remembered are runs: one for a clean stream.
     monkeypatch.setattr(receiver, "MAX_EARLY_BYTES", 64 * 2**20)
-    monkeypatch.setattr(receiver, "SEQ_WINDOW", 100)
     rx = _receiver()
     for pk in packets:
         rx.handle(pk.data, 0.0)
     rx.handle(packets[10].data, 0.0)
-    assert rx.counts.late == 1 and rx.counts.duplicate == 0
-    assert len(rx._seen) <= 2 * 100 + 1
+    assert rx.counts.duplicate == 1 and len(rx._seen) == 1
     rx.finish()
     assert rx.counts.lost == 0
 
@@ -326,7 +325,7 @@ def test_a_session_whose_sequence_numbers_wrap_loses_nothing(plan) -> None:  # t
         # Re-seal: the checksum covers the header and payload.
         body = bytes(head[:-4])
         rx.handle(body + struct.pack("<I", zlib.crc32(body)), 0.0)
-    assert rx.counts.late == rx.counts.implausible == rx.counts.corrupt == 0
+    assert rx.counts.implausible == rx.counts.corrupt == 0
     assert rx.counts.duplicate == 0 and rx.end is not None
     rx.finish()
     # The end counts every number from 0: those below the first one received never came.
@@ -355,3 +354,30 @@ def test_the_early_buffer_keeps_what_arrives_while_the_filter_compiles() -> None
     assert early.dropped == 30
     times = [t for _, t in kept]
     assert times == sorted(times)
+
+
+def test_row_numbers_jumping_far_cannot_take_the_memory(plan) -> None:  # type: ignore[no-untyped-def]
+    """Row packets of the locked session (valid checksums) whose row numbers jump just
+    under the reorder buffer's jump limit, again and again: counted as implausible beyond
+    the rows the sender declared, the memory held by what was declared, the real rows
+    received in full."""
+    from cevkf.telemetry.reorder import MAX_ROW_JUMP
+
+    packets, tables, _ = plan
+    rx = _receiver()
+    for k, pk in enumerate(packets):
+        rx.handle(pk.data, 0.0)
+        if k == 200:
+            n_cols = len(tables[0].columns)
+            for j in range(1, 6):
+                forged = encode_rows(99, 90_000 + j, 0.0, 0, j * (MAX_ROW_JUMP - 10),
+                                     np.zeros((1, n_cols)))  # fmt: skip
+                rx.handle(forged, 0.0)
+    rx.finish()
+    buf = rx.buffers[0]
+    assert buf.rows_implausible == 5
+    assert buf._values.shape[0] <= tables[0].values.shape[0] + 1024
+    # (The forged packets' new sequence numbers make the sender's end count look short:
+    # it is not believed, and nothing is counted lost.)
+    for t, b in zip(tables, rx.buffers, strict=True):
+        assert np.array_equal(b.received()[1], t.values)

@@ -79,3 +79,16 @@ def test_the_end_releases_everything_received() -> None:
     assert b.release(0.0)[0].tolist() == [0]
     assert b.release(0.0, final=True)[0].tolist() == [5]
     assert b.rows_given_up == 4
+
+
+def test_rows_beyond_the_limit_are_not_kept_and_memory_stays_bounded() -> None:
+    """Row numbers a packet claims do not decide the memory: at most ``max_rows`` rows."""
+    b = TableBuffer(2, [0], window_s=5e-3, window_wall_s=0.1, capacity=10**6, max_rows=5000)
+    assert b._values.shape[0] <= 5000
+    b.insert(0, _rows(0, 100))
+    for first in (4990, 9_000_000, 5000):  # across the limit, far past it, at it
+        b.insert(first, _rows(first, 20))
+    assert b._values.shape[0] <= 5000 and b.size == 100
+    assert b.rows_received == 100 and b.rows_implausible == 60
+    b.insert(4980, _rows(4980, 20))  # up to the limit: kept
+    assert b.rows_received == 120 and b._values.shape[0] == 5000

@@ -36,6 +36,7 @@ from cevkf.pipeline.live.replay_job import make_stream
 from cevkf.shot.io import METADATA_FILE, RADAR_COLUMNS, read_shot
 from cevkf.shot.model import CHANNEL_KINDS, PHYSICAL_LIMIT, Shot
 from cevkf.tables import read_json_object
+from cevkf.telemetry.journal import JournalContents
 from cevkf.telemetry.receiver import (
     MetadataError,
     TableInfo,
@@ -353,7 +354,6 @@ class LiveSession:
             "corrupt": c.corrupt,
             "foreign": c.foreign,
             "duplicate": c.duplicate,
-            "late": c.late,
             "implausible": c.implausible,
             "dropped": c.dropped,
             "refused": c.refused,
@@ -399,6 +399,13 @@ class LiveSession:
                         f"table {name!r}: no rows received; the recorded shot is incomplete"
                     )
                 ch = self.recorded_changes[name]
+                implausible = reception["tables"].get(name, {}).get("rows_implausible", 0)
+                if implausible:
+                    notes.append(
+                        f"table {name!r}: {implausible} rows not kept: row numbers beyond "
+                        "the rows the sender declared (or the receiver's memory bound), or "
+                        "jumping far past the highest row received"
+                    )
                 reception["tables"].setdefault(name, {}).update(
                     {"rows_left_out_of_record": ch["rows_left_out"],
                      "samples_not_finite": ch["samples_not_finite"]}
@@ -413,26 +420,63 @@ class LiveSession:
             doc["source"] = "recorded"
             doc["reception"] = {k: v for k, v in reception.items() if k != "examples"}
             (shot_dir / METADATA_FILE).write_text(json.dumps(doc, indent=2) + "\n")
+        estimation = None
         if self.est is not None:
             cols = self.est.columns()
             pd.DataFrame(self.rows_out, columns=cols).to_csv(
                 out_dir / "estimates.csv", index=False, float_format="%.17g"
             )
-        began = rx.first_packet_wall if rx.first_packet_wall is not None else self.started_wall
-        wall = rx.clock() - began
-        data_s = 0.0
-        if self.stream is not None and self.stream.n_frames > 1:
-            data_s = float(self.stream.ep_t.view[-1] - self.stream.ep_t.view[0])
+            began = rx.first_packet_wall if rx.first_packet_wall is not None else self.started_wall
+            data_s = 0.0
+            if self.stream is not None and self.stream.n_frames > 1:
+                data_s = float(self.stream.ep_t.view[-1] - self.stream.ep_t.view[0])
+            try:
+                estimation = self.est.report(rx.clock() - began, data_s)
+            except Exception as exc:  # the filter failed already: the record comes first
+                notes.append(f"no estimation report ({type(exc).__name__}: {exc})")
         summary = {
             "source": self.label,
             "stopped_by": self.stop_reason,
             "reception": reception,
-            "estimation": None if self.est is None else self.est.report(wall, data_s),
+            "estimation": estimation,
             "notes": notes,
             **extra,
         }
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_plain) + "\n")
         return summary
+
+
+def recovered_session(
+    journal: JournalContents, label: str, *, window_s: float = 5e-3
+) -> LiveSession:
+    """The reception a journal holds, received again (no filter run): write it with
+    :meth:`LiveSession.write`.
+
+    The datagrams go through the receiver of ``cevkf live`` with their recorded arrival
+    times, so that packets are classified and rows rebuilt as they were live (the
+    garbage the journal left out is not counted). ``label`` names the journal in
+    messages.
+
+    Raises
+    ------
+    InputError
+        A metadata document the receiver cannot read (naming the journal).
+    """
+    arrival = [journal.datagrams[-1][1] if journal.datagrams else 0.0]
+    rx = TelemetryReceiver(None, window_s=window_s, window_wall_s=4 * window_s,
+                           clock=lambda: arrival[0],
+                           validate=document_validator(label))  # fmt: skip
+    try:
+        for data, t in journal.datagrams:
+            arrival[0] = t
+            rx.handle(data, t)
+    except MetadataError as exc:
+        raise InputError(str(exc), path=label) from None
+    rx.finish()
+    session = LiveSession(rx, LiveOptions(), label=label)
+    session.started_wall = journal.datagrams[0][1] if journal.datagrams else 0.0
+    session.stop_reason = "recovered from a journal"
+    return session
 
 
 def _plain(obj: Any) -> Any:
@@ -443,4 +487,4 @@ def _plain(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
-__all__ = ["LiveOptions", "LiveSession", "sender_tables"]
+__all__ = ["LiveOptions", "LiveSession", "recovered_session", "sender_tables"]
