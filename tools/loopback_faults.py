@@ -169,14 +169,9 @@ def main(argv: list[str] | None = None) -> int:
             r"duplicated, (\d+) reordered, (\d+) garbage",
             sent.stderr,
         )
-        assert m is not None, sent.stderr
-        inj = dict(
-            zip(
-                ("lost", "truncated", "corrupted", "duplicated", "reordered", "garbage"),
-                map(int, m.groups()),
-                strict=True,
-            )
-        )
+        kinds = ("lost", "truncated", "corrupted", "duplicated", "reordered", "garbage")
+        # No line when no fault was asked for.
+        inj = dict(zip(kinds, map(int, m.groups()) if m else [0] * 6, strict=True))
         summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
         rec = summary["reception"]
         print(f"shot {shot_dir}: sent at {args.speed}x; {sent.stderr.splitlines()[0]}")

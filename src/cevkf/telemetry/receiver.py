@@ -73,6 +73,7 @@ from cevkf.telemetry.packets import (
 )
 from cevkf.telemetry.reorder import TableBuffer
 from cevkf.telemetry.sender import DOCUMENT_FORMAT, DOCUMENT_VERSION
+from cevkf.telemetry.sender_clock import SenderClock
 from cevkf.telemetry.seqset import SeqSet
 
 # What a metadata document may declare: as many columns as a shot's table may hold
@@ -261,7 +262,7 @@ class TelemetryReceiver:
         self.first_packet_wall: float | None = None
         self.last_packet_wall: float | None = None
         self.metadata_wall: float | None = None
-        self.clock_offset = float("inf")  # min over packets of (arrival wall - packet t_s)
+        self.sender_clock = SenderClock()  # the sender's speed and shot time -> wall
         self.idle_s = 0.0  # time spent waiting for datagrams
         # Gets every datagram read off the socket with its arrival time (a journal).
         self.journal: Callable[[bytes, float], None] | None = None
@@ -458,7 +459,7 @@ class TelemetryReceiver:
             c.meta_fragments += 1  # the document is whole already: a repeat
         elif isinstance(pk, Rows):
             c.rows_packets += 1
-            self.clock_offset = min(self.clock_offset, now - h.t_s)
+            self.sender_clock.observe(h.t_s, now)
             self._rows(pk)
         else:
             c.end_packets += 1

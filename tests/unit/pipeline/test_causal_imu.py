@@ -147,3 +147,85 @@ def test_the_cut_merge_is_np_unique() -> None:
         n = merge_unique(parts, lo, hi, out)
         want = np.unique(np.concatenate([p[a:b] for p, a, b in zip(parts, lo, hi, strict=True)]))
         np.testing.assert_array_equal(out[:n], want)
+
+
+def _by_time(chans: list[Channel], dt: float = 1e-3):  # type: ignore[no-untyped-def]
+    """Every channel's samples in windows of ``dt`` of shot time, as a live stream has them."""
+    t0 = min(float(c.t_s[0]) for c in chans)
+    t1 = max(float(c.t_s[-1]) for c in chans)
+    for lo in np.arange(t0, t1 + dt, dt):
+        yield [(c.t_s >= lo) & (c.t_s < lo + dt) for c in chans]
+
+
+AFTER_S = 5e-3  # dead after 5 ms (the live stream's 50 ms would outlast this short shot)
+
+
+@pytest.mark.parametrize("how", ["silent", "not finite"])
+def test_a_dead_channel_is_declared_and_no_longer_holds_the_others_back(
+    faulty_shot, how: str
+) -> None:  # type: ignore[no-untyped-def]
+    """The z gyro stops half-way (no samples, or only non-finite values): the inputs go on
+    being settled behind the other channels, gz held at its last kept value with a
+    saturated sample's noise from the declared instant on, the others' inputs as they
+    are with gz alive; reported with its time."""
+    import cevkf.pipeline.live.causal_imu as causal_imu
+
+    chans = _channels(faulty_shot)
+    t_mid = float(np.median(chans[2].t_s))
+    r = np.zeros(3)
+    alive = CausalImu(chans, r, warmup=64, dead_after_s=AFTER_S)
+    dead = CausalImu(chans, r, warmup=64, dead_after_s=AFTER_S)
+    for sel in _by_time(chans):
+        for c in range(6):
+            t, v = chans[c].t_s[sel[c]], chans[c].values[sel[c]]
+            alive.add(c, t, v)
+            if c == 2:
+                late = t > t_mid
+                if how == "silent":
+                    t, v = t[~late], v[~late]
+                else:
+                    v = np.where(late, np.nan, v)
+            dead.add(c, t, v)
+        alive.update()
+        dead.update()
+    t_end = min(float(c.t_s[-1]) for c in chans)
+    assert not alive.dead
+    assert [d[0] for d in dead.dead] == ["gz"] and dead.dead[0][2] is None
+    t_dead = dead.dead[0][1]
+    st = dead.states[2]
+    bound = max(causal_imu.DEAD_SAMPLES * st.dt, AFTER_S)
+    last_kept = float(st.kept_t.view[-2])
+    assert last_kept <= t_mid and t_dead == pytest.approx(last_kept + bound)
+    # Not held back: settled to within a millisecond of where the alive one is.
+    assert dead.valid_until > alive.valid_until - 1e-3 > t_end - 3e-3
+    got = dead.inputs()
+    ref = alive.inputs()
+    seg = np.searchsorted(got.seg_t, 0.5 * (last_kept + t_dead), side="right") - 1
+    after = np.arange(seg + 1, got.seg_u.shape[0])
+    assert after.size > 10
+    assert np.all(got.seg_u[after, 2] == st.kept_v.view[-1])
+    assert np.allclose(got.seg_q[after, 2], st.sat_sigma**2 * st.dt)
+    # The other inputs where both are settled: the same.
+    m = min(ref.seg_u.shape[0], got.seg_u.shape[0])
+    common = np.intersect1d(ref.seg_t[1:m], got.seg_t[1:m])
+    ia = np.searchsorted(ref.seg_t, common, side="right") - 1
+    ib = np.searchsorted(got.seg_t, common, side="right") - 1
+    others = [0, 1, 3, 4, 5]
+    assert np.array_equal(ref.seg_u[ia][:, others], got.seg_u[ib][:, others])
+
+
+def test_a_channel_that_comes_back_is_alive_again(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    chans = _channels(faulty_shot)
+    t = chans[2].t_s
+    gap = (t > np.quantile(t, 0.3)) & (t < np.quantile(t, 0.6))
+    imu = CausalImu(chans, np.zeros(3), warmup=64, dead_after_s=AFTER_S)
+    for sel in _by_time(chans):
+        for c in range(6):
+            keep = sel[c] & ~gap if c == 2 else sel[c]
+            imu.add(c, chans[c].t_s[keep], chans[c].values[keep])
+        imu.update()
+    ((name, t0, t1),) = imu.dead
+    assert name == "gz" and t1 is not None and t0 < t1 <= float(t[~gap & (t > t0)][0]) + 1e-3
+    assert imu.states[2].dead_since is None
+    imu.finish()
+    assert np.all(np.diff(imu.inputs().seg_t) > 0)

@@ -18,6 +18,19 @@ With ``warmup`` at least the record's length everything is decided at
 :meth:`CausalImu.finish` and the result equals the batch builder's exactly
 (a test holds them equal).
 
+A **dead channel** — with ``dead_after_s`` given (the live stream gives
+:data:`DEAD_AFTER_S`), one whose last kept sample is more than :data:`DEAD_SAMPLES`
+sample spacings and ``dead_after_s`` older than the newest sample of any IMU
+channel: a silent gyro, or one sending only non-finite values — would
+otherwise hold the inputs back for good (its hold reaches only half-way to a
+next sample that does not come). It is declared dead: its last value is held
+from then on with the noise of a saturated sample (a quarter of its range, the
+same "value unknown within the range" the screening gives a sample at the rail),
+so that the filter leans on the pressures for that axis, and it no longer holds
+the others back. Should its samples come again it is alive again (both timed in
+:attr:`CausalImu.dead`); samples at or before the instant it was declared dead
+at come too late for inputs already settled and are dropped (counted).
+
 Latency: a sample's fate (spike or not) is known once the next two samples of
 its channel have arrived, and the hold of a kept sample ends half-way to the
 next kept one; so the inputs are settled up to about two samples of the
@@ -43,6 +56,8 @@ from cevkf.telemetry.buffers import GrowingArray
 
 DEFAULT_WARMUP = 256
 SPIKE_WINDOW = 2  # neighbours on each side
+DEAD_SAMPLES = 40  # sample spacings without a kept sample, behind the newest: dead
+DEAD_AFTER_S = 0.05  # a table released late (the reorder window) is not dead
 
 
 @numba.njit(cache=True)
@@ -264,10 +279,14 @@ class _ChannelState:
     spikes: int = 0
     saturated: int = 0
     out_of_range: int = 0
+    dead_since: float | None = None  # shot time it was declared dead at (None: alive)
+    # Samples at or before the last instant held dead come too late to be used.
+    floor_t: float = -float("inf")
+    too_late: int = 0
 
     def settled(self, final: bool) -> float:
         """Time before which this channel's held input can no longer change."""
-        if final:
+        if final or self.dead_since is not None:
             return float("inf")
         nk = len(self.kept_t)
         if nk == 0:
@@ -294,6 +313,11 @@ class CausalImu:
         Samples of every channel that fix its noise sigma and spacing.
     spike_sigma : float
         Spike threshold in noise sigmas.
+    expected : list of int, optional
+        Samples of every channel to make room for.
+    dead_after_s : float, optional
+        Shot time behind the newest IMU sample after which a silent channel is dead
+        (module docstring; None: never).
     """
 
     def __init__(
@@ -304,6 +328,7 @@ class CausalImu:
         warmup: int = DEFAULT_WARMUP,
         spike_sigma: float = 8.0,
         expected: list[int] | None = None,
+        dead_after_s: float | None = None,
     ) -> None:
         if len(channels) != len(IMU_INPUTS):
             raise ValueError("one channel per IMU input (gx gy gz ax ay az)")
@@ -328,6 +353,9 @@ class CausalImu:
         self.seg_q = GrowingArray((6,), capacity=room)
         self.cuts = GrowingArray(capacity=room)  # every boundary found so far (sorted)
         self.valid_until = -float("inf")
+        # Channels declared dead: (input name, shot time declared, shot time alive again).
+        self.dead_after_s = dead_after_s
+        self.dead: list[tuple[str, float, float | None]] = []
 
     # --- input ---------------------------------------------------------------------------
 
@@ -373,6 +401,11 @@ class CausalImu:
             )
             for g in (st.t, st.v, st.bad, st.sat):
                 g.resize(n + k)
+            if st.floor_t > -np.inf:
+                late = st.t.view[n : n + k] <= st.floor_t
+                if late.any():
+                    st.bad.view[n : n + k] |= late
+                    st.too_late += int(late.sum())
 
     def finish(self) -> None:
         """No more samples: decide the last ones and extend the last hold to +inf."""
@@ -446,6 +479,8 @@ class CausalImu:
             self._decide(st)
         if any(len(st.kept_t) == 0 for st in self.states):
             return
+        if not self.final and self.dead_after_s is not None:
+            self._watch_dead(self.dead_after_s)
         if self.lever and not self._h_known:
             for c in range(3):
                 kt = self.states[c].kept_t.view
@@ -454,6 +489,37 @@ class CausalImu:
             self._h_known = True
         self._extend_cuts(min(st.settled(self.final) for st in self.states))
         self._extend_segments()
+
+    def _watch_dead(self, after_s: float) -> None:
+        """Declare dead the channels silent behind the newest sample (module docstring);
+        alive again those whose kept samples caught up."""
+        newest = max(float(st.t.view[-1]) for st in self.states)
+        for name, st in zip(IMU_INPUTS, self.states, strict=True):
+            last = float(st.kept_t.view[-1])
+            bound = max(DEAD_SAMPLES * st.dt, after_s) if st.dt > 0 else after_s
+            if st.dead_since is None:
+                if newest - last <= bound:
+                    continue
+                t_dead = last + bound
+                # One more kept sample: the last value, its noise that of a saturated one,
+                # held from half-way on (as the centred hold holds every kept sample).
+                n = len(st.kept_t)
+                for g, v in ((st.kept_t, t_dead), (st.kept_v, float(st.kept_v.view[-1])),
+                             (st.kept_q, st.sat_sigma**2 * st.dt)):  # fmt: skip
+                    g.reserve(1)[n] = v
+                    g.resize(n + 1)
+                nb = len(st.bounds)
+                st.bounds.reserve(1)[nb] = 0.5 * (last + t_dead)
+                st.bounds.resize(nb + 1)
+                st.dead_since = st.floor_t = t_dead
+                pending = st.t.view[st.decided :] <= t_dead  # not yet screened: too late
+                st.bad.view[st.decided :] |= pending
+                st.too_late += int(pending.sum())
+                self.dead.append((name, t_dead, None))
+            elif last > st.dead_since and newest - last <= 0.5 * bound:
+                st.dead_since = None
+                k = max(i for i, d in enumerate(self.dead) if d[0] == name)
+                self.dead[k] = (name, self.dead[k][1], last)
 
     def _extend_cuts(self, settled: float) -> None:
         """Every channel's hold boundaries after the last cut and before ``settled``, merged
@@ -492,6 +558,8 @@ class CausalImu:
             return float("inf")
         out = float("inf")
         for c in range(3):
+            if self.states[c].dead_since is not None:
+                continue  # held: its rate of change is zero from its last kept samples on
             kt = self.states[c].kept_t.view
             last = kt.shape[0] - 1 - self.h[c]  # the last sample with its central difference
             if last < self.h[c]:

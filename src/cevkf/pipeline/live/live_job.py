@@ -189,15 +189,20 @@ class LiveSession:
         }
         self.stream = make_stream(skeleton, opts, self.opt.imu_warmup, rows or None)
 
-        def to_wall(t_s: float) -> float:
-            return rx.clock_offset + t_s
-
         def emit(row: dict[str, Any]) -> None:
             self.rows_out.append(row)
             if self.emit is not None:
                 self.emit(row)
 
-        self.est = RealtimeEstimator(self.stream, opts, emit=emit, clock=rx.clock, to_wall=to_wall)
+        # Ages and the degraded mode on the sender's clock, at whatever speed it sends.
+        self.est = RealtimeEstimator(
+            self.stream,
+            opts,
+            emit=emit,
+            clock=rx.clock,
+            to_wall=rx.sender_clock.to_wall,
+            speed_source=rx.sender_clock.speed,
+        )
         radar_table = rx.shot_doc.get("radar", {}).get("table", "radar")
         for t in rx.tables:
             self._convert[t.name] = self._converter(t.name, t.columns, radar_table)

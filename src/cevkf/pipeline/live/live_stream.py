@@ -41,7 +41,7 @@ from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.pipeline.inputs.ambient import ambient_at
 from cevkf.pipeline.inputs.frames import tap_channels
 from cevkf.pipeline.inputs.rails import Rails
-from cevkf.pipeline.live.causal_imu import DEFAULT_WARMUP, CausalImu
+from cevkf.pipeline.live.causal_imu import DEAD_AFTER_S, DEFAULT_WARMUP, CausalImu
 from cevkf.shot.model import Channel, RadarTrack, Shot
 from cevkf.telemetry.buffers import GrowingArray
 
@@ -264,6 +264,9 @@ class CausalStream:
     expected_rows : dict, optional
         Rows each table will have (when known): room is made for them at the
         start, so that no array is reallocated (a latency spike) mid-stream.
+    imu_dead_after_s : float or None
+        An IMU channel silent this long behind the others is declared dead and held
+        (:mod:`causal_imu`; None: waited for however long, as before).
     """
 
     def __init__(
@@ -275,6 +278,7 @@ class CausalStream:
         imu_warmup: int = DEFAULT_WARMUP,
         mach_sigma: float = float("inf"),
         expected_rows: dict[str, int] | None = None,
+        imu_dead_after_s: float | None = DEAD_AFTER_S,
     ) -> None:
         self.skeleton = skeleton
         self.atmosphere = atmosphere
@@ -323,7 +327,8 @@ class CausalStream:
             expected = None
             if expected_rows is not None:
                 expected = [_room(expected_rows, ch.table) for ch in chans]
-            self.imu = CausalImu(chans, r, warmup=imu_warmup, expected=expected)
+            self.imu = CausalImu(chans, r, warmup=imu_warmup, expected=expected,
+                                 dead_after_s=imu_dead_after_s)  # fmt: skip
             for i, ch in enumerate(chans):
                 col = self.tables[ch.table].channels.index(ch.name)
                 self._imu_cols.setdefault(ch.table, []).append((i, col))

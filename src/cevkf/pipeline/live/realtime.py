@@ -182,6 +182,11 @@ class RealtimeEstimator:
         Wall clock (s), ``time.perf_counter`` by default.
     to_wall : callable, optional
         Shot time -> wall time of the source, for the ages (None: not known).
+    speed_source : callable, optional
+        The source's measured speed (shot seconds per wall second, None while unknown):
+        a live sender's clock (:class:`cevkf.telemetry.sender_clock.SenderClock`). The
+        degraded mode then predicts its load at the speed the packets come at, not at
+        ``options.speed`` (which it uses until the speed is known).
     """
 
     def __init__(
@@ -192,9 +197,12 @@ class RealtimeEstimator:
         emit: Callable[[dict[str, Any]], None] | None = None,
         clock: Clock = time.perf_counter,
         to_wall: Callable[[float], float] | None = None,
+        speed_source: Callable[[], float | None] | None = None,
     ) -> None:
         self.stream = stream
         self.opt = options
+        self.speed_source = speed_source
+        self.speed_measured: float | None = None
         self.emit = emit
         self.clock = clock
         self.to_wall = to_wall
@@ -275,6 +283,7 @@ class RealtimeEstimator:
             "latency_ms",
             "age_ms",
             "sigma_lower_bound",
+            "imu_inputs_dead",
         ]
         for tap in self.stream.layout.tap_ids:
             cols += [f"scale_{tap}", f"scale_{tap}_sigma", f"bias_{tap}_pa", f"bias_{tap}_sigma_pa"]
@@ -486,10 +495,22 @@ class RealtimeEstimator:
     def _predicted(self, step: int) -> float:
         """Utilisation expected at frame step ``step``: the loop's own work plus the filter's
         measured cost per processed epoch at one epoch per ``step`` frames."""
-        assert self.opt.speed is not None
-        period = 1.0 / (self.stream.frame_rate() * self.opt.speed)
+        speed = self._speed()
+        assert speed is not None
+        period = 1.0 / (self.stream.frame_rate() * speed)
         other = max(self._util - self._util_filter, 0.0)
         return other + self._cost_per_epoch / (step * period)
+
+    def _speed(self) -> float | None:
+        """The source's speed: measured when a source says, else the option (None: as
+        fast as possible)."""
+        if self.opt.speed is None:
+            return None
+        if self.speed_source is not None:
+            measured = self.speed_source()
+            if measured is not None:
+                self.speed_measured = measured
+        return self.speed_measured if self.speed_measured is not None else self.opt.speed
 
     def _block_s(self) -> float:
         """Work per block: ``block_s`` when paced, ten times that as fast as possible (the
@@ -694,6 +715,7 @@ class RealtimeEstimator:
             .tolist()
         )
         lower = 1 if self.sigma_limits else 0
+        c_dead = self._dead_at(c_t)
         for i in range(out.shape[0]):
             now = self.clock()
             head = [
@@ -712,12 +734,24 @@ class RealtimeEstimator:
                 1e3 * (now - c_ready[i]),
                 None if self.to_wall is None else 1e3 * (now - self.to_wall(c_t[i])),
                 lower,
+                c_dead[i],
             ]
             row: dict[str, Any] = dict(zip(cols, head + c_cal[i], strict=True))
             self.last_row = row
             self.rows_written += 1
             if self.emit is not None:
                 self.emit(row)
+
+    def _dead_at(self, t: list[float]) -> list[int]:
+        """IMU inputs declared dead at each instant (0 without an IMU)."""
+        imu = self.stream.imu
+        if imu is None or not imu.dead:
+            return [0] * len(t)
+        tt = np.asarray(t)
+        n = np.zeros(tt.shape[0], dtype=np.int64)
+        for _name, t0, t1 in imu.dead:
+            n += (tt >= t0) & (tt < (np.inf if t1 is None else t1))
+        return n.tolist()
 
     @functools.cached_property
     def sigma_limits(self) -> list[str]:
@@ -793,6 +827,14 @@ class RealtimeEstimator:
             "before (times running backwards, or not finite)"
             for table, n in sorted(dropped.items())
         ]
+        dead = self.stream.imu.dead if self.stream.imu is not None else []
+        warnings += [
+            f"IMU input {name} silent from t = {t0:.4f} s"
+            + (f" to {t1:.4f} s" if t1 is not None else "")
+            + ": declared dead, held at its last value with a quarter of its range as "
+            "noise (the filter leaning on the pressures for that axis)"
+            for name, t0, t1 in dead
+        ]
         first = (
             None
             if self.first_estimate_wall is None or self.ready_wall.view.size == 0
@@ -804,6 +846,7 @@ class RealtimeEstimator:
             if self.model is None
             else ("imu" if self.stream.imu is not None else "ncr"),
             "speed": self.opt.speed,
+            "sender_speed_measured": self.speed_measured,
             "frames": self.next,
             "epochs_processed": self.epochs_processed,
             "frames_skipped": self.frames_skipped,
@@ -849,6 +892,9 @@ class RealtimeEstimator:
             "frames_by_step": {str(k): v for k, v in sorted(self.step_frames.items())},
             "step_changes": [dataclasses.asdict(c) for c in self.changes],
             "rows_out_of_time_order": dict(sorted(dropped.items())),
+            "imu_inputs_dead": [
+                {"input": name, "from_t_s": t0, "to_t_s": t1} for name, t0, t1 in dead
+            ],
             "nis": nis,
             "nis_allowed": {
                 "nis_per_dof_interval": [lo, hi],
