@@ -249,16 +249,24 @@ def main(argv: list[str] | None = None) -> int:
             f"{e['max_lag_ms']:.1f} ms; frame steps {e['frames_by_step']})"
         )
         lat, age = e["latency_ms"], e["age_ms"] or {}
-        print(
-            f"{'latency ready -> estimate':<28}p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} "
-            f"ms, max {lat['max']:.2f} ms"
-        )
-        if age:
+        if lat.get("p50") is not None:
+            print(
+                f"{'latency ready -> estimate':<28}p50 {lat['p50']:.2f} ms, p99 "
+                f"{lat['p99']:.2f} ms, max {lat['max']:.2f} ms"
+            )
+        if age.get("p50") is not None:
             print(
                 f"{'age sample -> estimate':<28}p50 {age['p50']:.2f} ms, p99 {age['p99']:.2f} "
                 f"ms, max {age['max']:.2f} ms"
             )
         print(f"{'stopped by':<28}{summary['stopped_by']}")
+        print(f"{'sender speed measured':<28}{e.get('sender_speed_measured')}")
+        print(f"{'epochs processed':<28}{e['epochs_processed']} of {e['frames']} frames")
+        su = e["startup"]
+        print(
+            f"{'start':<28}first estimate {su['first_estimate_ms']} ms after the first "
+            f"epoch was ready, {su['epochs_before_the_first_estimate']} epochs before it"
+        )
         del live_out
     return 0
 

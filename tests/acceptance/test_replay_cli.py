@@ -274,3 +274,44 @@ def test_the_sigmas_say_they_are_a_lower_bound(replayed) -> None:  # type: ignor
     reasons = json.loads((d / "report.json").read_text())["sigma_lower_bound"]
     assert len(reasons) == 1 and "linearisation" in reasons[0]
     assert "the sigmas are a lower bound" in stderr
+
+
+def test_a_dead_gyro_does_not_stall_the_replay(tmp_path: Path) -> None:
+    """The z gyro of the white sample shot sends only values beyond its physical limit
+    (bad data) from t = 0.4 s on: declared dead 50 ms later, held, and the estimates go on
+    to the end of the record as they came (not all at the end): every line after says so,
+    the report lists it with its time and the command warns."""
+    import shutil
+
+    shot = tmp_path / "shot"
+    shutil.copytree(white_sample_shot(), shot)
+    tel = pd.read_csv(shot / "telemetry.csv")
+    late = tel["t_gz_s"] > 0.4
+    tel.loc[late, "gz_deg_s"] = 1e9
+    tel.to_csv(shot / "telemetry.csv", index=False, float_format="%.17g")
+    out, report = tmp_path / "est.csv", tmp_path / "report.json"
+    res = _run("replay", str(shot), "--speed", "1", "--rate", "0", "-o", str(out),
+               "--report", str(report))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rep = json.loads(report.read_text())
+    (dead,) = rep["imu_inputs_dead"]
+    assert dead["input"] == "gz" and 0.44 < dead["from_t_s"] < 0.46 and dead["to_t_s"] is None
+    assert "gz silent from" in res.stderr
+    est = pd.read_csv(out)
+    assert est["t_s"].max() > float(tel["t_P0_s"].iloc[-1]) - 0.01
+    assert ((est["imu_inputs_dead"] == 1) == (est["t_s"] >= dead["from_t_s"])).all()
+    # Paced at real time, the estimates after the death came as the data did: the
+    # latency of the epochs after it is that of the ones before, not the record's rest.
+    after = est["t_s"] > dead["from_t_s"] + 0.01
+    assert est.loc[after, "latency_ms"].median() < 100.0
+    # From the death on the filter is pressure-only (restarted from the taps), and honest:
+    # held, the dead rate made it wrong by degrees with sigmas of tenths (NEES 1e3).
+    (change,) = rep["process_model_changes"]
+    assert change["to"] == "ncr" and change["t_s"] == dead["from_t_s"]
+    assert "goes on pressure-only" in res.stderr
+    truth = pd.read_csv(shot / "truth.csv")
+    for q, s in (("mach", "mach_sigma"), ("alpha_deg", "alpha_sigma_deg"),
+                 ("beta_deg", "beta_sigma_deg")):  # fmt: skip
+        err = est[q] - np.interp(est["t_s"], truth["t_s"], truth[q])
+        within = (np.abs(err) <= 3 * est[s])[after]
+        assert within.mean() >= 0.9, (q, within.mean())

@@ -168,6 +168,7 @@ def test_a_dead_channel_is_declared_and_no_longer_holds_the_others_back(
     being settled behind the other channels, gz held at its last kept value with a
     saturated sample's noise from the declared instant on, the others' inputs as they
     are with gz alive; reported with its time."""
+    import cevkf.pipeline.inputs.imu_inputs as imu_inputs
     import cevkf.pipeline.live.causal_imu as causal_imu
 
     chans = _channels(faulty_shot)
@@ -193,7 +194,7 @@ def test_a_dead_channel_is_declared_and_no_longer_holds_the_others_back(
     assert [d[0] for d in dead.dead] == ["gz"] and dead.dead[0][2] is None
     t_dead = dead.dead[0][1]
     st = dead.states[2]
-    bound = max(causal_imu.DEAD_SAMPLES * st.dt, AFTER_S)
+    bound = max(imu_inputs.DEAD_SAMPLES * st.dt, AFTER_S)
     last_kept = float(st.kept_t.view[-2])
     assert last_kept <= t_mid and t_dead == pytest.approx(last_kept + bound)
     # Not held back: settled to within a millisecond of where the alive one is.
@@ -204,7 +205,7 @@ def test_a_dead_channel_is_declared_and_no_longer_holds_the_others_back(
     after = np.arange(seg + 1, got.seg_u.shape[0])
     assert after.size > 10
     assert np.all(got.seg_u[after, 2] == st.kept_v.view[-1])
-    assert np.allclose(got.seg_q[after, 2], st.sat_sigma**2 * st.dt)
+    assert np.allclose(got.seg_q[after, 2], st.sat_sigma**2 * causal_imu.DEAD_NOISE_S)
     # The other inputs where both are settled: the same.
     m = min(ref.seg_u.shape[0], got.seg_u.shape[0])
     common = np.intersect1d(ref.seg_t[1:m], got.seg_t[1:m])
@@ -229,3 +230,35 @@ def test_a_channel_that_comes_back_is_alive_again(faulty_shot) -> None:  # type:
     assert imu.states[2].dead_since is None
     imu.finish()
     assert np.all(np.diff(imu.inputs().seg_t) > 0)
+
+
+def _with_dead_gz(shot: Shot, after_s: float) -> Shot:
+    """The shot with its z gyro beyond its physical limit (bad data) ``after_s`` in."""
+    import dataclasses
+
+    ch = next(c for c in shot.channels.values() if c.kind == "gyro" and c.axis == "z")
+    v = np.where(ch.t_s > ch.t_s[0] + after_s, 1e9, ch.values)
+    chans = {**shot.channels, ch.name: dataclasses.replace(ch, values=v)}
+    return dataclasses.replace(shot, channels=chans)
+
+
+def test_offline_a_dead_input_makes_the_stream_pressure_only(faulty_shot) -> None:  # type: ignore[no-untyped-def]
+    """Offline, the same bound: an input silent for longer (while the others go on) is
+    dead, the stream is built without the IMU and says why; with --imu it is bad input;
+    the lost frames of the shot (every channel silent at once) are no dead input."""
+    from cevkf.errors import InputError
+    from cevkf.pipeline.inputs.ambient import shot_atmosphere
+    from cevkf.pipeline.inputs.imu_inputs import build_imu_inputs
+    from cevkf.pipeline.inputs.stream_build import build_stream
+
+    ok = build_imu_inputs(faulty_shot)
+    assert ok is not None and ok.dead == []
+    shot = _with_dead_gz(faulty_shot, 0.004)
+    imu = build_imu_inputs(shot)
+    assert imu is not None and [d[0] for d in imu.dead] == ["gz"]
+    atm = shot_atmosphere(shot)
+    build = build_stream(shot, atm)
+    assert build.imu is None and build.stream.imu is None
+    assert any("gz from t" in n and "pressure-only" in n for n in build.notes)
+    with pytest.raises(InputError, match="--imu: IMU inputs without a usable sample"):
+        build_stream(shot, atm, require_imu=True)

@@ -23,6 +23,7 @@ relative to the centre of gravity, body axes; (0, 0, 0) when absent).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,6 +54,8 @@ class ImuBuild:
     channels: dict[str, ChannelReport]
     imu_position_m: FloatArray
     notes: list[str] = field(default_factory=list)
+    # Stretches an input has no usable sample in (a dead channel): (input, from, to), s.
+    dead: list[tuple[str, float, float]] = field(default_factory=list)
 
 
 def robust_noise_sigma(values: FloatArray) -> float:
@@ -82,7 +85,9 @@ def _spikes(v: FloatArray, sigma: float, k: float) -> np.ndarray:
         return np.zeros(n, dtype=bool)
     pad = np.concatenate([np.full(2, v[0]), v, np.full(2, v[-1])])
     win = np.lib.stride_tricks.sliding_window_view(pad, 5)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        # A window of bad samples only (a dead channel) has no median: NaN, no spike.
+        warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(win, axis=1) if np.isnan(v).any() else np.median(win, axis=1)
         out: np.ndarray = np.abs(v - med) > k * sigma
     return out
@@ -133,6 +138,10 @@ def build_imu_inputs(shot: Shot, *, spike_sigma: float = 8.0) -> ImuBuild | None
             notes.append(f"IMU channel {ch.name}: {int(spikes.sum())} spikes dropped")
         if bad.any():
             notes.append(f"IMU channel {ch.name}: {int(bad.sum())} out-of-range samples dropped")
+    dead = dead_stretches(
+        list(IMU_INPUTS), times, [float(np.median(np.diff(ch.t_s))) for ch in picked],
+        min(float(ch.t_s[0]) for ch in picked), max(float(ch.t_s[-1]) for ch in picked),
+    )  # fmt: skip
     # Centred hold: sample i of a channel is held on [mid(i-1, i), mid(i, i+1)).
     bounds = [0.5 * (t[1:] + t[:-1]) for t in times]
     cuts = np.unique(np.concatenate(bounds))
@@ -152,7 +161,36 @@ def build_imu_inputs(shot: Shot, *, spike_sigma: float = 8.0) -> ImuBuild | None
     if np.any(r != 0.0):
         seg_u[:, 3:6] -= _lever_arm(probe, seg_u[:, 0:3], times[0:3], values[0:3], r)
         notes.append(f"accelerations moved from the IMU at {r.tolist()} m to the centre of gravity")
-    return ImuBuild(ImuInputs(seg_t, seg_u, seg_q), reports, r, notes)
+    return ImuBuild(ImuInputs(seg_t, seg_u, seg_q), reports, r, notes, dead)
+
+
+# An input without a usable sample for this long (and DEAD_SAMPLES of its spacings) is
+# dead there: the causal stream's bound (cevkf.pipeline.live.causal_imu), offline too.
+DEAD_AFTER_S = 0.05
+DEAD_SAMPLES = 40
+
+
+def dead_stretches(
+    names: list[str], kept_t: list[FloatArray], dts: list[float], t_lo: float, t_hi: float
+) -> list[tuple[str, float, float]]:
+    """Where each input's kept samples leave a gap longer than its dead bound, within the
+    IMU record ``[t_lo, t_hi]`` (its start and end included), while another input has
+    samples there (a link dropout that silences every channel at once is no dead
+    input): (input, from, to), s."""
+    out = []
+    for c, (name, t, dt) in enumerate(zip(names, kept_t, dts, strict=True)):
+        bound = max(DEAD_SAMPLES * dt, DEAD_AFTER_S) if dt > 0 else DEAD_AFTER_S
+        edges = np.concatenate([[t_lo], t, [t_hi]])
+        for g in np.flatnonzero(np.diff(edges) > bound):
+            a, b = float(edges[g]), float(edges[g + 1])
+            others = max(
+                int(np.searchsorted(o, b, "left") - np.searchsorted(o, a, "right"))
+                for k, o in enumerate(kept_t)
+                if k != c
+            )
+            if others > DEAD_SAMPLES:
+                out.append((name, a, b))
+    return out
 
 
 def _lever_arm(

@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cevkf.atmosphere import AtmosphereModel
+from cevkf.errors import InputError
 from cevkf.estimators.batch import PressureData
 from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.inputs.ambient import flight_ambient
 from cevkf.pipeline.inputs.frames import FrameGroups, group_frames, tap_samples
-from cevkf.pipeline.inputs.imu_inputs import ImuBuild, build_imu_inputs
+from cevkf.pipeline.inputs.imu_inputs import DEAD_AFTER_S, ImuBuild, build_imu_inputs
 from cevkf.shot.model import Shot
 
 
@@ -43,8 +44,17 @@ def flight_path_sine(shot: Shot, t_s: float) -> float | None:
     return float(vel[1] / speed) if speed > 0 else None
 
 
-def build_stream(shot: Shot, atmosphere: AtmosphereModel, *, with_imu: bool = True) -> StreamBuild:
-    """The sample stream of a shot (see the module docstring)."""
+def build_stream(
+    shot: Shot, atmosphere: AtmosphereModel, *, with_imu: bool = True, require_imu: bool = False
+) -> StreamBuild:
+    """The sample stream of a shot (see the module docstring).
+
+    An IMU with a dead input (no usable sample for longer than
+    :data:`~cevkf.pipeline.inputs.imu_inputs.DEAD_AFTER_S`: a held rate there would make
+    the IMU-aided model wrong, not just uncertain) is not used: the stream is
+    pressure-only, with a note saying why; with ``require_imu`` (``--imu``) that is an
+    :class:`InputError` naming the input and the stretch.
+    """
     layout = shot.meta.layout
     groups = group_frames(shot)
     kk, n = groups.index.shape
@@ -71,6 +81,19 @@ def build_stream(shot: Shot, atmosphere: AtmosphereModel, *, with_imu: bool = Tr
     imu = build_imu_inputs(shot) if with_imu else None
     if imu is not None:
         notes += imu.notes
+    if imu is not None and imu.dead:
+        where = "; ".join(f"{n} from t = {a:.4f} s to {b:.4f} s" for n, a, b in imu.dead)
+        if require_imu:
+            raise InputError(
+                f"--imu: IMU inputs without a usable sample for more than {DEAD_AFTER_S:g} s "
+                f"({where}): the IMU-aided model cannot be used (--no-imu: pressure-only)",
+                field="channels",
+            )
+        notes.append(
+            f"IMU inputs without a usable sample for more than {DEAD_AFTER_S:g} s ({where}): "
+            "the IMU is not used, the estimate is pressure-only (the ncr model)"
+        )
+        imu = None
     stream = SampleStream(
         groups.epoch_t_s,
         first,

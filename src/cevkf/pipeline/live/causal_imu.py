@@ -24,10 +24,12 @@ sample spacings and ``dead_after_s`` older than the newest sample of any IMU
 channel: a silent gyro, or one sending only non-finite values — would
 otherwise hold the inputs back for good (its hold reaches only half-way to a
 next sample that does not come). It is declared dead: its last value is held
-from then on with the noise of a saturated sample (a quarter of its range, the
-same "value unknown within the range" the screening gives a sample at the rail),
-so that the filter leans on the pressures for that axis, and it no longer holds
-the others back. Should its samples come again it is alive again (both timed in
+from then on with a saturated sample's sigma (a quarter of its range, the same
+"value unknown within the range" the screening gives a sample at the rail) as a
+noise correlated over :data:`DEAD_NOISE_S`, and it no longer holds the others
+back. (The live filter goes on pressure-only from that instant:
+:class:`cevkf.pipeline.live.realtime.RealtimeEstimator`; a held rate is no
+information.) Should its samples come again it is alive again (both timed in
 :attr:`CausalImu.dead`); samples at or before the instant it was declared dead
 at come too late for inputs already settled and are dropped (counted).
 
@@ -49,15 +51,23 @@ import numpy as np
 from cevkf.core.types import FloatArray
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.estimators.stream import ImuInputs
-from cevkf.pipeline.inputs.imu_inputs import ChannelReport, robust_noise_sigma
+
+# A dead input: DEAD_SAMPLES of its spacings and DEAD_AFTER_S without a kept sample,
+# behind the newest (a table released late, within the reorder window, is not dead).
+from cevkf.pipeline.inputs.imu_inputs import (
+    DEAD_SAMPLES,
+    ChannelReport,
+    robust_noise_sigma,
+)
 from cevkf.pipeline.inputs.rails import Rails
 from cevkf.shot.model import Channel
 from cevkf.telemetry.buffers import GrowingArray
 
 DEFAULT_WARMUP = 256
 SPIKE_WINDOW = 2  # neighbours on each side
-DEAD_SAMPLES = 40  # sample spacings without a kept sample, behind the newest: dead
-DEAD_AFTER_S = 0.05  # a table released late (the reorder window) is not dead
+# A dead input's held value: a saturated sample's variance over this long (s) of noise
+# density, as a rate unknown within its range and correlated over about a coning period.
+DEAD_NOISE_S = 0.1
 
 
 @numba.njit(cache=True)
@@ -505,7 +515,7 @@ class CausalImu:
                 # held from half-way on (as the centred hold holds every kept sample).
                 n = len(st.kept_t)
                 for g, v in ((st.kept_t, t_dead), (st.kept_v, float(st.kept_v.view[-1])),
-                             (st.kept_q, st.sat_sigma**2 * st.dt)):  # fmt: skip
+                             (st.kept_q, st.sat_sigma**2 * DEAD_NOISE_S)):  # fmt: skip
                     g.reserve(1)[n] = v
                     g.resize(n + 1)
                 nb = len(st.bounds)

@@ -40,8 +40,9 @@ from cevkf.errors import InputError, is_number
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.pipeline.inputs.ambient import ambient_at
 from cevkf.pipeline.inputs.frames import tap_channels
+from cevkf.pipeline.inputs.imu_inputs import DEAD_AFTER_S
 from cevkf.pipeline.inputs.rails import Rails
-from cevkf.pipeline.live.causal_imu import DEAD_AFTER_S, DEFAULT_WARMUP, CausalImu
+from cevkf.pipeline.live.causal_imu import DEFAULT_WARMUP, CausalImu
 from cevkf.shot.model import Channel, RadarTrack, Shot
 from cevkf.telemetry.buffers import GrowingArray
 

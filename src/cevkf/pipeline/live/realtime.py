@@ -220,6 +220,9 @@ class RealtimeEstimator:
         self._util = float("nan")
         self._cost_per_frame = float("nan")
         self._cost_per_epoch = float("nan")
+        self._cost_per_block = float("nan")  # a block's fixed cost (s), beyond its epochs
+        self._block_rate = float("nan")  # blocks per second of wall time
+        self._blocks_since = 0
         self._epochs_costed = 0
         self._util_filter = 0.0
         self._filter_since = 0.0
@@ -244,6 +247,10 @@ class RealtimeEstimator:
         self.static_excess = 0.0
         self.start_skipped = 0
         self.restarts = 0
+        # The IMU-aided model gives way to the pressure-only one when an IMU input dies.
+        self.imu_in_use = stream.imu is not None
+        self.model_changes: list[dict[str, Any]] = []
+        self._model_ncr: FilterModel | None = None
         self.rows_written = 0
         self.latency = GrowingArray()
         self.lat_ready = GrowingArray()  # when each processed epoch became ready
@@ -309,6 +316,7 @@ class RealtimeEstimator:
             uncertainty=self.pressure_db.uncertainty,
             shapes=self.opt.shapes,  # none without model_cal (filter_model)
         )
+        self._model_ncr = model
         if st.imu is not None:
             model = model.with_kind(KIND_IMU)
         if self.opt.tap_noise_scale != 1.0:
@@ -333,16 +341,46 @@ class RealtimeEstimator:
         self.notes += build.notes
         self.static_excess = static_nis_excess(build.instants, head)
         st.release_head()
+        self._index_model()
+        self._choose_first_step()
+
+    def _index_model(self) -> None:
+        """Where the lead block and the diagonal sit in the model's packed covariance."""
+        assert self.model is not None
         lay = self.model.state
         n, lead = lay.n, lay.lead
-
         # Index of (i, j) in the packed upper triangle, row by row (``pack_upper``).
         r = np.arange(lead)
         i, j = np.minimum.outer(r, r), np.maximum.outer(r, r)
         self._idx_lead = i * n - i * (i - 1) // 2 + (j - i)
         d = np.arange(n)
         self._idx_diag = d * n - d * (d - 1) // 2
-        self._choose_first_step()
+
+    def _imu_death(self) -> float | None:
+        """The first instant an IMU input was declared dead at, while the IMU is in use."""
+        imu = self.stream.imu
+        if not self.imu_in_use or imu is None or not imu.dead:
+            return None
+        return min(t0 for _, t0, _ in imu.dead)
+
+    def _fall_back_to_pressure(self, t0: float) -> None:
+        """From ``t0`` on, the pressure-only model: restarted there from a fit of the taps
+        (an IMU input held with no information makes the IMU-aided model wrong, not just
+        uncertain; measured in docs/replay.md, Limits)."""
+        assert self._model_ncr is not None and self.model is not None
+        imu = self.stream.imu
+        assert imu is not None
+        names = ", ".join(name for name, t, _ in imu.dead if t == t0)
+        self.imu_in_use = False
+        self.model = dataclasses.replace(self._model_ncr, imu_prior=self.model.imu_prior)
+        self._index_model()
+        self.stepper = None
+        self.prev = -1
+        self.model_changes.append({"t_s": t0, "to": "ncr", "why": f"IMU input {names} dead"})
+        self.warnings.append(
+            f"IMU input {names} dead from t = {t0:.4f} s: the filter goes on pressure-only "
+            "(the ncr model, restarted there from the taps)"
+        )
 
     def _choose_first_step(self) -> None:
         """An adaptive paced run with a known cost per epoch starts at the step predicted to
@@ -382,7 +420,7 @@ class RealtimeEstimator:
         sidx = starts + np.arange(total)
         imu = None
         seg0 = 0
-        if st.imu is not None:
+        if st.imu is not None and self.imu_in_use:
             seg0 = st.imu.segment_of(float(st.ep_t.view[idx[0]]))
             imu = st.imu.inputs(seg0)
         stream = SampleStream(
@@ -456,6 +494,13 @@ class RealtimeEstimator:
                     min(self.opt.max_block_frames, max(8, self._block_s() / self._cost_per_frame))
                 )
             k_b = min(st.n_ready, k_a + per)
+            t_dead = self._imu_death()
+            if t_dead is not None:
+                k_dead = int(np.searchsorted(st.ep_t.view[: st.n_ready], t_dead))
+                if k_a >= k_dead:
+                    self._fall_back_to_pressure(t_dead)
+                else:
+                    k_b = min(k_b, k_dead)  # this block with the IMU, the next one without
             frames = st.frames(k_a, k_b)
             keep = frames % self.step == 0
             self.step_frames[self.step] = self.step_frames.get(self.step, 0) + (k_b - k_a)
@@ -488,18 +533,43 @@ class RealtimeEstimator:
                         # block must not double the step, a lasting rise still shows.
                         per_epoch = min(per_epoch, SPIKE_CLIP * self._cost_per_epoch)
                     self._cost_per_epoch = _ewma(self._cost_per_epoch, per_epoch, sel.size / 64.0)
+                    marginal = self.opt.cost_per_epoch_s
+                    if marginal is not None and marginal > 0:
+                        # What the block cost beyond its epochs at the warm-up's marginal
+                        # cost: the fixed cost of a block, which small blocks are made of.
+                        fixed = min(max(t1 - t0 - marginal * sel.size, 0.0),
+                                    SPIKE_CLIP * max(self._cost_per_block, marginal)
+                                    if np.isfinite(self._cost_per_block) else math.inf)  # fmt: skip
+                        self._cost_per_block = _ewma(self._cost_per_block, fixed, 1.0 / 16.0)
+                        self._blocks_since += 1
         if self.next >= st.n_ready and self.epochs_processed:
             self.caught_up = True
         return taken
 
     def _predicted(self, step: int) -> float:
-        """Utilisation expected at frame step ``step``: the loop's own work plus the filter's
-        measured cost per processed epoch at one epoch per ``step`` frames."""
+        """Utilisation expected at frame step ``step``: the loop's own work plus the filter's.
+
+        With the warm-up's marginal cost per epoch known (measured on large blocks), the
+        filter's is that cost at one epoch per ``step`` frames plus the measured fixed cost
+        of a block at the measured rate of blocks (at most one per epoch): at a slow
+        sender the blocks are small, and a cost per epoch measured on them would count
+        their fixed cost as if it grew with the epochs. Otherwise, the measured cost per
+        processed epoch at one epoch per ``step`` frames.
+        """
         speed = self._speed()
         assert speed is not None
-        period = 1.0 / (self.stream.frame_rate() * speed)
+        epochs_per_s = self.stream.frame_rate() * speed / step
         other = max(self._util - self._util_filter, 0.0)
-        return other + self._cost_per_epoch / (step * period)
+        marginal = self.opt.cost_per_epoch_s
+        if (
+            marginal is not None
+            and marginal > 0
+            and np.isfinite(self._cost_per_block)
+            and np.isfinite(self._block_rate)
+        ):
+            blocks = min(self._block_rate, epochs_per_s)
+            return other + marginal * epochs_per_s + self._cost_per_block * blocks
+        return other + self._cost_per_epoch * epochs_per_s
 
     def _speed(self) -> float | None:
         """The source's speed: measured when a source says, else the option (None: as
@@ -542,6 +612,9 @@ class RealtimeEstimator:
             self._filter_since = 0.0
             return
         frac = min(max(busy_s / wall_s, 0.0), 1.0)
+        self._block_rate = _ewma(self._block_rate, self._blocks_since / wall_s,
+                                 min(1.0, wall_s / self.opt.util_tau_s))  # fmt: skip
+        self._blocks_since = 0
         filt = min(self._filter_since / wall_s, frac)
         self._filter_since = 0.0
         w = min(1.0, wall_s / self.opt.util_tau_s)
@@ -831,8 +904,7 @@ class RealtimeEstimator:
         warnings += [
             f"IMU input {name} silent from t = {t0:.4f} s"
             + (f" to {t1:.4f} s" if t1 is not None else "")
-            + ": declared dead, held at its last value with a quarter of its range as "
-            "noise (the filter leaning on the pressures for that axis)"
+            + ": declared dead (held at its last value, a quarter of its range as noise)"
             for name, t0, t1 in dead
         ]
         first = (
@@ -845,6 +917,7 @@ class RealtimeEstimator:
             "process_model": None
             if self.model is None
             else ("imu" if self.stream.imu is not None else "ncr"),
+            "process_model_changes": self.model_changes,
             "speed": self.opt.speed,
             "sender_speed_measured": self.speed_measured,
             "frames": self.next,

@@ -254,7 +254,7 @@ def run_smooth(
     doc = read_prior_file(prior_path)
     shot = apply_transducer_prior(shot, doc, prior_path)
     atmosphere = shot_atmosphere(shot)
-    build = build_stream(shot, atmosphere, with_imu=imu is not False)
+    build = build_stream(shot, atmosphere, with_imu=imu is not False, require_imu=imu is True)
     prior, source = build_prior(
         shot, build.instants, atmosphere, doc, None if prior_path is None else Path(prior_path)
     )
