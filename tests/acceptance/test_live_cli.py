@@ -364,3 +364,70 @@ def test_recovering_what_is_not_a_journal_is_bad_input(tmp_path: Path, content: 
     res = _cevkf("live", "--recover", str(j), "-o", str(tmp_path / "out"))
     assert res.returncode == 3 and str(j) in res.stderr and "journal" in res.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_an_error_of_the_filter_still_writes_what_was_received(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """In-process, the filter made to fail part-way (a stand-in for a bug): the reception
+    goes on to the end of the shot, OUT holds every row sent, bit for bit, the failure is
+    named in the summary, and the command then reports the internal error (exit 1); the
+    journal is removed once OUT holds it all."""
+    import errno
+    import socket
+    import threading
+
+    from cevkf.cli import main
+    from cevkf.pipeline.live.live_job import sender_tables
+    from cevkf.pipeline.live.realtime import RealtimeEstimator
+    from cevkf.shot.io import read_shot
+    from cevkf.telemetry.sender import schedule, telemetry_document
+
+    real = RealtimeEstimator.process
+    calls = [0]
+
+    def failing(self: RealtimeEstimator, budget_s: float = float("inf")) -> int:
+        if self.epochs_processed > 0:
+            calls[0] += 1
+            if calls[0] == 3:
+                raise RuntimeError("a fault of the filter")
+        return real(self, budget_s)
+
+    monkeypatch.setattr(RealtimeEstimator, "process", failing)
+    monkeypatch.setenv("CEVKF_NO_PROGRESS", "1")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = tmp_path / "out"
+    code: list[int] = []
+    argv = ["live", "--listen", f"udp://127.0.0.1:{port}", "-o", str(out), "--rate", "0",
+            "--idle-timeout", "3", "-q"]  # fmt: skip
+    th = threading.Thread(target=lambda: code.append(main(argv)), daemon=True)
+    th.start()
+    deadline = time.monotonic() + 900
+    while time.monotonic() < deadline:  # until the receiver holds the port
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    break
+        time.sleep(0.05)
+    shot_dir = white_sample_shot()
+    doc, tables = sender_tables(shot_dir, read_shot(shot_dir))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for pk in schedule(tables, telemetry_document(doc, tables), session=5):
+            s.sendto(pk.data, ("127.0.0.1", port))
+            time.sleep(2e-4)
+    th.join(timeout=900)
+    assert code == [1]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped_by"] == "end of shot"
+    assert any("estimation failed (RuntimeError: a fault of the filter)" in n
+               for n in summary["notes"])  # fmt: skip
+    got = pd.read_csv(out / "shot" / "telemetry.csv")
+    orig = pd.read_csv(Path(shot_dir) / "telemetry.csv")
+    assert np.array_equal(orig.to_numpy(), got.to_numpy())
+    est = pd.read_csv(out / "estimates.csv")
+    assert 0 < len(est) < len(orig)
+    assert not Path(str(out) + ".journal").exists()

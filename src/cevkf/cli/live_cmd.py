@@ -28,7 +28,7 @@ def register(sub: Any) -> None:
         "packet, on SIGINT/SIGTERM or after --idle-timeout, and then writes OUT: shot/ (what "
         "was received, a shot 'cevkf show' and 'cevkf smooth' read), estimates.csv (every "
         "estimate streamed) and summary.json (counts, latency, whether it kept up); an error "
-        "of the filter still writes OUT first. Every packet is journaled on disk as it "
+        "of the filter stops the estimation, not the recording. Every packet is journaled on disk as it "
         "arrives: after a kill, --recover JOURNAL makes OUT from it. docs/replay.md.",
     )
     p.add_argument(
@@ -191,7 +191,7 @@ def _receive(args: argparse.Namespace) -> int:
         first_packet_timeout_s=args.first_packet_timeout,
     )
     flag, restore = _stop_flag()
-    failure: BaseException | None = None
+    failure: Exception | None = None
     with contextlib.ExitStack() as stack:
         fh = (
             sys.stdout
@@ -227,7 +227,8 @@ def _receive(args: argparse.Namespace) -> int:
 
                 session.run(should_stop)
             session.finish()
-        except Exception as exc:  # a fault of the filter: what was received is written first
+            failure = session.failure  # the estimation's: the reception went on
+        except Exception as exc:  # a fault of the receiver: what was received is written first
             failure = exc
             session.stop_reason = f"error: {type(exc).__name__}: {exc}"
             rx.finish()
@@ -266,7 +267,7 @@ def _receive(args: argparse.Namespace) -> int:
     journal_path.unlink(missing_ok=True)
     _print_summary(summary, session.stop_reason, args.output, paced=True)
     if failure is not None:
-        print(f"{NAME}: what was received is in {args.output}; the filter failed:",
+        print(f"{NAME}: what was received is in {args.output}; the estimation failed:",
               file=sys.stderr)  # fmt: skip
         raise failure
     return 0

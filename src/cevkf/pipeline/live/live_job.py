@@ -171,6 +171,8 @@ class LiveSession:
         self._convert: dict[str, Callable[[np.ndarray], None]] = {}
         self.started_wall = receiver.clock()
         self.stop_reason = ""
+        self.failure: Exception | None = None
+        self.failure_note = ""
 
     # --- the metadata ---------------------------------------------------------------------
 
@@ -245,7 +247,30 @@ class LiveSession:
     # --- running --------------------------------------------------------------------------
 
     def step(self, final: bool = False) -> None:
-        """Take what has arrived, hand released rows on, run the filter a little."""
+        """Take what has arrived, hand released rows on, run the filter a little.
+
+        An error of the stream or the filter (a bug) stops the estimation, not the
+        reception: it is kept in :attr:`failure` and the recording goes on to the end.
+        """
+        if self.failure is not None:
+            return
+        try:
+            self._step(final)
+        except Exception as exc:  # a bug of the estimation: the record comes first
+            self.failure = exc
+            t = (
+                self.stream.ep_t.view[-1]
+                if self.stream is not None and self.stream.n_frames
+                else None
+            )
+            self.failure_note = (
+                f"the estimation failed ({type(exc).__name__}: {exc})"
+                + (f" at t = {float(t):.4f} s" if t is not None else "")
+                + ": no estimates after it; the reception went on and everything received "
+                "is recorded"
+            )
+
+    def _step(self, final: bool) -> None:
         rx = self.rx
         if self.stream is None and rx.shot_doc is not None:
             self._start()
@@ -426,6 +451,8 @@ class LiveSession:
             doc["reception"] = {k: v for k, v in reception.items() if k != "examples"}
             (shot_dir / METADATA_FILE).write_text(json.dumps(doc, indent=2) + "\n")
         estimation = None
+        if self.failure_note:
+            notes.append(self.failure_note)
         if self.est is not None:
             cols = self.est.columns()
             pd.DataFrame(self.rows_out, columns=cols).to_csv(
