@@ -28,8 +28,9 @@ def register(sub: Any) -> None:
         "packet, on SIGINT/SIGTERM or after --idle-timeout, and then writes OUT: shot/ (what "
         "was received, a shot 'cevkf show' and 'cevkf smooth' read), estimates.csv (every "
         "estimate streamed) and summary.json (counts, latency, whether it kept up); an error "
-        "of the filter stops the estimation, not the recording. Every packet is journaled on disk as it "
-        "arrives: after a kill, --recover JOURNAL makes OUT from it. docs/replay.md.",
+        "of the filter stops the estimation, not the recording. Every packet is journaled on "
+        "disk as it arrives: after a kill, --recover JOURNAL makes OUT from it. "
+        "docs/replay.md.",
     )
     p.add_argument(
         "--listen",
