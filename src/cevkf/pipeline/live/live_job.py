@@ -283,19 +283,28 @@ class LiveSession:
         else:
             self.stream.update()
         self.est.note_ready()
-        self.est.process(budget_s=math.inf if final else 4.0 * self.opt.tick_s)
+        self.est.process(budget_s=math.inf if final else 4.0 * self.tick_s())
+
+    def tick_s(self) -> float:
+        """The loop's period: ``tick_s`` of wall time at a real-time sender, longer by the
+        sender's slowness (a block then spans the same shot time, and its fixed cost is
+        paid as often per second of shot), at most half the latency allowed."""
+        speed = self.rx.sender_clock.speed()
+        tick = self.opt.tick_s
+        if speed is not None and 0 < speed < 1:
+            tick = min(tick / speed, max(0.5 * self.opt.realtime.max_lag_s, tick))
+        return tick
 
     def run(self, should_stop: Callable[[], bool]) -> str:
         """Receive and estimate until the end packet, ``should_stop`` or the idle timeout.
 
-        Datagrams are read as they come; every ``tick_s`` the rows released
+        Datagrams are read as they come; every :meth:`tick_s` the rows released
         so far go to the filter (one pass), and the busy fraction of the loop
         (time not spent waiting for datagrams) is the filter's load.
         """
         rx = self.rx
         end_seen: float | None = None
-        tick = self.opt.tick_s
-        next_tick = rx.clock() + tick
+        next_tick = rx.clock() + self.opt.tick_s
         pass_start = rx.clock()
         idle_at_start = rx.idle_s
         while True:
@@ -329,7 +338,7 @@ class LiveSession:
                 continue
             self.step()
             now = rx.clock()
-            next_tick = max(next_tick + tick, now)
+            next_tick = max(next_tick + self.tick_s(), now)
             if self.est is not None:
                 wall = now - pass_start
                 self.est.note_load(wall - (rx.idle_s - idle_at_start), wall)

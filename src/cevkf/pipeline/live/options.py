@@ -51,8 +51,9 @@ class RealtimeOptions:
     max_frame_step : int
     util_high, util_target, util_low : float
         Utilisation (busy fraction of the source loop) above which the step
-        rises (to the smallest power of two predicted below ``util_target``),
-        and below which it halves.
+        rises (to the smallest power of two predicted below ``util_target``, or
+        within 0.02 of the best when none is), and below which it halves (as it
+        does when the halved step is predicted 0.05 below ``util_target``).
     util_tau_s : float
         Time constant of the utilisation average (s); also the least time
         between two doublings.

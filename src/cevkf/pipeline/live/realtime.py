@@ -641,11 +641,23 @@ class RealtimeEstimator:
             m = 2 * self.step
             while m < top and self._predicted(m) > self.opt.util_target:
                 m *= 2
-            self.step = min(m, top)
+            m = min(m, top)
+            # Where the fixed costs dominate a larger step hardly helps: the smallest
+            # step predicted within 0.02 of the one chosen, and none if none helps.
+            best = self._predicted(m)
+            while m > 2 * self.step and self._predicted(m // 2) <= best + 0.02:
+                m //= 2
+            if load - self._predicted(m) > 0.02:
+                self.step = m
         elif (
-            load < self.opt.util_low
-            and self.step > 1
+            self.step > 1
             and since >= self.opt.hold_s
+            and (
+                load < self.opt.util_low
+                # A load of fixed costs never falls below util_low: halve when the
+                # halved step is predicted clearly below the target too.
+                or self._predicted(self.step // 2) < self.opt.util_target - 0.05
+            )
             and self._predicted(self.step // 2) < self.opt.util_target
         ):
             self.step //= 2
