@@ -19,7 +19,6 @@ came:
 from __future__ import annotations
 
 import functools
-import socket
 import tempfile
 from datetime import timedelta
 from pathlib import Path
@@ -127,9 +126,7 @@ def link(draw: st.DrawFn) -> tuple[list[bytes], bool]:
 
 
 def _received(wire: list[bytes]) -> TelemetryReceiver:
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rx = TelemetryReceiver(sock, window_s=5e-3, window_wall_s=0.02, clock=lambda: 0.0)
-    sock.close()
+    rx = TelemetryReceiver(None, window_s=5e-3, window_wall_s=0.02, clock=lambda: 0.0)
     for k, d in enumerate(wire):
         rx.handle(d, 1e-4 * k)
     rx.finish()

@@ -3,7 +3,6 @@ reception recovered from it equals the reception itself (no sockets here)."""
 
 from __future__ import annotations
 
-import socket
 from pathlib import Path
 
 import numpy as np
@@ -113,9 +112,7 @@ def test_a_reception_recovered_from_its_journal_is_the_reception(
     """The live receiver fed the link's datagrams, and the same datagrams journaled then
     recovered: the same counts (garbage aside: it is not journaled) and tables, bit for
     bit; the recovered shot written reads back."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    live = TelemetryReceiver(sock, window_s=5e-3, window_wall_s=0.02, clock=lambda: 0.0)
-    sock.close()
+    live = TelemetryReceiver(None, window_s=5e-3, window_wall_s=0.02, clock=lambda: 0.0)
     for k, d in enumerate(wire):
         live.handle(d, 1e-3 * k)
     live.finish()
