@@ -84,7 +84,7 @@ def register(sub: Any) -> None:
         "--recover",
         metavar="JOURNAL",
         help="do not listen: make OUT from the journal a killed reception left (its shot "
-        "and counts; the estimates streamed are in --estimates' file)",
+        "and counts; the estimates streamed are in --estimates' file) (default: listen)",
     )
     add_quiet(p)
     p.set_defaults(func=run, parser=p)
