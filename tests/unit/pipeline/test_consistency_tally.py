@@ -42,3 +42,24 @@ def test_an_empty_tally_reports_no_epochs() -> None:
     t = NisTally()
     t.add(np.zeros(3), np.zeros(3, dtype=int))
     assert t.statistics()["epochs"] == 0
+
+
+def test_a_gate_that_rejects_much_more_than_outliers_is_told() -> None:
+    """The NIS gate's share of the usable samples against GATED_SHARE_WARN (counted by
+    hand here), and the longest gap between frames named when it is several periods."""
+    from cevkf.estimators.ekf import STATUS_GATED, STATUS_UNUSABLE, STATUS_USED
+    from cevkf.pipeline.quality.consistency import GATED_SHARE_WARN, gate_notes
+
+    t = np.arange(200) / 2300.0
+    t_gap = np.concatenate([t[:100], t[100:] + 0.022])
+    status = np.full(1800, STATUS_USED)
+    status[:40] = STATUS_UNUSABLE  # not usable: not counted either way
+    n_bad = int(GATED_SHARE_WARN * 1760)  # exactly at the bound: not told
+    status[40 : 40 + n_bad] = STATUS_GATED
+    assert gate_notes(status, t_gap) == []
+    status[40 : 40 + 528] = STATUS_GATED  # 30 % of the 1 760 usable
+    (note,) = gate_notes(status, t_gap)
+    assert "528 of the 1760 usable" in note and "(30 %)" in note
+    assert "longest gap between frames is 22.4 ms (52 frame periods)" in note
+    (note,) = gate_notes(status, t)
+    assert "longest gap" not in note

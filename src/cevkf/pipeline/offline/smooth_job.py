@@ -78,6 +78,7 @@ from cevkf.pipeline.offline.batch_job import (
     shift_consider,
 )
 from cevkf.pipeline.quality.consistency import (
+    gate_notes,
     nis_allowed_interval,
     nis_notes,
     nis_statistics,
@@ -406,6 +407,7 @@ def consistency_of(
     nis = nis_statistics(run.filtered)
     lo, hi, share = nis_allowed_interval(nis, run.build.instants, shot)
     run.notes.extend(nis_notes(nis, lo, hi, f"causal {run.filtered.method.upper()}"))
+    run.notes.extend(gate_notes(run.filtered.sample_status, run.build.stream.epoch_t_s))
     out: dict[str, Any] = {
         "nis_per_dof": nis["nis_per_dof"],
         "nis_per_dof_allowed": [lo, hi],

@@ -27,6 +27,7 @@ import numpy as np
 
 from cevkf.core.types import FloatArray
 from cevkf.estimators.batch import PressureData
+from cevkf.estimators.ekf import STATUS_GATED, STATUS_USED
 from cevkf.estimators.sequential import FilterResult, FlightEstimate
 from cevkf.pipeline.models.static_error import instant_readings, shape_terms
 from cevkf.pipeline.quality.metrics import chi2_ppf, score_flight, truth_flight
@@ -232,12 +233,44 @@ def nis_notes(nis: dict[str, Any], lo: float, hi: float, label: str = "causal fi
     return notes
 
 
+# More of the usable samples than this rejected by the NIS gate is no longer outliers.
+GATED_SHARE_WARN = 0.05
+
+
+def gate_notes(status: np.ndarray, epoch_t_s: FloatArray, label: str = "smoother") -> list[str]:
+    """A warning when the NIS gate rejected more than :data:`GATED_SHARE_WARN` of the
+    usable pressure samples (``status``: the final pass's sample status): the filter has
+    then most likely lost the flight, and its gate keeps it lost. The record's longest
+    gap between frames is named when it is several frame periods (lost frames: the
+    motion model carries the flight across them)."""
+    gated = int(np.sum(status == STATUS_GATED))
+    usable = gated + int(np.sum(status == STATUS_USED))
+    if usable == 0 or gated <= GATED_SHARE_WARN * usable:
+        return []
+    gap = ""
+    dt = np.diff(np.asarray(epoch_t_s, dtype=float))
+    if dt.size:
+        typical, longest = float(np.median(dt)), float(dt.max())
+        if longest > 5.0 * typical:
+            gap = (f"; the record's longest gap between frames is {1e3 * longest:.1f} ms "
+                   f"({longest / typical:.0f} frame periods)")  # fmt: skip
+    return [
+        f"the NIS gate rejected {gated} of the {usable} usable pressure samples "
+        f"({100.0 * gated / usable:.0f} %), far more than outliers: the {label} has most "
+        f"likely lost the flight{gap}; its estimates and sigmas are not to be trusted "
+        "(cevkf batch, which carries no motion model across gaps, is the estimate to "
+        "compare with)"
+    ]
+
+
 __all__ = [
+    "GATED_SHARE_WARN",
     "MIN_MEAN_NEES",
     "MIN_SHARE",
     "NOISE_TOLERANCE",
     "NisTally",
     "allowed_interval",
+    "gate_notes",
     "nis_allowed_interval",
     "nis_notes",
     "nis_statistics",
