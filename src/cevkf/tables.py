@@ -151,6 +151,16 @@ def load_json(path: str | Path, *, what: str = "metadata", missing: str | None =
     return doc
 
 
+def json_default(obj: Any) -> Any:
+    """``json.dumps``'s ``default`` for numpy values: scalars as Python numbers, arrays as
+    lists; anything else is not serialisable (``TypeError``)."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
 def read_json_object(path: str | Path, *, what: str, missing: str | None = None) -> dict[str, Any]:
     """Read a JSON file that must hold an object (:func:`load_json`'s checks); errors name it."""
     doc = load_json(path, what=what, missing=missing)

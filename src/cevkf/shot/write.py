@@ -23,6 +23,7 @@ from cevkf.shot.model import (
     Channel,
     Shot,
 )
+from cevkf.tables import json_default
 
 
 def _channel_columns(ch: Channel) -> tuple[str, str]:
@@ -104,16 +105,6 @@ def _metadata_doc(shot: Shot, fmt: str, tables: dict[str, str]) -> dict[str, Any
     return doc
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, tuple):
-        return list(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
-
-
 def write_shot(
     shot: Shot, directory: str | Path, *, fmt: str = "csv", overwrite: bool = False
 ) -> Path:
@@ -168,5 +159,5 @@ def write_shot(
                 {"tap": list(tt.tap_ids), "scale": tt.scale, "bias_pa": tt.bias_pa}
             ).to_csv(tmp / "truth_taps.csv", index=False, float_format="%.17g")
         doc = _metadata_doc(shot, fmt, tables)
-        (tmp / METADATA_FILE).write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
+        (tmp / METADATA_FILE).write_text(json.dumps(doc, indent=2, default=json_default) + "\n")
     return target

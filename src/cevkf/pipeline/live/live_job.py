@@ -35,7 +35,7 @@ from cevkf.pipeline.live.realtime import RealtimeEstimator, RealtimeOptions
 from cevkf.pipeline.live.replay_job import make_stream
 from cevkf.shot.io import METADATA_FILE, RADAR_COLUMNS, read_shot
 from cevkf.shot.model import CHANNEL_KINDS, PHYSICAL_LIMIT, Shot
-from cevkf.tables import read_json_object
+from cevkf.tables import json_default, read_json_object
 from cevkf.telemetry.journal import JournalContents
 from cevkf.telemetry.receiver import (
     MetadataError,
@@ -483,7 +483,9 @@ class LiveSession:
             "notes": notes,
             **extra,
         }
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_plain) + "\n")
+        (out_dir / "summary.json").write_text(
+            json.dumps(summary, indent=2, default=json_default) + "\n"
+        )
         return summary
 
 
@@ -518,14 +520,6 @@ def recovered_session(
     session.started_wall = journal.datagrams[0][1] if journal.datagrams else 0.0
     session.stop_reason = "recovered from a journal"
     return session
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
 __all__ = ["LiveOptions", "LiveSession", "recovered_session", "sender_tables"]

@@ -89,7 +89,7 @@ from cevkf.pipeline.quality.metrics import truth_flight
 from cevkf.pipeline.quality.radar_check import radar_agreement, radar_notes
 from cevkf.shot.checks import check_shot
 from cevkf.shot.model import Shot
-from cevkf.tables import atomic_path, write_csv_atomic
+from cevkf.tables import atomic_path, json_default, write_csv_atomic
 
 # Pass limits: most shots settle in 4-6 IMU-aided passes; the pressure-only model starts
 # far off (no kinematics) and took 10-18 on 0.15-0.3-s shots (5 left every one of 48 grid
@@ -634,7 +634,7 @@ def write_smooth_outputs(
         **extra,
     }
     with atomic_path(out_dir / "summary.json") as tmp:
-        tmp.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+        tmp.write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
     return summary
 
 
@@ -655,14 +655,6 @@ def sample_residuals_at(
     sample_residuals(ki.kind, ki.lead, ki.n_taps, ki.scales, measurement_tuple(ki), ki.ep_first,
                      ki.seg_t, ki.seg_u, np.ascontiguousarray(x), out)  # fmt: skip
     return out
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
 def flight_error_table(run: SmoothRun, shot: Shot) -> pd.DataFrame | None:
