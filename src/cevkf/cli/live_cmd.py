@@ -266,7 +266,7 @@ def _receive(args: argparse.Namespace) -> int:
         )
     # OUT holds everything the journal does now.
     journal_path.unlink(missing_ok=True)
-    _print_summary(summary, session.stop_reason, args.output, paced=True)
+    _print_summary(summary, args.output, paced=True)
     if failure is not None:
         print(f"{NAME}: what was received is in {args.output}; the estimation failed:",
               file=sys.stderr)  # fmt: skip
@@ -314,7 +314,7 @@ def _recover(args: argparse.Namespace) -> int:
     }
     with output_directory(args.output, **rules) as out:
         summary = session.write(out.path, extra)
-    _print_summary(summary, session.stop_reason, args.output, paced=False)
+    _print_summary(summary, args.output, paced=False)
     if contents.torn_bytes:
         print(
             f"{NAME}: note: the journal's last {contents.torn_bytes} bytes were a record cut "
@@ -324,12 +324,12 @@ def _recover(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(summary: dict[str, Any], stopped: str, output: str, *, paced: bool) -> None:
+def _print_summary(summary: dict[str, Any], output: str, *, paced: bool) -> None:
     from cevkf.cli.replay_cmd import print_report
 
     rec = summary["reception"]
     print(
-        f"{NAME}: stopped ({stopped}): {rec['datagrams']} datagrams: "
+        f"{NAME}: stopped ({summary['stopped_by']}): {rec['datagrams']} datagrams: "
         f"{rec['in_order']} in order, {rec['reordered']} reordered, {rec['duplicate']} "
         f"duplicate, {rec['garbage']} garbage, {rec['truncated']} truncated, {rec['corrupt']} "
         f"corrupt, {rec['foreign']} of another session; {rec['packets_lost']} of "

@@ -170,6 +170,12 @@ DEAD_AFTER_S = 0.05
 DEAD_SAMPLES = 40
 
 
+def dead_bound(dt: float, after_s: float = DEAD_AFTER_S) -> float:
+    """How long an input of sample spacing ``dt`` (s) may go without a usable sample
+    before it is dead: :data:`DEAD_SAMPLES` spacings, and at least ``after_s``."""
+    return max(DEAD_SAMPLES * dt, after_s) if dt > 0 else after_s
+
+
 def dead_stretches(
     names: list[str], kept_t: list[FloatArray], dts: list[float], t_lo: float, t_hi: float
 ) -> list[tuple[str, float, float]]:
@@ -179,7 +185,7 @@ def dead_stretches(
     input): (input, from, to), s."""
     out = []
     for c, (name, t, dt) in enumerate(zip(names, kept_t, dts, strict=True)):
-        bound = max(DEAD_SAMPLES * dt, DEAD_AFTER_S) if dt > 0 else DEAD_AFTER_S
+        bound = dead_bound(dt)
         edges = np.concatenate([[t_lo], t, [t_hi]])
         for g in np.flatnonzero(np.diff(edges) > bound):
             a, b = float(edges[g]), float(edges[g + 1])

@@ -19,10 +19,11 @@ With ``warmup`` at least the record's length everything is decided at
 (a test holds them equal).
 
 A **dead channel** — with ``dead_after_s`` given (the live stream gives
-:data:`DEAD_AFTER_S`), one whose last kept sample is more than :data:`DEAD_SAMPLES`
-sample spacings and ``dead_after_s`` older than the newest sample of any IMU
-channel: a silent gyro, or one sending only non-finite values — would
-otherwise hold the inputs back for good (its hold reaches only half-way to a
+:data:`cevkf.pipeline.inputs.imu_inputs.DEAD_AFTER_S`), one whose last kept sample is
+more than :func:`~cevkf.pipeline.inputs.imu_inputs.dead_bound` (40 sample spacings, and
+at least ``dead_after_s``) older than the newest sample of any IMU channel: a
+silent gyro, or one sending only non-finite values — would otherwise hold the
+inputs back for good (its hold reaches only half-way to a
 next sample that does not come). It is declared dead: its last value is held
 from then on with a saturated sample's sigma (a quarter of its range, the same
 "value unknown within the range" the screening gives a sample at the rail) as a
@@ -51,14 +52,7 @@ import numpy as np
 from cevkf.core.types import FloatArray
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.estimators.stream import ImuInputs
-
-# A dead input: DEAD_SAMPLES of its spacings and DEAD_AFTER_S without a kept sample,
-# behind the newest (a table released late, within the reorder window, is not dead).
-from cevkf.pipeline.inputs.imu_inputs import (
-    DEAD_SAMPLES,
-    ChannelReport,
-    robust_noise_sigma,
-)
+from cevkf.pipeline.inputs.imu_inputs import ChannelReport, dead_bound, robust_noise_sigma
 from cevkf.pipeline.inputs.rails import Rails
 from cevkf.shot.model import Channel
 from cevkf.telemetry.buffers import GrowingArray
@@ -506,7 +500,7 @@ class CausalImu:
         newest = max(float(st.t.view[-1]) for st in self.states)
         for name, st in zip(IMU_INPUTS, self.states, strict=True):
             last = float(st.kept_t.view[-1])
-            bound = max(DEAD_SAMPLES * st.dt, after_s) if st.dt > 0 else after_s
+            bound = dead_bound(st.dt, after_s)
             if st.dead_since is None:
                 if newest - last <= bound:
                     continue

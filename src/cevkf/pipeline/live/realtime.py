@@ -58,7 +58,7 @@ from cevkf.estimators.sequential import (
     FilterResult,
     FlightEstimate,
 )
-from cevkf.estimators.statespace import KIND_IMU, StateLayout, flight_batch
+from cevkf.estimators.statespace import KIND_IMU, KIND_NCR, StateLayout, flight_batch
 from cevkf.estimators.stepper import Stepper
 from cevkf.estimators.stream import SampleStream
 from cevkf.layouts import TapLayout
@@ -250,7 +250,6 @@ class RealtimeEstimator:
         # The IMU-aided model gives way to the pressure-only one when an IMU input dies.
         self.imu_in_use = stream.imu is not None
         self.model_changes: list[dict[str, Any]] = []
-        self._model_ncr: FilterModel | None = None
         self.rows_written = 0
         self.latency = GrowingArray()
         self.lat_ready = GrowingArray()  # when each processed epoch became ready
@@ -316,7 +315,6 @@ class RealtimeEstimator:
             uncertainty=self.pressure_db.uncertainty,
             shapes=self.opt.shapes,  # none without model_cal (filter_model)
         )
-        self._model_ncr = model
         if st.imu is not None:
             model = model.with_kind(KIND_IMU)
         if self.opt.tap_noise_scale != 1.0:
@@ -367,12 +365,12 @@ class RealtimeEstimator:
         """From ``t0`` on, the pressure-only model: restarted there from a fit of the taps
         (an IMU input held with no information makes the IMU-aided model wrong, not just
         uncertain; measured in docs/replay.md, Limits)."""
-        assert self._model_ncr is not None and self.model is not None
+        assert self.model is not None
         imu = self.stream.imu
         assert imu is not None
         names = ", ".join(name for name, t, _ in imu.dead if t == t0)
         self.imu_in_use = False
-        self.model = dataclasses.replace(self._model_ncr, imu_prior=self.model.imu_prior)
+        self.model = self.model.with_kind(KIND_NCR)
         self._index_model()
         self.stepper = None
         self.prev = -1
@@ -537,9 +535,9 @@ class RealtimeEstimator:
                     if marginal is not None and marginal > 0:
                         # What the block cost beyond its epochs at the warm-up's marginal
                         # cost: the fixed cost of a block, which small blocks are made of.
-                        fixed = min(max(t1 - t0 - marginal * sel.size, 0.0),
-                                    SPIKE_CLIP * max(self._cost_per_block, marginal)
-                                    if np.isfinite(self._cost_per_block) else math.inf)  # fmt: skip
+                        cap = (SPIKE_CLIP * max(self._cost_per_block, marginal)
+                               if np.isfinite(self._cost_per_block) else math.inf)  # fmt: skip
+                        fixed = min(max(t1 - t0 - marginal * sel.size, 0.0), cap)
                         self._cost_per_block = _ewma(self._cost_per_block, fixed, 1.0 / 16.0)
                         self._blocks_since += 1
         if self.next >= st.n_ready and self.epochs_processed:
@@ -649,18 +647,14 @@ class RealtimeEstimator:
                 m //= 2
             if load - self._predicted(m) > 0.02:
                 self.step = m
-        elif (
-            self.step > 1
-            and since >= self.opt.hold_s
-            and (
-                load < self.opt.util_low
-                # A load of fixed costs never falls below util_low: halve when the
-                # halved step is predicted clearly below the target too.
-                or self._predicted(self.step // 2) < self.opt.util_target - 0.05
-            )
-            and self._predicted(self.step // 2) < self.opt.util_target
-        ):
-            self.step //= 2
+        elif self.step > 1 and since >= self.opt.hold_s:
+            half = self._predicted(self.step // 2)
+            # A load of fixed costs never falls below util_low: halve also when the halved
+            # step is predicted clearly below the target.
+            if half < self.opt.util_target and (
+                load < self.opt.util_low or half < self.opt.util_target - 0.05
+            ):
+                self.step //= 2
         if self.step != old:
             self._last_change_wall = now
             ep = self.stream.ep_t.view
