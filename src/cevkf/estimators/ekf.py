@@ -38,6 +38,7 @@ from cevkf.estimators.ekf_predict import (
 )
 from cevkf.estimators.statespace import (
     KIND_IMU,
+    KIND_NCR,
     KIND_RESET,
     PressureTuple,
     flight_at,
@@ -280,6 +281,18 @@ GROSS_FACTOR = 4.0
 QUICK_PASS = 0.5
 
 
+# A pressure-only prediction whose alpha or beta sigma exceeds this (rad) is wide: after
+# a gap in the record the flight is barely known, and one epoch's taps must find it.
+WIDE_SIGMA_RAD = 0.1
+
+
+@numba.njit(cache=True)
+def wide_prediction(kind: int, p: FloatArray) -> bool:
+    """Whether a prediction leaves the flow angles barely known (``ncr`` only: its lead
+    block holds alpha and beta at 1 and 2)."""
+    return kind == KIND_NCR and max(p[1, 1], p[2, 2]) > WIDE_SIGMA_RAD**2
+
+
 @numba.njit(cache=True)
 def _max_used_nis(s_nis: FloatArray, s_ok: np.ndarray, excluded: np.ndarray, a0: int) -> float:
     """Largest NIS of the epoch's samples used in the update."""
@@ -298,8 +311,8 @@ def _ekf_epoch(
     a0: int,
     x: FloatArray,
     p: FloatArray,
-    nominal: FloatArray,
-    use_nominal: bool,
+    lin: FloatArray,
+    use_lin: bool,
     lead: int,
     n_taps: int,
     scales: bool,
@@ -318,6 +331,10 @@ def _ekf_epoch(
 ) -> tuple[float, int]:
     """Sequential scalar updates of epoch ``k`` with its usable, non-excluded samples.
 
+    With ``use_lin`` every reading is linearised at ``lin`` (a nominal trajectory's
+    epoch, or an iterate of :func:`_iterated_epoch`): the result is then the exact
+    minimum of the linearised problem; otherwise at the running state.
+
     Then the epoch's finite a priori flight parameters as pseudo-measurements.
     Returns the sum of the taps' NIS and the number of tap samples used. With
     ``gross > 0`` a sample whose sequential NIS (its innovation against the
@@ -335,9 +352,9 @@ def _ekf_epoch(
         i = a0 + c
         if not s_ok[i] or excluded[c]:
             continue
-        xlin = nominal[k] if use_nominal else x
+        xlin = lin if use_lin else x
         hv = sample_reading(kind, k, i, xlin, lead, n_taps, scales, meas, u6, h, True, sj, se)
-        if use_nominal:
+        if use_lin:
             for q in range(n):
                 hv += h[q] * (x[q] - xlin[q])
         hbuf[c] = h
@@ -355,19 +372,317 @@ def _ekf_epoch(
         var = prior_var[k, c]
         if not np.isfinite(var):
             continue
-        xlin = nominal[k] if use_nominal else x
+        xlin = lin if use_lin else x
         fl = flight_at(kind, xlin[:lead], 0.0, u6, ep_a[k], scales, jac)
         hv = fl[c]
         for q in range(n):
             h[q] = 0.0
         for q in range(lead):
             h[q] = jac[c, q]
-        if use_nominal:
+        if use_lin:
             for q in range(lead):
                 hv += h[q] * (x[q] - xlin[q])
         # Not counted in the NIS: a per-epoch share of a radar fix is not an independent
         # measurement of the epoch (its sigma is inflated to count once per fix).
         scalar_update(x, p, h, prior_mean[k, c] - hv, var, 0.0, u, kg)
+    return nis_sum, m
+
+
+# The iterated update of a wide prediction (:func:`_iterated_epoch`): at most this many
+# Gauss-Newton steps, each halved at most STEP_HALVINGS times until the cost decreases;
+# converged when no lead state moves by more than WIDE_STEP_TOL (rad, rad/s, Mach).
+WIDE_ITERATIONS = 12
+STEP_HALVINGS = 8
+WIDE_STEP_TOL = 1e-10
+COST_ROUNDOFF = 1e-12
+
+
+@numba.njit(cache=True)
+def _map_cost(
+    kind: int,
+    k: int,
+    a0: int,
+    x: FloatArray,
+    x_pred: FloatArray,
+    p_chol: FloatArray,
+    lead: int,
+    n_taps: int,
+    scales: bool,
+    meas: _Meas,
+    prior_mean: FloatArray,
+    prior_var: FloatArray,
+    u6: FloatArray,
+    excluded: np.ndarray,
+    jac: FloatArray,
+    work: FloatArray,
+) -> float:
+    """The epoch's a posteriori cost at ``x``, exactly (no linearisation): its used samples'
+    squared normalised residuals, its a priori flight parameters', and the prediction's
+    ``(x - x_pred)^T P_pred^-1 (x - x_pred)`` through the lower factor ``p_chol``."""
+    s_val, s_ok, r_var, s_tap = meas[5], meas[6], meas[7], meas[4]
+    n = x.shape[0]
+    sj, se = scratch(lead, meas)
+    h = np.empty(n)
+    cost = 0.0
+    for c in range(excluded.shape[0]):
+        i = a0 + c
+        if not s_ok[i] or excluded[c]:
+            continue
+        hv = sample_reading(kind, k, i, x, lead, n_taps, scales, meas, u6, h, False, sj, se)
+        cost += (s_val[i] - hv) ** 2 / r_var[s_tap[i]]
+    fl = flight_at(kind, x[:lead], 0.0, u6, meas[2][k], scales, jac)
+    for c in range(3):
+        if np.isfinite(prior_var[k, c]):
+            cost += (prior_mean[k, c] - fl[c]) ** 2 / prior_var[k, c]
+    for i in range(n):  # forward substitution: work = L^-1 (x - x_pred)
+        acc = x[i] - x_pred[i]
+        for j in range(i):
+            acc -= p_chol[i, j] * work[j]
+        work[i] = acc / p_chol[i, i]
+        cost += work[i] * work[i]
+    return cost
+
+
+@numba.njit(cache=True)
+def _same_branch(lin: FloatArray, ref: FloatArray) -> None:
+    """The flow direction of an ``ncr`` state ``lin`` (alpha, beta at 1, 2; their rates at
+    4, 5) written on ``ref``'s branch: beta within [-pi/2, pi/2] (``(alpha + pi, pi - beta)``
+    is the same direction, the beta rate reversed), alpha within pi of ``ref``'s. A far
+    iterate can end on an alias, and the posterior, linearised there about a prediction
+    on another branch, would be neither."""
+    if np.cos(lin[2]) < 0.0:
+        lin[1] += np.pi
+        lin[2] = np.pi - lin[2]
+        lin[5] = -lin[5]
+    lin[2] = np.arcsin(np.sin(lin[2]))
+    lin[1] -= 2.0 * np.pi * np.round((lin[1] - ref[1]) / (2.0 * np.pi))
+
+
+@numba.njit(cache=True)
+def _gauss_newton(
+    kind: int,
+    k: int,
+    a0: int,
+    lin: FloatArray,
+    cost: float,
+    x: FloatArray,
+    p: FloatArray,
+    x_pred: FloatArray,
+    p_pred: FloatArray,
+    p_chol: FloatArray,
+    lead: int,
+    n_taps: int,
+    scales: bool,
+    meas: _Meas,
+    prior_mean: FloatArray,
+    prior_var: FloatArray,
+    u6: FloatArray,
+    excluded: np.ndarray,
+    s_nis: FloatArray,
+    h: FloatArray,
+    u: FloatArray,
+    kg: FloatArray,
+    jac: FloatArray,
+    hbuf: FloatArray,
+    work: FloatArray,
+    cand: FloatArray,
+) -> float:
+    """Gauss-Newton on the epoch's a posteriori cost from ``lin`` (cost ``cost``), in place:
+    each step the minimum of the problem linearised at the iterate (the sequential
+    updates from the prediction with that one linearisation), halved until the exact
+    cost (:func:`_map_cost`) does not increase (beyond :data:`COST_ROUNDOFF` of it).
+    Returns the cost reached."""
+    n = x.shape[0]
+    for _ in range(WIDE_ITERATIONS):
+        x[:] = x_pred
+        p[:, :] = p_pred
+        _ekf_epoch(kind, k, a0, x, p, lin, True, lead, n_taps, scales, meas, prior_mean,
+                   prior_var, u6, excluded, s_nis, h, u, kg, jac, hbuf, 0.0)  # fmt: skip
+        lam = 1.0
+        accepted = False
+        c_new = cost
+        for _h in range(STEP_HALVINGS + 1):
+            for i in range(n):
+                cand[i] = lin[i] + lam * (x[i] - lin[i])
+            c_new = _map_cost(kind, k, a0, cand, x_pred, p_chol, lead, n_taps, scales, meas,
+                              prior_mean, prior_var, u6, excluded, jac, work)  # fmt: skip
+            # Within round-off of the cost a step is taken: near the minimum the cost is
+            # flat to sqrt(eps) of the state, and a strict test would stop the iteration
+            # anywhere in that flat (two correct implementations: 1e-8 sigma apart).
+            if c_new <= cost + COST_ROUNDOFF * (1.0 + cost):
+                accepted = True
+                break
+            lam *= 0.5
+        if not accepted:
+            break
+        moved = 0.0
+        for i in range(lead):
+            moved = max(moved, abs(cand[i] - lin[i]))
+        lin[:] = cand
+        cost = c_new
+        if moved < WIDE_STEP_TOL:
+            break
+    return cost
+
+
+# Starts of the iterated update besides the prediction and the one-pass update: total
+# angle of attack 10, 20 and 30 degrees in eight wind directions, and zero (as the start
+# of the record, ``initial.fit_epoch``).
+START_TOTAL_DEG = (10.0, 20.0, 30.0)
+START_DIRECTIONS = 8
+
+
+@numba.njit(cache=True)
+def _iterated_epoch(
+    kind: int,
+    k: int,
+    a0: int,
+    x: FloatArray,
+    p: FloatArray,
+    x_pred: FloatArray,
+    p_pred: FloatArray,
+    lead: int,
+    n_taps: int,
+    scales: bool,
+    meas: _Meas,
+    prior_mean: FloatArray,
+    prior_var: FloatArray,
+    u6: FloatArray,
+    excluded: np.ndarray,
+    s_nis: FloatArray,
+    h: FloatArray,
+    u: FloatArray,
+    kg: FloatArray,
+    jac: FloatArray,
+    hbuf: FloatArray,
+    p_chol: FloatArray,
+) -> tuple[float, int]:
+    """The update of an epoch after a wide prediction, iterated to the a posteriori minimum.
+
+    After a gap in the record the flight is barely known (:func:`wide_prediction`), and
+    one pass of sequential updates, each linearised where the last one left the state,
+    stops where the first few samples pulled it (measured: degrees off, its covariance
+    too tight, and the filter lost for good). Here the epoch is solved as the problem it
+    is — its samples, its a priori flight parameters and the prediction — by
+    :func:`_gauss_newton` from several starts (the pressure model is not convex in the
+    flow angles): the one-pass update, the prediction, and the prediction with its flow
+    angles set as at the start of the record (:data:`START_TOTAL_DEG`); the lowest cost
+    wins, written on the prediction's branch of the flow direction. The posterior is the
+    update linearised there. Returns what :func:`_ekf_epoch` returns.
+    """
+    n = x.shape[0]
+    lin = np.empty(n)
+    best = np.empty(n)
+    work = np.empty(n)
+    cand = np.empty(n)
+    # The one-pass update, linearised as it goes: the first start.
+    nis_sum, m = _ekf_epoch(kind, k, a0, x, p, lin, False, lead, n_taps, scales, meas,
+                            prior_mean, prior_var, u6, excluded, s_nis, h, u, kg, jac,
+                            hbuf, 0.0)  # fmt: skip
+    if not chol_lower(p_pred, p_chol):
+        return nis_sum, m  # the covariance check names it at the epoch's end
+    first = x.copy()
+    n_starts = 2 + 1 + len(START_TOTAL_DEG) * START_DIRECTIONS
+    c_best = np.inf
+    for st in range(n_starts):
+        lin[:] = first if st == 0 else x_pred
+        if st >= 2:
+            j = st - 3
+            at = 0.0 if st == 2 else np.radians(START_TOTAL_DEG[j // START_DIRECTIONS])
+            cw = 2.0 * np.pi * (j % START_DIRECTIONS) / START_DIRECTIONS if st > 2 else 0.0
+            lin[1] = np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))
+            lin[2] = np.arcsin(np.sin(at) * np.cos(cw))
+        c0 = _map_cost(kind, k, a0, lin, x_pred, p_chol, lead, n_taps, scales, meas,
+                       prior_mean, prior_var, u6, excluded, jac, work)  # fmt: skip
+        c = _gauss_newton(kind, k, a0, lin, c0, x, p, x_pred, p_pred, p_chol, lead, n_taps,
+                          scales, meas, prior_mean, prior_var, u6, excluded, s_nis, h, u, kg,
+                          jac, hbuf, work, cand)  # fmt: skip
+        if c < c_best:
+            c_best = c
+            best[:] = lin
+    _same_branch(best, x_pred)
+    x[:] = x_pred
+    p[:, :] = p_pred
+    return _ekf_epoch(kind, k, a0, x, p, best, True, lead, n_taps, scales, meas, prior_mean,
+                      prior_var, u6, excluded, s_nis, h, u, kg, jac, hbuf, 0.0)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def epoch_update(
+    kind: int,
+    k: int,
+    a0: int,
+    a1: int,
+    x: FloatArray,
+    p: FloatArray,
+    x_pred: FloatArray,
+    p_pred: FloatArray,
+    lin: FloatArray,
+    use_lin: bool,
+    wide: bool,
+    lead: int,
+    n_taps: int,
+    scales: bool,
+    meas: _Meas,
+    prior_mean: FloatArray,
+    prior_var: FloatArray,
+    u6: FloatArray,
+    gate: float,
+    s_nis: FloatArray,
+    s_status: np.ndarray,
+    h: FloatArray,
+    u: FloatArray,
+    kg: FloatArray,
+    jac: FloatArray,
+    hbuf: FloatArray,
+    chol: FloatArray,
+) -> tuple[float, int]:
+    """The update of epoch ``k`` (samples ``a0 .. a1 - 1``) from the prediction ``x, p``,
+    with the outlier test; the samples' status and NIS written. Returns the sum of the
+    taps' NIS and the number of tap samples used.
+
+    ``x_pred, p_pred`` (scratch) keep the prediction; ``lin`` with ``use_lin``: the
+    nominal trajectory's epoch to linearise at; ``wide``: the prediction leaves the
+    flight barely known (:func:`wide_prediction`), the update is iterated
+    (:func:`_iterated_epoch`). ``hbuf`` has a row per sample of the epoch at least.
+    """
+    s_ok = meas[6]
+    excluded = np.zeros(a1 - a0, dtype=np.bool_)
+    x_pred[:] = x
+    p_pred[:, :] = p
+    # After a tight prediction the gradients of the last update serve the post-fit
+    # test, and the test is needed only if some innovation was already large (a
+    # deleted residual then exceeds the sequential NIS little); after a wide start
+    # (first epoch, reset model) or about a nominal trajectory it always runs, with
+    # gradients evaluated afresh at the posterior.
+    tight = k > 0 and kind != KIND_RESET and not use_lin and not wide
+    while True:
+        if wide:
+            nis_sum, m = _iterated_epoch(kind, k, a0, x, p, x_pred, p_pred, lead, n_taps,
+                                         scales, meas, prior_mean, prior_var, u6, excluded,
+                                         s_nis, h, u, kg, jac, hbuf, chol)  # fmt: skip
+        else:
+            nis_sum, m = _ekf_epoch(kind, k, a0, x, p, lin, use_lin, lead, n_taps,
+                                    scales, meas, prior_mean, prior_var, u6, excluded, s_nis,
+                                    h, u, kg, jac, hbuf,
+                                    GROSS_FACTOR * gate if tight else 0.0)  # fmt: skip
+        if gate <= 0.0:
+            break
+        if tight and _max_used_nis(s_nis, s_ok, excluded, a0) <= QUICK_PASS * gate:
+            break
+        if not exclude_worst(kind, k, a0, x, p, lead, n_taps, scales, meas, u6,
+                             excluded, gate, s_nis, h, hbuf, tight):  # fmt: skip
+            break
+        x[:] = x_pred
+        p[:, :] = p_pred
+    for i in range(a0, a1):
+        if not s_ok[i]:
+            s_status[i] = STATUS_UNUSABLE
+            s_nis[i] = np.nan
+        elif excluded[i - a0]:
+            s_status[i] = STATUS_GATED
+        else:
+            s_status[i] = STATUS_USED
     return nis_sum, m
 
 
@@ -499,38 +814,13 @@ def ekf_run(
             u6[:] = seg_u[hint]
         a0, a1 = ep_first[k], ep_first[k + 1]
         meas = (ep_t, ep_pinf, ep_a, s_t, s_tap, s_val, s_ok, r_var, pm, cal)
-        excluded = np.zeros(a1 - a0, dtype=np.bool_)
         if hbuf.shape[0] < a1 - a0:
             hbuf = np.zeros((a1 - a0, n))
-        x_pred[:] = x
-        p_pred[:, :] = p
-        # After a tight prediction the gradients of the last update serve the post-fit
-        # test, and the test is needed only if some innovation was already large (a
-        # deleted residual then exceeds the sequential NIS little); after a wide start
-        # (first epoch, reset model) or about a nominal trajectory it always runs, with
-        # gradients evaluated afresh at the posterior.
-        tight = k > 0 and kind != KIND_RESET and not use_nominal
-        while True:
-            nis_sum, m = _ekf_epoch(kind, k, a0, x, p, nominal, use_nominal, lead, n_taps, scales,
-                                    meas, prior_mean, prior_var, u6, excluded, s_nis, h, u, kg,
-                                    jac, hbuf, GROSS_FACTOR * gate if tight else 0.0)  # fmt: skip
-            if gate <= 0.0:
-                break
-            if tight and _max_used_nis(s_nis, s_ok, excluded, a0) <= QUICK_PASS * gate:
-                break
-            if not exclude_worst(kind, k, a0, x, p, lead, n_taps, scales, meas, u6,
-                                 excluded, gate, s_nis, h, hbuf, tight):  # fmt: skip
-                break
-            x[:] = x_pred
-            p[:, :] = p_pred
-        for i in range(a0, a1):
-            if not s_ok[i]:
-                s_status[i] = STATUS_UNUSABLE
-                s_nis[i] = np.nan
-            elif excluded[i - a0]:
-                s_status[i] = STATUS_GATED
-            else:
-                s_status[i] = STATUS_USED
+        lin = nominal[k] if use_nominal else x_pred
+        wide = k > 0 and not use_nominal and wide_prediction(kind, p)
+        nis_sum, m = epoch_update(kind, k, a0, a1, x, p, x_pred, p_pred, lin, use_nominal,
+                                  wide, lead, n_taps, scales, meas, prior_mean, prior_var, u6,
+                                  gate, s_nis, s_status, h, u, kg, jac, hbuf, chol)  # fmt: skip
         ep_nis[k - ko] = nis_sum
         ep_m[k - ko] = m
         if not store_epoch(k, k0, k1, ko, x, p, out_x, out_p, p_keep, chol, state, hint):

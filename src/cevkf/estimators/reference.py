@@ -34,6 +34,7 @@ from cevkf.estimators.ekf import (
     STATUS_UNUSABLE,
     STATUS_USED,
     exclude_worst,
+    wide_prediction,
 )
 from cevkf.estimators.ekf_predict import predict_lead
 from cevkf.estimators.filtermodel import measurement_tuple, pressure_tuple
@@ -104,8 +105,6 @@ def _ekf(ki: KernelInputs, x0: FloatArray, p0: FloatArray, out: ForwardOutputs) 
     hint = 0
     phi = np.zeros((lead, lead))
     q = np.zeros((lead, lead))
-    h = np.zeros(n)
-    jac = np.empty((3, lead))
     for k in range(ki.ep_t.shape[0]):
         if k > 0:
             xn = ekf.x.copy()
@@ -126,73 +125,186 @@ def _ekf(ki: KernelInputs, x0: FloatArray, p0: FloatArray, out: ForwardOutputs) 
             out.q[k] = q
         out.xpred[k] = ekf.x
         u6, hint = _epoch_inputs(ki, k, hint)
-        nis_sum, m = 0.0, 0
-        samples = [i for i in range(int(ki.ep_first[k]), int(ki.ep_first[k + 1]))]
-        for i in samples:
-            if not ki.s_ok[i]:
-                out.s_status[i] = STATUS_UNUSABLE
-        usable = [i for i in samples if ki.s_ok[i]]
-
-        def hx(x: FloatArray, i: int, k: int = k, u6: FloatArray = u6) -> FloatArray:
-            v = tap_measurement(ki.kind, x, lead, ki.cal, ki.n_taps, int(ki.s_tap[i]),
-                                float(ki.s_t[i] - ki.ep_t[k]), u6, ki.ep_a[k], ki.ep_pinf[k],
-                                ki.scales, pressure_tuple(ki), h, False)  # fmt: skip
-            return np.array([v])
-
-        def hjac(x: FloatArray, i: int, k: int = k, u6: FloatArray = u6) -> FloatArray:
-            tap_measurement(ki.kind, x, lead, ki.cal, ki.n_taps, int(ki.s_tap[i]),
-                            float(ki.s_t[i] - ki.ep_t[k]), u6, ki.ep_a[k], ki.ep_pinf[k],
-                            ki.scales, pressure_tuple(ki), h, True)  # fmt: skip
-            return h.copy()[None, :]
-
-        a0 = int(ki.ep_first[k])
-        excluded = np.zeros(int(ki.ep_first[k + 1]) - a0, dtype=bool)
-        hbuf = np.zeros((excluded.shape[0], n))
-        x_pred, p_pred = ekf.x.copy(), ekf.P.copy()
-        tight = k > 0 and ki.kind != KIND_RESET
-        # A gross error against a tight prediction is excluded before it updates anything.
-        gross = GROSS_FACTOR * ki.gate if tight and ki.gate > 0 else np.inf
-        while True:
-            ekf.x, ekf.P = x_pred.copy(), p_pred.copy()
-            nis_sum, m = 0.0, 0
-            for i in usable:
-                if excluded[i - a0]:
-                    continue
-                r = float(ki.r_var[ki.s_tap[i]])
-                hrow = hjac(ekf.x, i)
-                s = float((hrow @ ekf.P @ hrow.T)[0, 0]) + r
-                nu1 = float(ki.s_val[i]) - float(hx(ekf.x, i)[0])
-                out.s_nis[i] = nu1 * nu1 / s
-                hbuf[i - a0] = hrow[0]
-                if nu1 * nu1 / s > gross:
-                    excluded[i - a0] = True
-                    continue
-                ekf.update(np.array([ki.s_val[i]]), hjac, hx, R=r, args=(i,), hx_args=(i,))
-                nis_sum += nu1 * nu1 / s
-                m += 1
-            nis_sum, m = _prior_updates(ekf, ki, k, u6, jac, nis_sum, m)
-            if ki.gate <= 0:
-                break
-            used_nis = [out.s_nis[i] for i in usable if not excluded[i - a0]]
-            if tight and max(used_nis, default=0.0) <= QUICK_PASS * ki.gate:
-                break
-            if not exclude_worst(ki.kind, k, a0, ekf.x, ekf.P, lead, ki.n_taps,
-                                                 ki.scales, measurement_tuple(ki), u6, excluded,
-                                                 ki.gate, out.s_nis, h, hbuf,
-                                                 tight):  # fmt: skip
-                break
-        for i in usable:
-            out.s_status[i] = STATUS_GATED if excluded[i - a0] else STATUS_USED
+        nis_sum, m = _ekf_epoch_update(ekf, ki, k, u6, wide_prediction(ki.kind, ekf.P), out)
         out.ep_nis[k] = nis_sum
         out.ep_m[k] = m
         out.x[k] = ekf.x
         pack_upper(np.ascontiguousarray(ekf.P), out.p[k])
 
 
-def _prior_updates(
-    ekf: Any, ki: KernelInputs, k: int, u6: FloatArray, jac: FloatArray, nis_sum: float, m: int
+def _ekf_epoch_update(
+    ekf: Any, ki: KernelInputs, k: int, u6: FloatArray, wide: bool, out: ForwardOutputs
 ) -> tuple[float, int]:
-    """The epoch's finite a priori flight parameters as scalar pseudo-measurements.
+    """Epoch ``k``'s update of filterpy's EKF from its prediction, with the outlier test
+    (``ekf.epoch_update``); the samples' status and NIS written to ``out``. ``wide``: the
+    prediction leaves the flight barely known, the update is iterated."""
+    n = ekf.x.shape[0]
+    lead = ki.lead
+    h = np.zeros(n)
+    jac = np.empty((3, lead))
+    wide = wide and k > 0
+    samples = [i for i in range(int(ki.ep_first[k]), int(ki.ep_first[k + 1]))]
+    for i in samples:
+        if not ki.s_ok[i]:
+            out.s_status[i] = STATUS_UNUSABLE
+    usable = [i for i in samples if ki.s_ok[i]]
+
+    def hx(x: FloatArray, i: int, k: int = k, u6: FloatArray = u6) -> FloatArray:
+        v = tap_measurement(ki.kind, x, lead, ki.cal, ki.n_taps, int(ki.s_tap[i]),
+                            float(ki.s_t[i] - ki.ep_t[k]), u6, ki.ep_a[k], ki.ep_pinf[k],
+                            ki.scales, pressure_tuple(ki), h, False)  # fmt: skip
+        return np.array([v])
+
+    def hjac(x: FloatArray, i: int, k: int = k, u6: FloatArray = u6) -> FloatArray:
+        tap_measurement(ki.kind, x, lead, ki.cal, ki.n_taps, int(ki.s_tap[i]),
+                        float(ki.s_t[i] - ki.ep_t[k]), u6, ki.ep_a[k], ki.ep_pinf[k],
+                        ki.scales, pressure_tuple(ki), h, True)  # fmt: skip
+        return h.copy()[None, :]
+
+    a0 = int(ki.ep_first[k])
+    excluded = np.zeros(int(ki.ep_first[k + 1]) - a0, dtype=bool)
+    hbuf = np.zeros((excluded.shape[0], n))
+    x_pred, p_pred = ekf.x.copy(), ekf.P.copy()
+    tight = k > 0 and ki.kind != KIND_RESET and not wide
+    # A gross error against a tight prediction is excluded before it updates anything.
+    gross = GROSS_FACTOR * ki.gate if tight and ki.gate > 0 else np.inf
+
+    def one_pass(lin: FloatArray | None, gross: float = gross) -> tuple[float, int]:
+        """Sequential updates from the prediction, linearised as they go (``lin``
+        None) or all at ``lin``."""
+        ekf.x, ekf.P = x_pred.copy(), p_pred.copy()
+        nis_sum, m = 0.0, 0
+        for i in usable:
+            if excluded[i - a0]:
+                continue
+            r = float(ki.r_var[ki.s_tap[i]])
+            if lin is None:
+                fj, fh = hjac, hx
+            else:
+                fj, fh = _linearised(hx, hjac, lin)
+            hrow = fj(ekf.x, i)
+            s = float((hrow @ ekf.P @ hrow.T)[0, 0]) + r
+            nu1 = float(ki.s_val[i]) - float(fh(ekf.x, i)[0])
+            out.s_nis[i] = nu1 * nu1 / s
+            hbuf[i - a0] = hrow[0]
+            if nu1 * nu1 / s > gross:
+                excluded[i - a0] = True
+                continue
+            ekf.update(np.array([ki.s_val[i]]), fj, fh, R=r, args=(i,), hx_args=(i,))
+            nis_sum += nu1 * nu1 / s
+            m += 1
+        return _prior_updates(ekf, ki, k, u6, jac, nis_sum, m, lin)
+
+    def cost(x: FloatArray) -> float:
+        """The epoch's exact a posteriori cost (samples, a priori, prediction)."""
+        c = sum(
+            (float(ki.s_val[i]) - float(hx(x, i)[0])) ** 2 / float(ki.r_var[ki.s_tap[i]])
+            for i in usable
+            if not excluded[i - a0]
+        )
+        fl = flight_at(ki.kind, x[:lead], 0.0, u6, ki.ep_a[k], ki.scales, jac)
+        for j in range(3):
+            if np.isfinite(ki.prior_var[k, j]):
+                c += (ki.prior_mean[k, j] - fl[j]) ** 2 / ki.prior_var[k, j]
+        d = x - x_pred
+        return c + float(d @ np.linalg.solve(p_pred, d))
+
+    while True:
+        nis_sum, m = _wide_update(one_pass, cost, ekf, x_pred, lead) if wide else one_pass(None)
+        if ki.gate <= 0:
+            break
+        used_nis = [out.s_nis[i] for i in usable if not excluded[i - a0]]
+        if tight and max(used_nis, default=0.0) <= QUICK_PASS * ki.gate:
+            break
+        if not exclude_worst(ki.kind, k, a0, ekf.x, ekf.P, lead, ki.n_taps,
+                                             ki.scales, measurement_tuple(ki), u6, excluded,
+                                             ki.gate, out.s_nis, h, hbuf,
+                                             tight):  # fmt: skip
+            break
+    for i in usable:
+        out.s_status[i] = STATUS_GATED if excluded[i - a0] else STATUS_USED
+    return nis_sum, m
+
+
+def _linearised(hx: Any, hjac: Any, lin: FloatArray) -> tuple[Any, Any]:
+    """A measurement function and its Jacobian linearised at ``lin`` (for filterpy's
+    ``update``, which evaluates both at its own state)."""
+
+    def fj(x: FloatArray, *args: Any) -> FloatArray:
+        return np.asarray(hjac(lin, *args))
+
+    def fh(x: FloatArray, *args: Any) -> FloatArray:
+        return np.asarray(hx(lin, *args)) + np.asarray(hjac(lin, *args)) @ (x - lin)
+
+    return fj, fh
+
+
+def _wide_update(
+    one_pass: Any, cost: Any, ekf: Any, x_pred: FloatArray, lead: int
+) -> tuple[float, int]:
+    """An epoch after a wide prediction, iterated to its a posteriori minimum
+    (``ekf._iterated_epoch``, written afresh): Gauss-Newton from the one-pass update,
+    the prediction, and the prediction with the start-of-record flow angles, each step
+    the linearised problem's minimum, halved until the exact cost does not increase;
+    the posterior linearised at the best minimum, on the prediction's branch."""
+    from cevkf.estimators.ekf import (
+        COST_ROUNDOFF,
+        START_DIRECTIONS,
+        START_TOTAL_DEG,
+        STEP_HALVINGS,
+        WIDE_ITERATIONS,
+        WIDE_STEP_TOL,
+    )
+
+    one_pass(None, np.inf)
+    starts = [ekf.x.copy(), x_pred.copy()]
+    for at_deg in (0.0, *START_TOTAL_DEG):
+        for j in range(START_DIRECTIONS if at_deg > 0 else 1):
+            at, cw = np.radians(at_deg), 2 * np.pi * j / START_DIRECTIONS
+            z = x_pred.copy()
+            z[1] = np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))
+            z[2] = np.arcsin(np.sin(at) * np.cos(cw))
+            starts.append(z)
+    best, c_best = None, np.inf
+    for lin in starts:
+        c_lin = cost(lin)
+        for _ in range(WIDE_ITERATIONS):
+            one_pass(lin, np.inf)
+            step = ekf.x - lin
+            for half in range(STEP_HALVINGS + 1):
+                cand = lin + 0.5**half * step
+                c_new = cost(cand)
+                if c_new <= c_lin + COST_ROUNDOFF * (1.0 + c_lin):
+                    break
+            else:
+                break
+            moved = float(np.max(np.abs((cand - lin)[:lead])))
+            lin, c_lin = cand, c_new
+            if moved < WIDE_STEP_TOL:
+                break
+        if c_lin < c_best:
+            best, c_best = lin.copy(), c_lin
+    assert best is not None
+    # On the prediction's branch of the flow direction (ncr: alpha, beta at 1, 2).
+    if np.cos(best[2]) < 0:
+        best[1], best[2], best[5] = best[1] + np.pi, np.pi - best[2], -best[5]
+    best[2] = np.arcsin(np.sin(best[2]))
+    best[1] -= 2 * np.pi * np.round((best[1] - x_pred[1]) / (2 * np.pi))
+    return one_pass(best, np.inf)  # type: ignore[no-any-return]
+
+
+def _prior_updates(
+    ekf: Any,
+    ki: KernelInputs,
+    k: int,
+    u6: FloatArray,
+    jac: FloatArray,
+    nis_sum: float,
+    m: int,
+    lin: FloatArray | None = None,
+) -> tuple[float, int]:
+    """The epoch's finite a priori flight parameters as scalar pseudo-measurements
+    (linearised at ``lin`` when given).
 
     They are not counted in the NIS (see ``ekf._ekf_epoch``).
     """
@@ -214,7 +326,11 @@ def _prior_updates(
             row[0, :lead] = jac[c]
             return row
 
-        ekf.update(np.array([ki.prior_mean[k, c]]), fj_c, fx_c, R=var)
+        if lin is None:
+            ekf.update(np.array([ki.prior_mean[k, c]]), fj_c, fx_c, R=var)
+        else:
+            fj, fh = _linearised(fx_c, fj_c, lin)
+            ekf.update(np.array([ki.prior_mean[k, c]]), fj, fh, R=var)
     return nis_sum, m
 
 
@@ -261,7 +377,11 @@ def _exclude_deleted(
 
 def _ukf(model: FilterModel, ki: KernelInputs, x0: FloatArray, p0: FloatArray,
          out: ForwardOutputs) -> None:  # fmt: skip
-    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+    from filterpy.kalman import (
+        ExtendedKalmanFilter,
+        MerweScaledSigmaPoints,
+        UnscentedKalmanFilter,
+    )
     from filterpy.kalman.unscented_transform import unscented_transform
 
     n = x0.shape[0]
@@ -306,6 +426,16 @@ def _ukf(model: FilterModel, ki: KernelInputs, x0: FloatArray, p0: FloatArray,
             ukf.sigmas_f = points.sigma_points(ukf.x, ukf.P)
         out.xpred[k] = ukf.x
         u6, hint = _epoch_inputs(ki, k, hint)
+        if k > 0 and wide_prediction(ki.kind, ukf.P):
+            # After a wide prediction the EKF's iterated update (ukf.ukf_run), through
+            # filterpy's EKF from the UKF's prediction.
+            ekf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
+            ekf.x, ekf.P = ukf.x.copy(), ukf.P.copy()
+            out.ep_nis[k], out.ep_m[k] = _ekf_epoch_update(ekf, ki, k, u6, True, out)
+            ukf.x, ukf.P = ekf.x.copy(), ekf.P.copy()
+            out.x[k] = ukf.x
+            pack_upper(np.ascontiguousarray(ukf.P), out.p[k])
+            continue
         rows: list[tuple[int, int]] = []  # (sample index or -1-c, tap or -1)
         for i in range(int(ki.ep_first[k]), int(ki.ep_first[k + 1])):
             if ki.s_ok[i]:

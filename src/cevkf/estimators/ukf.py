@@ -44,7 +44,9 @@ from cevkf.estimators.ekf import (
     STATUS_UNUSABLE,
     STATUS_USED,
     KernelTuple,
+    epoch_update,
     store_epoch,
+    wide_prediction,
 )
 from cevkf.estimators.statespace import (
     KIND_IMU,
@@ -294,6 +296,10 @@ def ukf_run(
     empty = np.zeros(0)
     hint = state[0]
     ko = state[3]  # epoch of the first output row (a block of a live stream)
+    # Scratch of the EKF's iterated update, taken after a wide prediction.
+    w_x, w_p = np.empty(n), np.empty((n, n))
+    w_h, w_u, w_kg = np.zeros(n), np.empty(n), np.empty(n)
+    w_hbuf = np.zeros((mmax, n))
     for k in range(k0, k1):
         if k > 0:
             hint, good = ukf_predict(
@@ -334,6 +340,19 @@ def ukf_run(
         if kind == KIND_IMU:
             hint = segment_index(seg_t, ep_t[k], hint)
             u6[:] = seg_u[hint]
+        if k > 0 and not use_nominal and wide_prediction(kind, p):
+            # Sigma points radians apart in the flow angles (after a gap in the record)
+            # see a pressure model that is nothing like linear there: the epoch is solved
+            # to its a posteriori minimum as the EKF solves it, and the filter goes on.
+            meas = (ep_t, ep_pinf, ep_a, s_t, s_tap, s_val, s_ok, r_var, pm, cal)
+            nis_w, m_w = epoch_update(kind, k, ep_first[k], ep_first[k + 1], x, p, w_x, w_p,
+                                      w_x, False, True, lead, n_taps, scales, meas,
+                                      prior_mean, prior_var, u6, gate, s_nis, s_status, w_h,
+                                      w_u, w_kg, jac, w_hbuf, chol)  # fmt: skip
+            ep_nis[k - ko], ep_m[k - ko] = nis_w, m_w
+            if not store_epoch(k, k0, k1, ko, x, p, out_x, out_p, p_keep, chol, state, hint):
+                return
+            continue
         # The measurements of this epoch.
         m = 0
         for i in range(ep_first[k], ep_first[k + 1]):

@@ -413,3 +413,67 @@ def test_lost_frames_and_corrupt_words(method: str) -> None:
     sc = score_smoother(run, shot).flight
     assert np.all(sc.within_3sigma >= 0.95), sc.within_3sigma
     assert np.degrees(sc.rms[1]) < 0.3 and np.degrees(sc.rms[2]) < 0.3
+
+
+def _gapped(seed: int):  # type: ignore[no-untyped-def]
+    """30 ms at 2300 Hz whose frames are lost in bursts (the seed's longest: 9-18 ms)."""
+    cfg = SimConfig()
+    tel = dataclasses.replace(cfg.telemetry, duration_s=0.03, record_start_s=0.1,
+                              frame_rate_hz=2300.0, dropout_rate_per_s=40.0,
+                              dropout_mean_frames=25.0, bit_error_probability=0.0)  # fmt: skip
+    pc = dataclasses.replace(cfg.pressure, static_error=False)
+    shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel, pressure=pc),
+                         seed, pressure_truth="table").shot  # fmt: skip
+    atm = shot_atmosphere(shot)
+    return shot, atm, build_stream(shot, atm)
+
+
+@pytest.mark.parametrize("seed", [8, 12, 17])
+@pytest.mark.parametrize("kind", ["ncr", "ncr+eps+kappa"])
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
+def test_after_a_gap_the_pressure_only_filter_finds_the_flight_as_filterpy(
+    seed: int, kind: str, method: str
+) -> None:
+    """A burst of lost frames leaves the pressure-only prediction wide (alpha, beta barely
+    known): the epoch after it is solved to its a posteriori minimum, the same in both
+    engines, and the flight is found again: the flow angles there are the epoch's own
+    least-squares fit (a multi-start Levenberg-Marquardt with the calibration the filter
+    had before the gap: ``initial.fit_epoch``) within the posterior's 3 sigma, and the
+    truth is within them (or no further than before the gap). Measured before the
+    iterated update: the filter lost the flight for good, alpha off by 10^4 degrees."""
+    from cevkf.estimators.ekf import WIDE_SIGMA_RAD
+    from cevkf.estimators.initial import fit_epoch
+    from cevkf.pipeline.quality.metrics import truth_flight
+
+    shot, atm, sb = _gapped(seed)
+    t = sb.stream.epoch_t_s
+    g = int(np.argmax(np.diff(t))) + 1  # the epoch after the longest gap
+    assert t[g] - t[g - 1] > 8e-3
+    model = _model(kind, shot, sb)
+    prior = _prior(kind, shot, atm, sb)
+    a = run_filter(model, sb.stream, prior, method=method)
+    b = run_filter(model, sb.stream, prior, method=method, engine="filterpy")
+    lead = model.state.lead
+    dt = t[g] - t[g - 1]
+    phi = np.eye(lead)
+    phi[:3, 3:] = dt * np.eye(3)  # nearly constant rates
+    p_prev = _full(a.p_packed[g - 1], model.state.n)[:lead, :lead]
+    p_pred = phi @ p_prev @ phi.T + a.q[g]
+    assert np.sqrt(p_pred[1, 1]) > WIDE_SIGMA_RAD  # the iterated update is exercised
+    n = model.state.n
+    for k in range(sb.stream.n_epochs):
+        pb = _full(b.p_packed[k], n)
+        sig = np.sqrt(np.diag(pb))
+        assert np.all(np.abs(a.x[k] - b.x[k]) <= 1e-8 * np.maximum(np.abs(b.x[k]), sig)), k
+        assert np.all(np.abs(_full(a.p_packed[k], n) - pb) <= 1e-8 * np.outer(sig, sig)), k
+    assert np.array_equal(a.sample_status, b.sample_status)
+    sig = np.sqrt(a.lead_covariances()[g, [1, 2], [1, 2]])
+    cal = model.state.cal
+    ls = np.array(fit_epoch(model, sb.stream, g, a.x[g - 1, cal:]))
+    assert np.all(np.abs(a.x[g, 1:3] - ls[1:3]) < 3 * sig), (a.x[g, 1:3], ls[1:3], sig)
+    # Not further from the truth, in sigmas, than the filter was before the gap (on a
+    # 30-ms record with white noise the pressure-only filters are not always within 3
+    # sigma even there: the UKF's alpha 5 sigma off for seed 17, measured).
+    truth = truth_flight(shot, t)
+    z = (np.abs(a.x[:, 1:3] - truth[:, 1:3]) / np.sqrt(a.lead_covariances()[:, [1, 2], [1, 2]]))
+    assert z[g].max() < max(3.0, 1.25 * z[:g].max()), (z[g], z[:g].max())

@@ -32,6 +32,7 @@ from cevkf.core.types import FloatArray
 from cevkf.errors import InputError
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.estimators.stream import ImuInputs
+from cevkf.pipeline.inputs.hold_drift import TAU0_SPACINGS, add_hold_drift, typical_slew
 from cevkf.shot.model import Channel, Shot
 
 
@@ -107,7 +108,8 @@ def build_imu_inputs(shot: Shot, *, spike_sigma: float = 8.0) -> ImuBuild | None
     times: list[FloatArray] = []
     values: list[FloatArray] = []
     qs: list[FloatArray] = []
-    for name, ch in zip(IMU_INPUTS, picked, strict=True):
+    slews, tau0s, caps = np.zeros(6), np.zeros(6), np.zeros(6)
+    for c, (name, ch) in enumerate(zip(IMU_INPUTS, picked, strict=True)):
         if ch.t_s.shape[0] < 8:
             raise InputError(f"IMU channel {ch.name!r} has fewer than 8 samples")
         v = np.asarray(ch.values, dtype=float)
@@ -126,6 +128,9 @@ def build_imu_inputs(shot: Shot, *, spike_sigma: float = 8.0) -> ImuBuild | None
         span = max(abs(ch.range_lo), abs(ch.range_hi))
         sat_sigma = 0.25 * span if np.isfinite(span) else 10.0 * sigma
         q = np.where(sat[keep], sat_sigma**2, sigma**2) * dt
+        slews[c] = typical_slew(ch.t_s[clean], v[clean], dt)
+        tau0s[c] = TAU0_SPACINGS * dt
+        caps[c] = sat_sigma**2 * DEAD_NOISE_S
         times.append(t)
         values.append(vv)
         qs.append(q)
@@ -151,10 +156,14 @@ def build_imu_inputs(shot: Shot, *, spike_sigma: float = 8.0) -> ImuBuild | None
     m = probe.shape[0]
     seg_u = np.empty((m, 6))
     seg_q = np.empty((m, 6))
+    t_held = np.empty((m, 6))
     for c in range(6):
         idx = np.searchsorted(bounds[c], probe, side="right")
         seg_u[:, c] = values[c][idx]
         seg_q[:, c] = qs[c][idx]
+        t_held[:, c] = times[c][idx]
+    # A hold across a gap drifts from the truth (cevkf.pipeline.inputs.hold_drift).
+    add_hold_drift(seg_t[:-1], seg_t[1:], t_held, slews, tau0s, caps, seg_q)
     r = np.asarray(shot.meta.vehicle.get("imu_position_m", (0.0, 0.0, 0.0)), dtype=float)
     if r.shape != (3,) or not np.all(np.isfinite(r)):
         raise InputError("vehicle.imu_position_m must be three finite numbers (m)")
@@ -168,6 +177,10 @@ def build_imu_inputs(shot: Shot, *, spike_sigma: float = 8.0) -> ImuBuild | None
 # dead there: the causal stream's bound (cevkf.pipeline.live.causal_imu), offline too.
 DEAD_AFTER_S = 0.05
 DEAD_SAMPLES = 40
+# A dead input's held value: a saturated sample's variance over this long (s) of noise
+# density, as a rate unknown within its range and correlated over about a coning period;
+# also the most a held value's drift across a gap is given (hold_drift).
+DEAD_NOISE_S = 0.1
 
 
 def dead_bound(dt: float, after_s: float = DEAD_AFTER_S) -> float:

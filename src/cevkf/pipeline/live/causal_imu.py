@@ -10,8 +10,9 @@ segment is handed to the filter only once no later sample can change it.
 
 What cannot be known causally is fixed from the start of the record:
 
-* the noise sigma and the sample spacing of every channel come from its first
-  ``warmup`` samples (the batch builder uses the whole channel);
+* the noise sigma, the sample spacing and the typical slew (the drift of a hold
+  across a gap, :mod:`cevkf.pipeline.inputs.hold_drift`) of every channel come
+  from its first ``warmup`` samples (the batch builder uses the whole channel);
 * the lever arm's gyro differencing step, from the gyro samples kept then.
 
 With ``warmup`` at least the record's length everything is decided at
@@ -27,8 +28,8 @@ inputs back for good (its hold reaches only half-way to a
 next sample that does not come). It is declared dead: its last value is held
 from then on with a saturated sample's sigma (a quarter of its range, the same
 "value unknown within the range" the screening gives a sample at the rail) as a
-noise correlated over :data:`DEAD_NOISE_S`, and it no longer holds the others
-back. (The live filter goes on pressure-only from that instant:
+noise correlated over :data:`~cevkf.pipeline.inputs.imu_inputs.DEAD_NOISE_S`, and it
+no longer holds the others back. (The live filter goes on pressure-only from that instant:
 :class:`cevkf.pipeline.live.realtime.RealtimeEstimator`; a held rate is no
 information.) Should its samples come again it is alive again (both timed in
 :attr:`CausalImu.dead`); samples at or before the instant it was declared dead
@@ -52,16 +53,19 @@ import numpy as np
 from cevkf.core.types import FloatArray
 from cevkf.estimators.statespace import IMU_INPUTS
 from cevkf.estimators.stream import ImuInputs
-from cevkf.pipeline.inputs.imu_inputs import ChannelReport, dead_bound, robust_noise_sigma
+from cevkf.pipeline.inputs.hold_drift import TAU0_SPACINGS, add_hold_drift, typical_slew
+from cevkf.pipeline.inputs.imu_inputs import (
+    DEAD_NOISE_S,
+    ChannelReport,
+    dead_bound,
+    robust_noise_sigma,
+)
 from cevkf.pipeline.inputs.rails import Rails
 from cevkf.shot.model import Channel
 from cevkf.telemetry.buffers import GrowingArray
 
 DEFAULT_WARMUP = 256
 SPIKE_WINDOW = 2  # neighbours on each side
-# A dead input's held value: a saturated sample's variance over this long (s) of noise
-# density, as a rate unknown within its range and correlated over about a coning period.
-DEAD_NOISE_S = 0.1
 
 
 @numba.njit(cache=True)
@@ -184,11 +188,14 @@ def held_values(
     bounds: tuple[FloatArray, ...],
     kept_v: tuple[FloatArray, ...],
     kept_q: tuple[FloatArray, ...],
+    kept_t: tuple[FloatArray, ...],
     probe: FloatArray,
     u: FloatArray,
     q: FloatArray,
+    t_held: FloatArray,
 ) -> None:
-    """The held sample of every channel at increasing ``probe`` instants, into ``u, q``.
+    """The held sample of every channel at increasing ``probe`` instants: its value,
+    noise density and time into ``u, q, t_held``.
 
     Channel ``c`` holds kept sample ``j`` on ``[bounds[c][j - 1], bounds[c][j])``:
     the index is ``np.searchsorted(bounds[c], probe, side="right")``, found by
@@ -201,6 +208,7 @@ def held_values(
         b = bounds[c]
         v = kept_v[c]
         qq = kept_q[c]
+        tt = kept_t[c]
         nb = b.shape[0]
         j = np.searchsorted(b, probe[0], side="right")
         for i in range(m):
@@ -209,6 +217,7 @@ def held_values(
                 j += 1
             u[i, c] = v[j]
             q[i, c] = qq[j]
+            t_held[i, c] = tt[j]
 
 
 @numba.njit(cache=True)
@@ -280,6 +289,7 @@ class _ChannelState:
     sigma: float = float("nan")
     dt: float = float("nan")
     sat_sigma: float = float("nan")
+    slew: float = 0.0  # typical rate of change (unit/s): a hold's drift across a gap
     spikes: int = 0
     saturated: int = 0
     out_of_range: int = 0
@@ -347,6 +357,7 @@ class CausalImu:
         self.warmup = max(int(warmup), 8)
         self.spike_sigma = float(spike_sigma)
         self.warm = False
+        self._slew = self._tau0 = self._cap = np.zeros(6)  # per channel, from the warm-up
         self.final = False
         self.h = [1, 1, 1]  # lever arm: gyro differencing steps
         self._h_known = False
@@ -433,6 +444,10 @@ class CausalImu:
             ch = st.channel
             span = max(abs(ch.range_lo), abs(ch.range_hi))
             st.sat_sigma = 0.25 * span if np.isfinite(span) else 10.0 * st.sigma
+            st.slew = typical_slew(t[clean], v[clean], st.dt)
+        self._slew = np.array([st.slew for st in self.states])
+        self._tau0 = np.array([TAU0_SPACINGS * st.dt for st in self.states])
+        self._cap = np.array([st.sat_sigma**2 * DEAD_NOISE_S for st in self.states])
         self.warm = True
 
     def _decide(self, st: _ChannelState) -> None:
@@ -539,19 +554,34 @@ class CausalImu:
         got = merge_unique(parts, lo, hi, self.cuts.reserve(room)[n : n + room])
         self.cuts.resize(n + got)
 
-    def _values(self, probe: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Held inputs and noise densities at the probes, in the segment buffers' free room
+    def _values(
+        self, lower: FloatArray, upper: FloatArray, probe: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Held inputs and noise densities (a hold's drift across a gap included) of the
+        segments ``[lower, upper)`` through ``probe``, in the segment buffers' free room
         (views: :meth:`_extend_segments` then takes them in)."""
         m = probe.shape[0]
         n = len(self.seg_u)
         u = self.seg_u.reserve(m)[n : n + m]
         q = self.seg_q.reserve(m)[n : n + m]
+        t_held = np.empty((m, 6))
         held_values(
             tuple(st.bounds.view for st in self.states),
             tuple(st.kept_v.view for st in self.states),
             tuple(st.kept_q.view for st in self.states),
+            tuple(st.kept_t.view for st in self.states),
             np.ascontiguousarray(probe),
             u,
+            q,
+            t_held,
+        )
+        add_hold_drift(
+            np.ascontiguousarray(lower, dtype=float),
+            np.ascontiguousarray(upper, dtype=float),
+            t_held,
+            self._slew,
+            self._tau0,
+            self._cap,
             q,
         )
         return u, q
@@ -616,7 +646,7 @@ class CausalImu:
             if n_new == 0:
                 return
             upper, lower, probe = upper[:n_new], lower[:n_new], probe[:n_new]
-        u, q = self._values(probe)
+        u, q = self._values(lower, upper, probe)
         if self.lever:
             om = u[:, 0:3]
             wd = self._wdot(probe)
