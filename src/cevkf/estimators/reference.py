@@ -234,7 +234,8 @@ def _linearised(hx: Any, hjac: Any, lin: FloatArray) -> tuple[Any, Any]:
         return np.asarray(hjac(lin, *args))
 
     def fh(x: FloatArray, *args: Any) -> FloatArray:
-        return np.asarray(hx(lin, *args)) + np.asarray(hjac(lin, *args)) @ (x - lin)
+        out: FloatArray = np.asarray(hx(lin, *args)) + np.asarray(hjac(lin, *args)) @ (x - lin)
+        return out
 
     return fj, fh
 

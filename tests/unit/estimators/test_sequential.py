@@ -475,5 +475,5 @@ def test_after_a_gap_the_pressure_only_filter_finds_the_flight_as_filterpy(
     # 30-ms record with white noise the pressure-only filters are not always within 3
     # sigma even there: the UKF's alpha 5 sigma off for seed 17, measured).
     truth = truth_flight(shot, t)
-    z = (np.abs(a.x[:, 1:3] - truth[:, 1:3]) / np.sqrt(a.lead_covariances()[:, [1, 2], [1, 2]]))
+    z = np.abs(a.x[:, 1:3] - truth[:, 1:3]) / np.sqrt(a.lead_covariances()[:, [1, 2], [1, 2]])
     assert z[g].max() < max(3.0, 1.25 * z[:g].max()), (z[g], z[:g].max())
