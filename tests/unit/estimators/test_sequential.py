@@ -415,6 +415,32 @@ def test_lost_frames_and_corrupt_words(method: str) -> None:
     assert np.degrees(sc.rms[1]) < 0.3 and np.degrees(sc.rms[2]) < 0.3
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 3])
+@pytest.mark.parametrize(("method", "imu"), [("ekf", True), ("ekf", False), ("ukf", True),
+                                             ("ukf", False)])  # fmt: skip
+def test_bursts_of_lost_frames(seed: int, method: str, imu: bool) -> None:
+    """Frames lost in bursts of 40 on average (31-35 ms gaps at 2300 Hz), through the
+    smoothing job: every variant keeps the flight, within its sigmas. Measured before the
+    IMU inputs' hold drift and the iterated update after a wide prediction (seed 2 of
+    ``cevkf simulate --rate 2300`` with such bursts): IMU-aided smoother alpha 14 deg RMS,
+    47 % within 3 sigma; pressure-only 10^4 deg."""
+    from cevkf.pipeline.evaluation.scoring import score_smoother
+    from cevkf.pipeline.offline.smooth_job import run_smooth
+
+    cfg = SimConfig()
+    tel = dataclasses.replace(cfg.telemetry, duration_s=0.15, record_start_s=0.2,
+                              frame_rate_hz=2300.0, dropout_rate_per_s=20.0,
+                              dropout_mean_frames=40.0, bit_error_probability=0.0)  # fmt: skip
+    shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), seed,
+                         pressure_truth="table").shot  # fmt: skip
+    run = run_smooth(shot, method=method, imu=imu)
+    assert np.max(np.diff(run.build.stream.epoch_t_s)) > 0.03
+    sc = score_smoother(run, shot).flight
+    assert np.all(sc.within_3sigma >= 0.95), sc.within_3sigma
+    assert np.degrees(np.max(sc.rms[1:])) < 1.0, np.degrees(sc.rms)
+
+
 def _gapped(seed: int):  # type: ignore[no-untyped-def]
     """30 ms at 2300 Hz whose frames are lost in bursts (the seed's longest: 9-18 ms)."""
     cfg = SimConfig()
