@@ -280,7 +280,9 @@ def add_model_error(p: argparse.ArgumentParser, *, stagnation_shift: bool) -> No
         dest="model_cal",
         action="store_false",
         help="do not estimate the pressure model's FADS epsilon (at Mach knots 0.3 apart) with "
-        "the calibration; by default it is, and kept only if the correction is significant",
+        "the calibration; by default it is (the smoother's pressure-only model never does: "
+        "without the IMU the flow angles and the model's shape are not separable, "
+        "docs/model_error.md), and kept only if the correction is significant",
     )
     p.add_argument(
         "--no-consider",

@@ -226,6 +226,24 @@ def runaway_shift(model: FilterModel, sm: SmootherResult) -> float | None:
     return kappa
 
 
+# Pressure-only, the model's error is not estimated in flight: without the IMU's kinematics
+# the flow angles and the pressure model's shape trade off against each other, and the
+# estimate is biased with a posterior too tight. Measured (tools/variant_matrix.py
+# --durations 0.3 --rates 2300,11500 --layouts 9tap --truths table,fads --seeds 3
+# --faults): the pressure-only EKF smoother calibrated, 84-85 % of instants within 3 sigma
+# pooled and 40-45 % on the worst shot, mean NEES 5-10, epsilon 4-5 sigma from the
+# IMU-aided estimate on a FADS shot, even on table truth (no model error at all); with the
+# table taken as it is and its uncertainty considered, 100 % on every shot and alpha RMS
+# 0.31-0.74 deg against 0.45-1.02. The IMU-aided model is what makes the shape observable
+# (issue 21).
+PRESSURE_ONLY_NOTE = (
+    "pressure-only process model: the pressure model's error is not estimated in flight "
+    "(without the IMU the flow angles and the model's shape are not separable: estimated, "
+    "they are biased and their sigmas too tight); the table is reported as it is with its "
+    "uncertainty considered (as --no-model-cal)"
+)
+
+
 def run_smooth(
     shot: Shot,
     *,
@@ -272,12 +290,15 @@ def run_smooth(
                          model_cal=mopt.model_states, stagnation_shift=mopt.stagnation_shift,
                          prior_mach=prior_mach, uncertainty=db.uncertainty,
                          shapes=mopt.shapes)  # fmt: skip
+    job_notes = []  # what the job changed of its own accord, and why
+    if model.state.kind != KIND_IMU and mopt.calibrate:
+        mopt = dataclasses.replace(mopt, calibrate=False, consider=True)
+        job_notes.append(PRESSURE_ONLY_NOTE)
     t1 = time.perf_counter()
     iters = iterations if iterations is not None else limit or DEFAULT_ITERATIONS[model.state.kind]
     tol = ITERATION_TOL_SIGMA[model.state.kind]
     filt, sm = smooth(model, build.stream, prior, method=method, engine=engine, iterations=iters,
                       tol_sigma=tol)  # fmt: skip
-    job_notes = []  # what the job changed of its own accord, and why
     kappa = runaway_shift(model, sm)
     if kappa is not None:
         # Far outside its a priori the shift is soaking up an error of another form (a
