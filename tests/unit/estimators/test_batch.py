@@ -854,3 +854,31 @@ def test_an_instant_its_taps_leave_undetermined_is_left_out() -> None:
     ok = ref.valid
     assert np.max(np.abs(sol.x[ok] - ref.x[ok]) / ref.x_sigma[ok]) < 1e-3
     assert np.max(np.abs(sol.g - ref.g) / ref.g_sigma) < 1e-3
+
+
+@pytest.mark.slow
+def test_least_squares_leaves_out_an_instant_bit_errors_leave_undetermined() -> None:
+    """3 % of the frames lost in bursts and a bit flipped in 0.05 % of the words (the grid
+    of ``tools/variant_matrix.py --faults``, its 2300-Hz seed 2): an instant is left with
+    taps that do not determine its flight, and without an a priori its local block is
+    singular. ``ls`` leaves it out before the step, says so, and converges (before: "1
+    instants have a singular local block", nothing estimated); every instant it keeps
+    is within 3 sigma of the truth in the flow angles."""
+    from cevkf.layouts import load_layout
+    from cevkf.pipeline.evaluation.scoring import score_batch
+    from cevkf.pipeline.offline.batch_job import run_batch
+    from cevkf.sim.config import SimConfig
+    from cevkf.sim.simulate import simulate_shot
+
+    cfg = SimConfig()
+    tel = dataclasses.replace(cfg.telemetry, duration_s=0.3, frame_rate_hz=2300.0,
+                              dropout_rate_per_s=0.03 * 2300.0 / 50.0, dropout_mean_frames=50.0,
+                              bit_error_probability=5e-4)  # fmt: skip
+    shot = simulate_shot(load_layout("9tap"), dataclasses.replace(cfg, telemetry=tel), 2,
+                         pressure_truth="fads").shot  # fmt: skip
+    run = run_batch(shot, method="ls")
+    assert run.solution.converged
+    assert any("instants not estimated: their taps leave" in n for n in run.notes), run.notes
+    assert (~run.solution.valid).sum() >= 1
+    sc = score_batch(run, shot).flight
+    assert np.all(sc.within_3sigma[1:] >= 0.95), sc.within_3sigma

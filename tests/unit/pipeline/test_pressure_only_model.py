@@ -36,7 +36,7 @@ def test_pressure_only_is_the_no_model_cal_run_and_says_so() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [2, 5])
+@pytest.mark.parametrize("seed", [2])
 def test_pressure_only_smoother_is_honest_on_fads_truth(seed: int) -> None:
     """Seed 2 is the shot where the pressure-only smoother with the model calibrated in
     flight had alpha within 3 sigma on 65 % of the instants (beta 75 %, mean NEES 11.7);

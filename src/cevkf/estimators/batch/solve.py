@@ -190,6 +190,22 @@ def solve_batch(
                     completed=min(iterations, opt.max_iter),
                     description=f"Gauss-Newton, cost {cost:.6g}",
                 )
+            loose = valid & _undetermined(lin.b, w, x_info)
+            if loose.any():
+                # Instants whose taps leave (M, alpha, beta) undetermined (three taps in a
+                # degenerate pattern, say, after lost frames): their Gauss-Newton step is
+                # meaningless (tens of radians) and no fraction of the whole step then
+                # lowers the cost; without an a priori their local block is singular and
+                # there is no step at all. Not estimated, as instants with too few taps
+                # are not (decided before the step: the ls method failed on them, "1
+                # instants have a singular local block", on 4 of 12 shots with bursts of
+                # lost frames and bit errors, tools/variant_matrix.py --faults).
+                valid &= ~loose
+                w[loose] = 0.0
+                x_info[loose] = 1.0
+                n_loose += int(loose.sum())
+                cost = total_cost(r, x, g, theta)
+                history[-1] = cost
             try:
                 step = normal_step(lin, r, x, g, theta)
             except np.linalg.LinAlgError as exc:
@@ -197,19 +213,6 @@ def solve_batch(
                     f"normal equations are singular ({exc}); scale and bias may not be "
                     "separable from these data without a prior: use method 'minvar'"
                 ) from None
-            loose = valid & _undetermined(lin.b, w, x_info)
-            if loose.any():
-                # Instants whose taps leave (M, alpha, beta) undetermined (three taps in a
-                # degenerate pattern, say, after lost frames): their Gauss-Newton step is
-                # meaningless (tens of radians) and no fraction of the whole step then
-                # lowers the cost. Not estimated, as instants with too few taps are not.
-                valid &= ~loose
-                w[loose] = 0.0
-                x_info[loose] = 1.0
-                n_loose += int(loose.sum())
-                cost = total_cost(r, x, g, theta)
-                history[-1] = cost
-                step = normal_step(lin, r, x, g, theta)
             sx = np.sqrt(np.maximum(np.einsum("nii->ni", step.cov_x), 1e-300))
             sg = np.sqrt(np.maximum(np.diag(step.cov_g), 1e-300))
             st = np.sqrt(np.maximum(np.diag(step.cov_t), 1e-300))
