@@ -452,8 +452,12 @@ def _undetermined(b: FloatArray, w: FloatArray, x_info: FloatArray) -> np.ndarra
     """
     info = np.einsum("ti,tij,tik->tjk", w, b, b)
     info[:, [0, 1, 2], [0, 1, 2]] += x_info
-    lam, vec = np.linalg.eigh(info)
+    # A non-finite block (a NaN in the model) is not this test's to judge: the step's own
+    # checks stop the solve there, naming it.
+    fin = np.all(np.isfinite(info), axis=(1, 2))
+    out: np.ndarray = np.zeros(info.shape[0], dtype=bool)
+    lam, vec = np.linalg.eigh(info[fin])
     tiny = np.finfo(float).tiny
     var = np.einsum("tjk,tk->tj", vec * vec, 1.0 / np.maximum(lam, tiny))
-    out: np.ndarray = np.any(var > UNDETERMINED_SIGMA**2, axis=1)
+    out[fin] = np.any(var > UNDETERMINED_SIGMA**2, axis=1)
     return out
