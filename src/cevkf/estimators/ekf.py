@@ -397,28 +397,35 @@ WIDE_STEP_TOL = 1e-10
 COST_ROUNDOFF = 1e-12
 
 
+_Epoch = tuple[int, int, int, int, int, bool, _Meas, FloatArray, FloatArray, FloatArray, Any]
+"""One epoch's update as :func:`_ekf_epoch` takes it: ``(kind, k, a0, lead, n_taps, scales,
+meas, prior_mean, prior_var, u6, excluded)``."""
+
+_Scratch = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+"""``(s_nis, h, u, kg, jac, hbuf)``: what :func:`_ekf_epoch` writes besides the state."""
+
+
+@numba.njit(cache=True)
+def _pass(
+    ep: _Epoch, sc: _Scratch, x: FloatArray, p: FloatArray, lin: FloatArray, use_lin: bool
+) -> tuple[float, int]:
+    """:func:`_ekf_epoch` on ``ep`` (no gross-error exclusion), linearised at ``lin`` with
+    ``use_lin``, else as it goes."""
+    kind, k, a0, lead, n_taps, scales, meas, prior_mean, prior_var, u6, excluded = ep
+    s_nis, h, u, kg, jac, hbuf = sc
+    return _ekf_epoch(kind, k, a0, x, p, lin, use_lin, lead, n_taps, scales, meas, prior_mean,
+                      prior_var, u6, excluded, s_nis, h, u, kg, jac, hbuf, 0.0)  # fmt: skip
+
+
 @numba.njit(cache=True)
 def _map_cost(
-    kind: int,
-    k: int,
-    a0: int,
-    x: FloatArray,
-    x_pred: FloatArray,
-    p_chol: FloatArray,
-    lead: int,
-    n_taps: int,
-    scales: bool,
-    meas: _Meas,
-    prior_mean: FloatArray,
-    prior_var: FloatArray,
-    u6: FloatArray,
-    excluded: np.ndarray,
-    jac: FloatArray,
+    ep: _Epoch, x: FloatArray, x_pred: FloatArray, p_chol: FloatArray, jac: FloatArray,
     work: FloatArray,
-) -> float:
+) -> float:  # fmt: skip
     """The epoch's a posteriori cost at ``x``, exactly (no linearisation): its used samples'
     squared normalised residuals, its a priori flight parameters', and the prediction's
     ``(x - x_pred)^T P_pred^-1 (x - x_pred)`` through the lower factor ``p_chol``."""
+    kind, k, a0, lead, n_taps, scales, meas, prior_mean, prior_var, u6, excluded = ep
     s_val, s_ok, r_var, s_tap = meas[5], meas[6], meas[7], meas[4]
     n = x.shape[0]
     sj, se = scratch(lead, meas)
@@ -460,9 +467,8 @@ def _same_branch(lin: FloatArray, ref: FloatArray) -> None:
 
 @numba.njit(cache=True)
 def _gauss_newton(
-    kind: int,
-    k: int,
-    a0: int,
+    ep: _Epoch,
+    sc: _Scratch,
     lin: FloatArray,
     cost: float,
     x: FloatArray,
@@ -470,20 +476,6 @@ def _gauss_newton(
     x_pred: FloatArray,
     p_pred: FloatArray,
     p_chol: FloatArray,
-    lead: int,
-    n_taps: int,
-    scales: bool,
-    meas: _Meas,
-    prior_mean: FloatArray,
-    prior_var: FloatArray,
-    u6: FloatArray,
-    excluded: np.ndarray,
-    s_nis: FloatArray,
-    h: FloatArray,
-    u: FloatArray,
-    kg: FloatArray,
-    jac: FloatArray,
-    hbuf: FloatArray,
     work: FloatArray,
     cand: FloatArray,
 ) -> float:
@@ -493,19 +485,19 @@ def _gauss_newton(
     cost (:func:`_map_cost`) does not increase (beyond :data:`COST_ROUNDOFF` of it).
     Returns the cost reached."""
     n = x.shape[0]
+    lead = ep[3]
+    jac = sc[4]
     for _ in range(WIDE_ITERATIONS):
         x[:] = x_pred
         p[:, :] = p_pred
-        _ekf_epoch(kind, k, a0, x, p, lin, True, lead, n_taps, scales, meas, prior_mean,
-                   prior_var, u6, excluded, s_nis, h, u, kg, jac, hbuf, 0.0)  # fmt: skip
+        _pass(ep, sc, x, p, lin, True)
         lam = 1.0
         accepted = False
         c_new = cost
         for _h in range(STEP_HALVINGS + 1):
             for i in range(n):
                 cand[i] = lin[i] + lam * (x[i] - lin[i])
-            c_new = _map_cost(kind, k, a0, cand, x_pred, p_chol, lead, n_taps, scales, meas,
-                              prior_mean, prior_var, u6, excluded, jac, work)  # fmt: skip
+            c_new = _map_cost(ep, cand, x_pred, p_chol, jac, work)
             # Within round-off of the cost a step is taken: near the minimum the cost is
             # flat to sqrt(eps) of the state, and a strict test would stop the iteration
             # anywhere in that flat (two correct implementations: 1e-8 sigma apart).
@@ -534,27 +526,12 @@ START_DIRECTIONS = 8
 
 @numba.njit(cache=True)
 def _iterated_epoch(
-    kind: int,
-    k: int,
-    a0: int,
+    ep: _Epoch,
+    sc: _Scratch,
     x: FloatArray,
     p: FloatArray,
     x_pred: FloatArray,
     p_pred: FloatArray,
-    lead: int,
-    n_taps: int,
-    scales: bool,
-    meas: _Meas,
-    prior_mean: FloatArray,
-    prior_var: FloatArray,
-    u6: FloatArray,
-    excluded: np.ndarray,
-    s_nis: FloatArray,
-    h: FloatArray,
-    u: FloatArray,
-    kg: FloatArray,
-    jac: FloatArray,
-    hbuf: FloatArray,
     p_chol: FloatArray,
 ) -> tuple[float, int]:
     """The update of an epoch after a wide prediction, iterated to the a posteriori minimum.
@@ -576,9 +553,7 @@ def _iterated_epoch(
     work = np.empty(n)
     cand = np.empty(n)
     # The one-pass update, linearised as it goes: the first start.
-    nis_sum, m = _ekf_epoch(kind, k, a0, x, p, lin, False, lead, n_taps, scales, meas,
-                            prior_mean, prior_var, u6, excluded, s_nis, h, u, kg, jac,
-                            hbuf, 0.0)  # fmt: skip
+    nis_sum, m = _pass(ep, sc, x, p, lin, False)
     if not chol_lower(p_pred, p_chol):
         return nis_sum, m  # the covariance check names it at the epoch's end
     first = x.copy()
@@ -592,19 +567,15 @@ def _iterated_epoch(
             cw = 2.0 * np.pi * (j % START_DIRECTIONS) / START_DIRECTIONS if st > 2 else 0.0
             lin[1] = np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))
             lin[2] = np.arcsin(np.sin(at) * np.cos(cw))
-        c0 = _map_cost(kind, k, a0, lin, x_pred, p_chol, lead, n_taps, scales, meas,
-                       prior_mean, prior_var, u6, excluded, jac, work)  # fmt: skip
-        c = _gauss_newton(kind, k, a0, lin, c0, x, p, x_pred, p_pred, p_chol, lead, n_taps,
-                          scales, meas, prior_mean, prior_var, u6, excluded, s_nis, h, u, kg,
-                          jac, hbuf, work, cand)  # fmt: skip
+        c0 = _map_cost(ep, lin, x_pred, p_chol, sc[4], work)
+        c = _gauss_newton(ep, sc, lin, c0, x, p, x_pred, p_pred, p_chol, work, cand)
         if c < c_best:
             c_best = c
             best[:] = lin
     _same_branch(best, x_pred)
     x[:] = x_pred
     p[:, :] = p_pred
-    return _ekf_epoch(kind, k, a0, x, p, best, True, lead, n_taps, scales, meas, prior_mean,
-                      prior_var, u6, excluded, s_nis, h, u, kg, jac, hbuf, 0.0)  # fmt: skip
+    return _pass(ep, sc, x, p, best, True)
 
 
 @numba.njit(cache=True)
@@ -658,9 +629,9 @@ def epoch_update(
     tight = k > 0 and kind != KIND_RESET and not use_lin and not wide
     while True:
         if wide:
-            nis_sum, m = _iterated_epoch(kind, k, a0, x, p, x_pred, p_pred, lead, n_taps,
-                                         scales, meas, prior_mean, prior_var, u6, excluded,
-                                         s_nis, h, u, kg, jac, hbuf, chol)  # fmt: skip
+            ep = (kind, k, a0, lead, n_taps, scales, meas, prior_mean, prior_var, u6, excluded)
+            nis_sum, m = _iterated_epoch(ep, (s_nis, h, u, kg, jac, hbuf), x, p, x_pred, p_pred,
+                                         chol)  # fmt: skip
         else:
             nis_sum, m = _ekf_epoch(kind, k, a0, x, p, lin, use_lin, lead, n_taps,
                                     scales, meas, prior_mean, prior_var, u6, excluded, s_nis,
