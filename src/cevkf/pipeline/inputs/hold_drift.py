@@ -20,7 +20,7 @@ density's mean over its span (exact: the integral is a quartic), so the
 result does not depend on how other channels cut the hold into segments, and
 it needs only the segment's ends and its sample's time: the causal builder
 computes it as the batch builder does. It never exceeds what a dead input is
-given (:data:`cevkf.pipeline.live.causal_imu.DEAD_NOISE_S` times a saturated
+given (:data:`cevkf.pipeline.inputs.imu_inputs.DEAD_NOISE_S` times a saturated
 sample's variance): a held value is never less known than no value at all.
 """
 
