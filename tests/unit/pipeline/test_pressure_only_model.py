@@ -31,6 +31,12 @@ def test_pressure_only_is_the_no_model_cal_run_and_says_so() -> None:
     assert PRESSURE_ONLY_NOTE not in same.notes  # what it was told
     assert np.array_equal(run.smoothed.x, same.smoothed.x)
     assert run.model_calibration.outcome == same.model_calibration.outcome
+    # --no-consider stays as the user said (the table then taken as exact).
+    exact = run_smooth(shot, imu=False, model_error=ModelErrorOptions(consider=False))
+    told = run_smooth(shot, imu=False,
+                      model_error=ModelErrorOptions(calibrate=False, consider=False))  # fmt: skip
+    assert np.array_equal(exact.smoothed.x, told.smoothed.x)
+    assert np.array_equal(exact.smoothed_flight.cov, told.smoothed_flight.cov)
     imu = run_smooth(shot)  # IMU-aided: calibrated in flight, no such note
     assert PRESSURE_ONLY_NOTE not in imu.notes
 

@@ -19,6 +19,17 @@ from cevkf.pressure import SeriesPressureModel
 from cevkf.shot.model import Shot
 
 
+def imu_aided(build: StreamBuild, imu: bool | None = None) -> bool:
+    """Whether the filter of :func:`filter_model` is IMU-aided: when the stream has the
+    IMU inputs, unless ``imu`` says (``--imu`` on a shot without them is bad input)."""
+    has_imu = build.imu is not None
+    if imu is True and not has_imu:
+        raise InputError(
+            "--imu: the shot has no gyro and accelerometer on all three axes", field="channels"
+        )
+    return has_imu if imu is None else bool(imu)
+
+
 def filter_model(
     pressure: SeriesPressureModel,
     shot: Shot,
@@ -42,12 +53,7 @@ def filter_model(
     that many shape functions of the model error, each with coefficients at Mach
     knots :data:`~cevkf.pipeline.models.model_error.SHAPE_KNOT_SPACING` apart.
     """
-    has_imu = build.imu is not None
-    if imu is True and not has_imu:
-        raise InputError(
-            "--imu: the shot has no gyro and accelerometer on all three axes", field="channels"
-        )
-    kind = KIND_IMU if (has_imu if imu is None else imu) else KIND_NCR
+    kind = KIND_IMU if imu_aided(build, imu) else KIND_NCR
     imu = kind == KIND_IMU
     layout = shot.meta.layout
     knots = epsilon_knots(build.instants, prior_mach) if model_cal else ()

@@ -44,7 +44,7 @@ from cevkf.estimators.statespace import KIND_IMU, KIND_NCR
 from cevkf.estimators.stream import SampleStream
 from cevkf.pipeline.inputs.ambient import shot_atmosphere
 from cevkf.pipeline.inputs.stream_build import StreamBuild, build_stream
-from cevkf.pipeline.models.filter_setup import filter_model
+from cevkf.pipeline.models.filter_setup import filter_model, imu_aided
 from cevkf.pipeline.models.model_error import (
     OUTCOME_MISFIT,
     ModelCalibration,
@@ -286,14 +286,14 @@ def run_smooth(
     # The radar Mach prior, when there is one, sets the epsilon knots' Mach range.
     mach_sigma = np.broadcast_to(np.asarray(prior.x_sigma, dtype=float), prior.x_mean.shape)[:, 0]
     prior_mach = prior.x_mean[:, 0] if np.all(np.isfinite(mach_sigma)) else None
+    job_notes = []  # what the job changed of its own accord, and why
+    if mopt.calibrate and not imu_aided(build, imu):
+        mopt = dataclasses.replace(mopt, calibrate=False)
+        job_notes.append(PRESSURE_ONLY_NOTE)
     model = filter_model(pressure, shot, build, imu=imu, gate_nis=gate_nis,
                          model_cal=mopt.model_states, stagnation_shift=mopt.stagnation_shift,
                          prior_mach=prior_mach, uncertainty=db.uncertainty,
                          shapes=mopt.shapes)  # fmt: skip
-    job_notes = []  # what the job changed of its own accord, and why
-    if model.state.kind != KIND_IMU and mopt.calibrate:
-        mopt = dataclasses.replace(mopt, calibrate=False, consider=True)
-        job_notes.append(PRESSURE_ONLY_NOTE)
     t1 = time.perf_counter()
     iters = iterations if iterations is not None else limit or DEFAULT_ITERATIONS[model.state.kind]
     tol = ITERATION_TOL_SIGMA[model.state.kind]
