@@ -36,6 +36,7 @@ from cevkf.estimators.ekf_predict import (
     predict_covariance_inplace,
     predict_lead,
 )
+from cevkf.estimators.startfit import START_ANGLES
 from cevkf.estimators.statespace import (
     KIND_IMU,
     KIND_NCR,
@@ -517,13 +518,6 @@ def _gauss_newton(
     return cost
 
 
-# Starts of the iterated update besides the prediction and the one-pass update: total
-# angle of attack 10, 20 and 30 degrees in eight wind directions, and zero (as the start
-# of the record, ``initial.fit_epoch``).
-START_TOTAL_DEG = (10.0, 20.0, 30.0)
-START_DIRECTIONS = 8
-
-
 @numba.njit(cache=True)
 def _iterated_epoch(
     ep: _Epoch,
@@ -543,7 +537,8 @@ def _iterated_epoch(
     is — its samples, its a priori flight parameters and the prediction — by
     :func:`_gauss_newton` from several starts (the pressure model is not convex in the
     flow angles): the one-pass update, the prediction, and the prediction with its flow
-    angles set as at the start of the record (:data:`START_TOTAL_DEG`); the lowest cost
+    angles set as at the start of the record (:data:`~cevkf.estimators.startfit.START_ANGLES`);
+    the lowest cost
     wins, written on the prediction's branch of the flow direction. The posterior is the
     update linearised there. Returns what :func:`_ekf_epoch` returns.
     """
@@ -557,16 +552,11 @@ def _iterated_epoch(
     if not chol_lower(p_pred, p_chol):
         return nis_sum, m  # the covariance check names it at the epoch's end
     first = x.copy()
-    n_starts = 2 + 1 + len(START_TOTAL_DEG) * START_DIRECTIONS
     c_best = np.inf
-    for st in range(n_starts):
+    for st in range(2 + START_ANGLES.shape[0]):
         lin[:] = first if st == 0 else x_pred
         if st >= 2:
-            j = st - 3
-            at = 0.0 if st == 2 else np.radians(START_TOTAL_DEG[j // START_DIRECTIONS])
-            cw = 2.0 * np.pi * (j % START_DIRECTIONS) / START_DIRECTIONS if st > 2 else 0.0
-            lin[1] = np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))
-            lin[2] = np.arcsin(np.sin(at) * np.cos(cw))
+            lin[1], lin[2] = START_ANGLES[st - 2, 0], START_ANGLES[st - 2, 1]
         c0 = _map_cost(ep, lin, x_pred, p_chol, sc[4], work)
         c = _gauss_newton(ep, sc, lin, c0, x, p, x_pred, p_pred, p_chol, work, cand)
         if c < c_best:

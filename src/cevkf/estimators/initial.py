@@ -14,7 +14,7 @@ from cevkf.estimators.batch import Prior
 from cevkf.estimators.filtermodel import (
     FilterModel,
 )
-from cevkf.estimators.startfit import fit_starts
+from cevkf.estimators.startfit import START_ANGLES, fit_starts
 from cevkf.estimators.statespace import (
     KIND_NCR,
     KIND_RESET,
@@ -49,15 +49,7 @@ def fit_epoch(
     m0 = float(mach_from_stagnation_ratio(np.array([max(y[nose] / pinf, 1.0 + 1e-9)]))[0])
 
     # All starts at once: Levenberg-Marquardt vectorised over them.
-    starts = [(0.0, 0.0)]
-    for at_deg in (10.0, 20.0, 30.0):
-        for cw_deg in range(0, 360, 45):
-            at, cw = np.radians(at_deg), np.radians(cw_deg)
-            starts.append(
-                (float(np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))),
-                 float(np.arcsin(np.sin(at) * np.cos(cw))))
-            )  # fmt: skip
-    z0 = np.array([[max(m0, 0.1), a0, b0] for a0, b0 in starts])
+    z0 = np.column_stack([np.full(START_ANGLES.shape[0], max(m0, 0.1)), START_ANGLES])
     pm = model.pressure
     phi = pm.layout.clock_rad
     z, cost = fit_starts(

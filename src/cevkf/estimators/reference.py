@@ -248,24 +248,15 @@ def _wide_update(
     the prediction, and the prediction with the start-of-record flow angles, each step
     the linearised problem's minimum, halved until the exact cost does not increase;
     the posterior linearised at the best minimum, on the prediction's branch."""
-    from cevkf.estimators.ekf import (
-        COST_ROUNDOFF,
-        START_DIRECTIONS,
-        START_TOTAL_DEG,
-        STEP_HALVINGS,
-        WIDE_ITERATIONS,
-        WIDE_STEP_TOL,
-    )
+    from cevkf.estimators.ekf import COST_ROUNDOFF, STEP_HALVINGS, WIDE_ITERATIONS, WIDE_STEP_TOL
+    from cevkf.estimators.startfit import START_ANGLES
 
     one_pass(None, np.inf)
     starts = [ekf.x.copy(), x_pred.copy()]
-    for at_deg in (0.0, *START_TOTAL_DEG):
-        for j in range(START_DIRECTIONS if at_deg > 0 else 1):
-            at, cw = np.radians(at_deg), 2 * np.pi * j / START_DIRECTIONS
-            z = x_pred.copy()
-            z[1] = np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))
-            z[2] = np.arcsin(np.sin(at) * np.cos(cw))
-            starts.append(z)
+    for a0, b0 in START_ANGLES:
+        z = x_pred.copy()
+        z[1], z[2] = a0, b0
+        starts.append(z)
     best, c_best = None, np.inf
     for lin in starts:
         c_lin = cost(lin)

@@ -25,6 +25,29 @@ STEP_TOL = 1e-10  # relative step below which a start has converged
 MIN_MACH = 0.05
 
 
+# The flow-angle starts of a fit from nothing (the pressure model is not convex in the
+# flow angles): total angle of attack 0, then 10, 20 and 30 degrees in eight wind
+# directions, as (alpha, beta) rad. The filters' first epoch (initial.fit_epoch) and the
+# EKF's update after a wide prediction (ekf._iterated_epoch) start from these.
+START_TOTAL_DEG = (10.0, 20.0, 30.0)
+START_DIRECTIONS = 8
+
+
+def _start_angles() -> FloatArray:
+    starts = [(0.0, 0.0)]
+    for at_deg in START_TOTAL_DEG:
+        for cw_deg in range(0, 360, 360 // START_DIRECTIONS):
+            at, cw = np.radians(at_deg), np.radians(cw_deg)
+            starts.append(
+                (float(np.arctan2(np.sin(at) * np.sin(cw), np.cos(at))),
+                 float(np.arcsin(np.sin(at) * np.cos(cw))))
+            )  # fmt: skip
+    return np.array(starts)
+
+
+START_ANGLES = _start_angles()
+
+
 SeriesTuple = tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]
 """``(knots, poly, cos_phi, sin_phi, gamma)``: the bound seven-term model."""
 
