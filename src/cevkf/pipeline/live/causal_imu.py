@@ -289,7 +289,6 @@ class _ChannelState:
     sigma: float = float("nan")
     dt: float = float("nan")
     sat_sigma: float = float("nan")
-    slew: float = 0.0  # typical rate of change (unit/s): a hold's drift across a gap
     spikes: int = 0
     saturated: int = 0
     out_of_range: int = 0
@@ -357,7 +356,8 @@ class CausalImu:
         self.warmup = max(int(warmup), 8)
         self.spike_sigma = float(spike_sigma)
         self.warm = False
-        self._slew = self._tau0 = self._cap = np.zeros(6)  # per channel, from the warm-up
+        # Per channel, from the warm-up: slew (unit/s), reach without drift (s), cap.
+        self._slew, self._tau0, self._cap = np.zeros(6), np.zeros(6), np.zeros(6)
         self.final = False
         self.h = [1, 1, 1]  # lever arm: gyro differencing steps
         self._h_known = False
@@ -430,7 +430,7 @@ class CausalImu:
     # --- processing ----------------------------------------------------------------------
 
     def _warm_up(self) -> None:
-        for st in self.states:
+        for c, st in enumerate(self.states):
             n = min(len(st.t), self.warmup) if not self.final else len(st.t)
             t = st.t.view[:n]
             v = st.v.view[:n]
@@ -444,10 +444,10 @@ class CausalImu:
             ch = st.channel
             span = max(abs(ch.range_lo), abs(ch.range_hi))
             st.sat_sigma = 0.25 * span if np.isfinite(span) else 10.0 * st.sigma
-            st.slew = typical_slew(t[clean], v[clean], st.dt)
-        self._slew = np.array([st.slew for st in self.states])
-        self._tau0 = np.array([TAU0_SPACINGS * st.dt for st in self.states])
-        self._cap = np.array([st.sat_sigma**2 * DEAD_NOISE_S for st in self.states])
+            # What a hold's drift across a gap is given (hold_drift.add_hold_drift).
+            self._slew[c] = typical_slew(t[clean], v[clean], st.dt)
+            self._tau0[c] = TAU0_SPACINGS * st.dt
+            self._cap[c] = st.sat_sigma**2 * DEAD_NOISE_S
         self.warm = True
 
     def _decide(self, st: _ChannelState) -> None:
