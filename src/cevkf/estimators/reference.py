@@ -174,14 +174,11 @@ def _ekf_epoch_update(
         None) or all at ``lin``."""
         ekf.x, ekf.P = x_pred.copy(), p_pred.copy()
         nis_sum, m = 0.0, 0
+        fj, fh = (hjac, hx) if lin is None else _linearised(hx, hjac, lin)
         for i in usable:
             if excluded[i - a0]:
                 continue
             r = float(ki.r_var[ki.s_tap[i]])
-            if lin is None:
-                fj, fh = hjac, hx
-            else:
-                fj, fh = _linearised(hx, hjac, lin)
             hrow = fj(ekf.x, i)
             s = float((hrow @ ekf.P @ hrow.T)[0, 0]) + r
             nu1 = float(ki.s_val[i]) - float(fh(ekf.x, i)[0])
