@@ -257,9 +257,10 @@ def test_the_averaged_values_move_with_the_estimate_as_a_finite_difference_says(
 
 def test_the_nose_level_is_considered_as_a_dense_solve_with_it_fixed_says() -> None:
     """Held through the decision, the flight is the estimate made with the level fixed at
-    zero, its covariance that estimate's own plus the level's a priori through its
-    sensitivity: both from a dense generalised least-squares solve, independent of the
-    posterior algebra (a linear-Gaussian problem: flight x (2), a shape s, the level l)."""
+    zero, its covariance that estimate's own plus, through its sensitivity, the level's
+    error held at zero: the level's posterior variance plus its estimate squared. All
+    from dense generalised least-squares solves, independent of the posterior algebra
+    (a linear-Gaussian problem: flight x (2), a shape s, the level l)."""
     from cevkf.estimators.consider import Hold, condition
 
     rng = np.random.default_rng(5)
@@ -289,11 +290,15 @@ def test_the_nose_level_is_considered_as_a_dense_solve_with_it_fixed_says() -> N
 
     x_fixed, cov_fixed = fixed(y)
     sens = (fixed(y + h[:, 3] * 1e-3)[0] - x_fixed) / 1e-3
-    expect_cov = cov_fixed + np.outer(sens, sens) * prior_var[3]
+    # The level's error held at zero, from the joint solve: variance plus mean squared.
+    level_err = post[3, 3] + mean[3] ** 2
+    # Not the level's a priori, so the check below tells the two treatments apart.
+    assert abs(level_err / prior_var[3] - 1.0) > 0.02
+    expect_cov = cov_fixed + np.outer(sens, sens) * level_err
     np.testing.assert_allclose(xc[0, :2], x_fixed[:2], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(pc[0, :2, :2], expect_cov[:2, :2], rtol=1e-6)
     assert d.calibration.reported[1] == 0.0
-    assert d.calibration.sigma[1] == pytest.approx(sig[1])
+    assert d.calibration.sigma[1] == pytest.approx(np.sqrt(level_err))
 
 
 def test_flight_effect_is_the_rms_and_largest_change_in_degrees() -> None:

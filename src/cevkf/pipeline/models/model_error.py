@@ -371,13 +371,20 @@ def decide(
     The nose level (``nose_level_*``, a scale of ``Cp_max``) moves the stagnation
     pressure Mach is read from: the pressures tell it from Mach only through the
     form of the shape functions across the other taps, an extrapolation the real
-    departure need not follow (estimated, it left the smoother's Mach seven times
-    worse than the table's on random departures). It is held at zero with its a
-    priori as consider covariance, the other parameters conditioned on it being zero
+    departure need not follow. So its value is never taken from the shot: it is
+    held at zero, the other parameters conditioned on it being zero
     (``theta_R - G theta_L``, ``G = P_RL P_LL^-1``: exact for the Gaussian posterior)
-    and decided as :func:`decide_estimated` decides; the held values' error is
-    then ``e_R + G theta_L`` with ``theta_L ~ N(0, P0_L)``, which sets their joint
-    covariance with the level. Parameters and arguments as :func:`decide_estimated`.
+    and decided as :func:`decide_estimated` decides. The held values' error is then
+    ``e_R + G theta_L``, and held at zero the level's error is ``theta_L`` itself,
+    whose spread given the data is its posterior about its own estimate: ``P_LL``
+    (widened by the noise's low-frequency excess, with the static error's ``extra``)
+    plus ``theta_hat_L theta_hat_L^T``, as for any parameter held at zero. That sets
+    their joint covariance with the level. (The level's full a priori in its place
+    was the textbook consider of an estimator that ignores what the kinematics tell
+    of the level: with ``G`` of 2-4 between the level and epsilon at neighbouring
+    knots it put epsilon's held sigma at twice its own a priori and Mach's sigma at
+    10-20 times its error on random departures of 2-3 % of ``Cp_max``,
+    docs/model_error.md.) Parameters and arguments as :func:`decide_estimated`.
     """
     m = estimate.shape[0]
     lev = np.array([i for i, n in enumerate(names) if _group_of(n) == "nose_level"], dtype=int)
@@ -395,7 +402,12 @@ def decide(
     d = decide_estimated(tuple(names[i] for i in rest), mach[rest], est_r,
                          0.5 * (post_r + post_r.T), prior_sigma[rest], options, extra_r,
                          noise_factor)  # fmt: skip
-    lev_cov = np.diag(prior_sigma[lev] ** 2)
+    ll = np.ix_(lev, lev)
+    e_l = estimate[lev]
+    lev_cov = widened(post[ll], np.diag(prior_sigma[lev] ** 2), noise_factor) + np.outer(e_l, e_l)
+    if extra is not None:
+        lev_cov = lev_cov + extra[ll]
+    lev_cov = 0.5 * (lev_cov + lev_cov.T)
     if not options.consider:
         lev_cov = np.zeros_like(lev_cov)
     g_h = gain[d.held]
@@ -410,6 +422,8 @@ def decide(
     c = d.calibration
     sigma, reported = prior_sigma.copy(), np.zeros(m)
     sigma[rest], reported[rest] = c.sigma, c.reported
+    if options.consider:
+        sigma[lev] = np.sqrt(np.diag(lev_cov))
     information = 1.0 - np.diag(post) / prior_sigma**2
     observable = np.zeros(m, dtype=bool)
     observable[rest] = c.observable
