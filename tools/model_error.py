@@ -26,7 +26,9 @@ RMS are no larger than the reference's on the same draw, and the largest
 per-draw factor of those RMS over the reference's; the fraction within +-1 sigma
 (0.683 when calibrated: far above it, sigma wider than the error) and the mean
 NEES of (M, alpha, beta) (3 when calibrated). ``--radar`` lists every draw's
-Mach against the radar (the check's z) beside its Mach coverage. Then, per truth, the
+Mach against the radar (the check's z) beside its Mach coverage; ``--conflicts``
+every draw's largest prior-data conflict of the model estimates (the jobs warn
+beyond 5 sigma) beside its worst coverage. Then, per truth, the
 estimated epsilon at each knot against the simulator's (``--no-eps-table`` omits it).
 """
 
@@ -116,6 +118,8 @@ def _row(truth, seed, est, mode, sc, cal_nees, mc, calibrated, fads_epsilon):  #
         "cal_nees": cal_nees,
         "chi2": np.nan if mc is None else mc.chi2,
         "kept": mc is not None and mc.outcome == calibrated,
+        # The largest prior-data conflict of the model estimates (a warning beyond 5).
+        "conflict": float(np.max(mc.conflict_sigmas(), initial=0.0)) if mc is not None else 0.0,
         "eps": None,
     }
     if mc is not None and mc.names and mode.startswith("cal+consider"):
@@ -168,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="also list every draw's Mach against the radar (cevkf.pipeline.quality."
                     "radar_check: z of the mean difference, a warning beyond 3) beside its Mach "
                     "coverage")  # fmt: skip
+    ap.add_argument("--conflicts", action="store_true",
+                    help="also list every draw's largest prior-data conflict of the model "
+                    "estimates (ModelCalibration.conflict_sigmas: a warning beyond 5) beside "
+                    "its worst 3-sigma coverage")  # fmt: skip
     ap.add_argument(
         "--runs",
         default="",
@@ -177,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulate without the transducers' static error curve (white noise of "
                     "the layout's sigma, 1379 Pa)")  # fmt: skip
     args = ap.parse_args(argv)
+    from cevkf.pipeline.models.model_error import PRIOR_CONFLICT_SIGMAS
     from cevkf.pipeline.quality.metrics import chi2_ppf, pooled_rms
 
     seeds = range(args.first_seed, args.first_seed + args.seeds)
@@ -232,6 +241,16 @@ def main(argv: list[str] | None = None) -> int:
             flag = "  WARNED" if abs(r["radar_z"]) > 3.0 else ""
             print(f"{r['truth']:<10}{r['estimator']:<10}{r['mode']:<14}{r['seed']:>5}"
                   f"{r['radar_z']:9.2f}{r['in3'][0]:7.3f}{flag}")  # fmt: skip
+    if args.conflicts:
+        print(
+            "\nper draw: the model estimates' largest prior-data conflict (sigmas; beyond "
+            f"{PRIOR_CONFLICT_SIGMAS:g} a warning) and the draw's worst 3-sigma coverage:"
+        )
+        print(f"{'truth':<10}{'estimator':<10}{'mode':<14}{'seed':>5}{'conflict':>9}{'worst':>7}")
+        for r in rows:
+            flag = "  WARNED" if r["conflict"] > PRIOR_CONFLICT_SIGMAS else ""
+            print(f"{r['truth']:<10}{r['estimator']:<10}{r['mode']:<14}{r['seed']:>5}"
+                  f"{r['conflict']:9.2f}{float(np.min(r['in3'])):7.3f}{flag}")  # fmt: skip
     if args.no_eps_table:
         return 0
     print("\nepsilon at the knots and the stagnation shift kappa (cal+consider; estimate +- sigma,"

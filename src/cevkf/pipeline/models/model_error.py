@@ -86,6 +86,11 @@ OUTCOME_EXACT = "held at the table, taken as exact"
 
 
 OUTCOME_OFF = "off"
+# An estimate this many sigmas from the table contradicts the a priori: drawn from it, an
+# estimate's spread is at most ``sqrt(prior^2 + sigma^2)`` (the a priori, plus what the
+# static error and the noise's excess add to the estimate), so that one of the 17 default
+# parameters lies beyond 5 of them has a chance below 1e-5.
+PRIOR_CONFLICT_SIGMAS = 5.0
 
 
 @dataclass(frozen=True)
@@ -171,18 +176,52 @@ class ModelCalibration:
     # same run's with every model parameter at zero (the table as it is); empty: not known.
     flight_effect: dict[str, float] = dataclasses.field(default_factory=dict)
 
+    def conflict_sigmas(self) -> FloatArray:
+        """Each estimate's distance from the table in the spread its a priori allows,
+        ``|theta_hat| / sqrt(prior^2 + sigma^2)`` (:data:`PRIOR_CONFLICT_SIGMAS`); empty
+        when nothing was estimated."""
+        if self.outcome not in (OUTCOME_CALIBRATED, OUTCOME_ESTIMATED) or not self.estimate.size:
+            return np.zeros(0)
+        out: FloatArray = np.abs(self.estimate) / np.sqrt(self.prior_sigma**2 + self.sigma**2)
+        return out
+
+    def prior_conflict(self) -> tuple[str, float, int] | None:
+        """The estimate farthest from the table in :meth:`conflict_sigmas`, that distance
+        and how many lie beyond :data:`PRIOR_CONFLICT_SIGMAS`; None when every estimate is
+        within it (or nothing was estimated)."""
+        z = self.conflict_sigmas()
+        if not np.any(z > PRIOR_CONFLICT_SIGMAS):
+            return None
+        i = int(np.nanargmax(z))
+        return self.names[i], float(z[i]), int(np.sum(z > PRIOR_CONFLICT_SIGMAS))
+
+    def prior_conflict_notes(self) -> list[str]:
+        """The warning of :meth:`prior_conflict`, if any."""
+        c = self.prior_conflict()
+        if c is None:
+            return []
+        name, z, count = c
+        return [
+            f"{count} pressure-model estimate(s) lie beyond {PRIOR_CONFLICT_SIGMAS:g} a priori "
+            f"sigmas of the table (farthest: {name}, {z:.1f}): this shot contradicts the "
+            "database's stated uncertainty; anchor the database to wind-tunnel points "
+            "(cevkf anchor) or widen its uncertainty (docs/model_error.md)"
+        ]
+
     def notes(self) -> list[str]:
-        """Warnings about the parameters: those the shot barely informs."""
+        """Warnings about the parameters: those the shot barely informs, and estimates far
+        beyond their a priori (:meth:`prior_conflict_notes`)."""
         if self.outcome not in (OUTCOME_CALIBRATED, OUTCOME_ESTIMATED):
             return []
+        conflict = self.prior_conflict_notes()
         # The nose level is considered by design, whatever the shot says of it.
         weak = ", ".join(n for n, o in zip(self.names, self.observable, strict=True)
                          if not o and _group_of(n) != "nose_level")  # fmt: skip
         if not weak:
-            return []
+            return conflict
         held = self.outcome == OUTCOME_CALIBRATED and np.any(self.reported != self.estimate)
         what = "held at the table" if held else "estimated, close to their a priori"
-        return [f"model parameters the shot barely informs ({what}): {weak}"]
+        return [f"model parameters the shot barely informs ({what}): {weak}", *conflict]
 
     def to_frame(self) -> pd.DataFrame:
         """``model.csv``: one row per parameter."""
@@ -667,6 +706,7 @@ __all__ = [
     "OUTCOME_MISFIT",
     "OUTCOME_NOT_SIGNIFICANT",
     "OUTCOME_OFF",
+    "PRIOR_CONFLICT_SIGMAS",
     "QUANTISATION_BLOCK_S",
     "SHAPE_KNOT_SPACING",
     "ModelCalibration",

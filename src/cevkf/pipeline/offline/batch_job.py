@@ -88,6 +88,17 @@ from cevkf.tables import atomic_path, write_csv_atomic
 # (median) against six steps; two steps leave 1-4 % (at most 6 %), three at most 3 %.
 RESPONSE_STEPS = 3
 
+# What a prior-data conflict of the model parameters means for the batch solution. Random
+# departures of 3 % of Cp_max (tools/model_error.py --truths perturbed, 8 draws): the three
+# draws whose batch Mach or alpha was within 3 sigma on only 31-69 % of the instants had
+# estimates 10-15 a priori sigmas out, the five honest ones 1.4-7.3; the IMU-aided smoother
+# was within 3 sigma everywhere on all eight.
+BATCH_CONFLICT_NOTE = (
+    "without the IMU the batch method can trade such a departure against each instant's "
+    "Mach and flow angles and still fit the pressures: its sigmas may be too small here; "
+    "the IMU-aided smoother (cevkf smooth) tells the departure from the flight"
+)
+
 INSTANT_TIME = (
     "t_s: mean of the taps' sample times within the minor frame (the instant the estimate "
     "refers to); t_frame_s: start of that minor frame (the t_s of truth.csv for simulated "
@@ -311,6 +322,9 @@ def run_batch(
         d_x, d_g = [m[0] - x for m in moved], [m[2] - g for m in moved]
         sol = dataclasses.replace(sol, x=x, x_cov=x_cov, g=g, g_cov=g_cov)
         calibration = d.calibration.with_flight_effect(x, x_table)
+        if calibration.prior_conflict() is not None:
+            notes += calibration.prior_conflict_notes()
+            notes.append(BATCH_CONFLICT_NOTE)
     else:
         d_x, d_g = [r.x - sol.x for r in responses], [r.g - sol.g for r in responses]
     if responses:
