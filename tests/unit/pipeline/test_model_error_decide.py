@@ -313,3 +313,49 @@ def test_flight_effect_is_the_rms_and_largest_change_in_degrees() -> None:
     assert fe["alpha_rms_deg"] == pytest.approx(np.sqrt(0.1 / 3))
     assert fe["alpha_max_deg"] == pytest.approx(0.3)
     assert fe["beta_max_deg"] == pytest.approx(0.2)
+
+
+def _conflict_draws(scale: float, n_draws: int, seed: int) -> float:
+    """Share of draws whose decision warns of a prior-data conflict, for truths drawn at
+    ``scale`` times the a priori in a dense linear-Gaussian problem of 17 parameters (the
+    default count: epsilon, the shift, the level and the shapes), some weakly informed."""
+    rng = np.random.default_rng(seed)
+    names = (*(f"fads_epsilon_{i}" for i in range(4)), "stagnation_shift",
+             *(f"nose_level_{b}" for b in range(3)),
+             *(f"model_shape_{k}_{b}" for k in (1, 2, 3) for b in range(3)))  # fmt: skip
+    m = len(names)
+    mach = np.array([1.0, 1.3, 1.6, 1.9, np.nan, *([1.0, 1.6, 2.2] * 4)])
+    sig0 = np.array([0.05] * 5 + [0.02] * 12)
+    h = rng.normal(size=(60, m)) * np.geomspace(200.0, 5.0, m)  # strong to weak directions
+    info = h.T @ h + np.diag(1.0 / sig0**2)
+    post = np.linalg.inv(info)
+    fired = 0
+    for _ in range(n_draws):
+        truth = scale * sig0 * rng.normal(size=m)
+        y = h @ truth + rng.normal(size=60)
+        mean = post @ (h.T @ y)
+        d = decide(names, mach, mean, post, sig0, ModelErrorOptions())
+        fired += bool(d.calibration.prior_conflict_notes())
+    return fired / n_draws
+
+
+def test_a_prior_data_conflict_is_rare_under_the_a_priori_and_told_far_beyond_it() -> None:
+    """Drawn from the a priori, estimates lie within 5 sigmas of the spread it allows (a
+    warning on none of 400 draws; its chance is below 1e-5 a draw); drawn at 10 times it,
+    the warning comes on nearly every draw. An independent property of the statistic, not
+    a value the code produced."""
+    assert _conflict_draws(1.0, 400, 3) == 0.0
+    assert _conflict_draws(10.0, 100, 4) > 0.9
+
+
+def test_the_prior_data_conflict_names_the_farthest_estimate() -> None:
+    est = np.array([0.01, -0.40, 0.02])  # epsilon_1 eight a priori sigmas out
+    d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions())
+    name, z, count = d.calibration.prior_conflict()
+    assert name == "fads_epsilon_1" and count == 1
+    sigma = d.calibration.sigma[1]
+    assert z == pytest.approx(0.40 / np.sqrt(0.05**2 + sigma**2))
+    assert any("fads_epsilon_1" in n for n in d.calibration.notes())
+    # Within 5 of them: no warning.
+    d2 = decide(NAMES, MACH, est * 0.5, POST, PRIOR_SIGMA, ModelErrorOptions())
+    assert d2.calibration.prior_conflict() is None and not d2.calibration.prior_conflict_notes()
