@@ -79,7 +79,11 @@ def test_the_stream_has_every_frame_and_its_calibration(replayed) -> None:  # ty
 
 @pytest.mark.slow
 def test_the_causal_estimates_agree_with_the_offline_filter(replayed, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    """Only the causal choices differ (IMU noise from the first samples, radar extrapolated)."""
+    """Only the causal choices differ (IMU noise from the first samples, radar extrapolated):
+    the two estimates agree within their sigmas combined. (Against the offline sigma alone
+    the bound was looser than it reads: that Mach sigma carried the nose level's full a
+    priori, 0.012 median on this shot against an error of 0.003; now 0.0048, the live
+    filter's 0.0046, so the combined bound is 0.0067, tighter than the old 0.012.)"""
     d, _ = replayed
     assert _run("smooth", white_sample_shot(), "-o", str(tmp_path / "sm"), "-q").returncode == 0
     filt = pd.read_csv(tmp_path / "sm" / "filtered.csv")
@@ -91,7 +95,7 @@ def test_the_causal_estimates_agree_with_the_offline_filter(replayed, tmp_path: 
         ("alpha_deg", "alpha_sigma_deg"),
         ("beta_deg", "beta_sigma_deg"),
     ):
-        z = np.abs(m[f"{q}_r"] - m[f"{q}_f"]) / m[f"{s}_f"]
+        z = np.abs(m[f"{q}_r"] - m[f"{q}_f"]) / np.hypot(m[f"{s}_f"], m[f"{s}_r"])
         assert z.max() < 1.0, (q, z.max())
 
 
