@@ -353,9 +353,23 @@ def test_the_prior_data_conflict_names_the_farthest_estimate() -> None:
     d = decide(NAMES, MACH, est, POST, PRIOR_SIGMA, ModelErrorOptions())
     name, z, count = d.calibration.prior_conflict()
     assert name == "fads_epsilon_1" and count == 1
-    sigma = d.calibration.sigma[1]
-    assert z == pytest.approx(0.40 / np.sqrt(0.05**2 + sigma**2))
+    # The estimate's own sigma: its posterior's (no quantisation excess, no static error).
+    assert z == pytest.approx(0.40 / np.sqrt(0.05**2 + POST[1, 1]))
     assert any("fads_epsilon_1" in n for n in d.calibration.notes())
     # Within 5 of them: no warning.
     d2 = decide(NAMES, MACH, est * 0.5, POST, PRIOR_SIGMA, ModelErrorOptions())
     assert d2.calibration.prior_conflict() is None and not d2.calibration.prior_conflict_notes()
+
+
+def test_a_nose_level_far_beyond_its_a_priori_is_told() -> None:
+    """The level is held at zero, so the sigma reported for it includes its own estimate;
+    the conflict is judged on the estimate's own sigma, so a level ten a priori sigmas out
+    is told (the reported sigma would hide it: 0.2 / sqrt(0.02^2 + 0.2^2) < 1)."""
+    names = ("model_shape_1_0", "nose_level_0")
+    post = np.diag([0.005, 0.006]) ** 2
+    d = decide(names, np.array([1.0, 1.0]), np.array([0.001, 0.2]), post,
+               np.array([0.02, 0.02]), ModelErrorOptions())  # fmt: skip
+    assert d.calibration.reported[1] == 0.0 and d.calibration.sigma[1] > 0.2
+    name, z, _count = d.calibration.prior_conflict()
+    assert name == "nose_level_0"
+    assert z == pytest.approx(0.2 / np.sqrt(0.02**2 + 0.006**2))

@@ -175,14 +175,19 @@ class ModelCalibration:
     # What the correction does to the flight: the reported (M, alpha, beta) against the
     # same run's with every model parameter at zero (the table as it is); empty: not known.
     flight_effect: dict[str, float] = dataclasses.field(default_factory=dict)
+    # Each estimate's own sigma about the truth (the posterior, its noise part widened, and
+    # the static error's share), where ``sigma`` is that of the value reported (a held value's
+    # error includes its distance from the estimate); empty: take ``sigma``.
+    spread: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
     def conflict_sigmas(self) -> FloatArray:
         """Each estimate's distance from the table in the spread its a priori allows,
-        ``|theta_hat| / sqrt(prior^2 + sigma^2)`` (:data:`PRIOR_CONFLICT_SIGMAS`); empty
-        when nothing was estimated."""
+        ``|theta_hat| / sqrt(prior^2 + s^2)``, ``s`` the estimate's own sigma
+        (:attr:`spread`; :data:`PRIOR_CONFLICT_SIGMAS`); empty when nothing was estimated."""
         if self.outcome not in (OUTCOME_CALIBRATED, OUTCOME_ESTIMATED) or not self.estimate.size:
             return np.zeros(0)
-        out: FloatArray = np.abs(self.estimate) / np.sqrt(self.prior_sigma**2 + self.sigma**2)
+        own = self.spread if self.spread.shape == self.estimate.shape else self.sigma
+        out: FloatArray = np.abs(self.estimate) / np.sqrt(self.prior_sigma**2 + own**2)
         return out
 
     def prior_conflict(self) -> tuple[str, float, int] | None:
@@ -466,9 +471,13 @@ def decide(
     information = 1.0 - np.diag(post) / prior_sigma**2
     observable = np.zeros(m, dtype=bool)
     observable[rest] = c.observable
+    extra_all = np.zeros((m, m)) if extra is None else extra
+    spread = np.sqrt(np.maximum(np.diag(widened(post, np.diag(prior_sigma**2), noise_factor)
+                                        + extra_all), 0.0))  # fmt: skip
     cal = dataclasses.replace(c, names=names, mach=mach, estimate=estimate.copy(), sigma=sigma,
                               prior_sigma=prior_sigma, information=information,
-                              observable=observable, reported=reported)  # fmt: skip
+                              observable=observable, reported=reported,
+                              spread=spread)  # fmt: skip
     return _Decision(held, value, cov, cal, response)
 
 
@@ -507,6 +516,7 @@ def decide_estimated(
     prior = np.diag(prior_sigma**2)
     # The reported sigma, like the test's spread, takes the noise's low-frequency excess.
     sigma = np.sqrt(np.maximum(np.diag(widened(post, prior, noise_factor) + extra_m), 0.0))
+    spread = sigma.copy()  # the estimate's own, whatever is reported
     information = 1.0 - np.diag(post) / prior_sigma**2
     observable = np.asarray(information >= options.min_information, dtype=bool)
     zero = np.zeros(m)
@@ -580,7 +590,8 @@ def decide_estimated(
     rep = np.asarray(reported, dtype=float)
     cal = ModelCalibration(outcome, names, mach, estimate.copy(), sigma, prior_sigma, information,
                            observable, rep, chi2, dof, p_value, noise_factor,
-                           _group_names(names) if inclusion else (), inclusion)  # fmt: skip
+                           _group_names(names) if inclusion else (), inclusion,
+                           spread=spread)  # fmt: skip
     return _Decision(held, np.asarray(value, dtype=float), np.asarray(cov, dtype=float), cal,
                      response)  # fmt: skip
 
