@@ -87,8 +87,9 @@ OUTCOME_EXACT = "held at the table, taken as exact"
 
 OUTCOME_OFF = "off"
 # An estimate this many sigmas from the table contradicts the a priori: drawn from it, an
-# estimate's spread is at most ``sqrt(prior^2 + sigma^2)`` (the a priori, plus what the
-# static error and the noise's excess add to the estimate), so that one of the 17 default
+# estimate's spread is at most ``sqrt(prior^2 + s^2)`` (the a priori, plus what the static
+# error and the noise's excess add to the estimate: ``s``, the estimate's own sigma,
+# ModelCalibration.spread), so that one of the 17 default
 # parameters lies beyond 5 of them has a chance below 1e-5.
 PRIOR_CONFLICT_SIGMAS = 5.0
 

@@ -91,7 +91,7 @@ RESPONSE_STEPS = 3
 # What a prior-data conflict of the model parameters means for the batch solution. Random
 # departures of 3 % of Cp_max (tools/model_error.py --truths perturbed --conflicts, 8
 # draws): the three draws whose batch Mach or alpha was within 3 sigma on only 31-69 % of
-# the instants had conflicts of 7.8-10.8 sigmas, the five honest ones 0.9-4.4; the
+# the instants had conflicts of 7.8-10.0 sigmas, the five honest ones 0.9-4.6; the
 # IMU-aided smoother was within 3 sigma everywhere on all eight.
 BATCH_CONFLICT_NOTE = (
     "without the IMU the batch method can trade such a departure against each instant's "
