@@ -178,7 +178,7 @@ class ModelCalibration:
     flight_effect: dict[str, float] = dataclasses.field(default_factory=dict)
     # Each estimate's own sigma about the truth (the posterior, its noise part widened, and
     # the static error's share), where ``sigma`` is that of the value reported (a held value's
-    # error includes its distance from the estimate); empty: take ``sigma``.
+    # error includes its distance from the estimate); set by every decision that estimates.
     spread: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
     def conflict_sigmas(self) -> FloatArray:
@@ -187,8 +187,7 @@ class ModelCalibration:
         (:attr:`spread`; :data:`PRIOR_CONFLICT_SIGMAS`); empty when nothing was estimated."""
         if self.outcome not in (OUTCOME_CALIBRATED, OUTCOME_ESTIMATED) or not self.estimate.size:
             return np.zeros(0)
-        own = self.spread if self.spread.shape == self.estimate.shape else self.sigma
-        out: FloatArray = np.abs(self.estimate) / np.sqrt(self.prior_sigma**2 + own**2)
+        out: FloatArray = np.abs(self.estimate) / np.sqrt(self.prior_sigma**2 + self.spread**2)
         return out
 
     def prior_conflict(self) -> tuple[str, float, int] | None:
@@ -401,6 +400,18 @@ def _insignificant_shift(
     return k if dof > 0 and p_value >= options.significance else None
 
 
+def _own_sigma(
+    post: FloatArray, prior_sigma: FloatArray, extra: FloatArray | None, noise_factor: float
+) -> FloatArray:
+    """Each estimate's own sigma about the truth: the posterior with its noise part widened
+    by the noise's low-frequency excess (:func:`widened`), plus the static error's ``extra``."""
+    cov = widened(post, np.diag(prior_sigma**2), noise_factor)
+    if extra is not None:
+        cov = cov + extra
+    out: FloatArray = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return out
+
+
 def decide(
     names: tuple[str, ...],
     mach: FloatArray,
@@ -472,9 +483,7 @@ def decide(
     information = 1.0 - np.diag(post) / prior_sigma**2
     observable = np.zeros(m, dtype=bool)
     observable[rest] = c.observable
-    extra_all = np.zeros((m, m)) if extra is None else extra
-    spread = np.sqrt(np.maximum(np.diag(widened(post, np.diag(prior_sigma**2), noise_factor)
-                                        + extra_all), 0.0))  # fmt: skip
+    spread = _own_sigma(post, prior_sigma, extra, noise_factor)
     cal = dataclasses.replace(c, names=names, mach=mach, estimate=estimate.copy(), sigma=sigma,
                               prior_sigma=prior_sigma, information=information,
                               observable=observable, reported=reported,
@@ -516,7 +525,7 @@ def decide_estimated(
     extra_m = np.zeros((m, m)) if extra is None else extra
     prior = np.diag(prior_sigma**2)
     # The reported sigma, like the test's spread, takes the noise's low-frequency excess.
-    sigma = np.sqrt(np.maximum(np.diag(widened(post, prior, noise_factor) + extra_m), 0.0))
+    sigma = _own_sigma(post, prior_sigma, extra, noise_factor)
     spread = sigma.copy()  # the estimate's own, whatever is reported
     information = 1.0 - np.diag(post) / prior_sigma**2
     observable = np.asarray(information >= options.min_information, dtype=bool)

@@ -322,9 +322,9 @@ def run_batch(
         d_x, d_g = [m[0] - x for m in moved], [m[2] - g for m in moved]
         sol = dataclasses.replace(sol, x=x, x_cov=x_cov, g=g, g_cov=g_cov)
         calibration = d.calibration.with_flight_effect(x, x_table)
-        if calibration.prior_conflict() is not None:
-            notes += calibration.prior_conflict_notes()
-            notes.append(BATCH_CONFLICT_NOTE)
+        conflict = calibration.prior_conflict_notes()
+        if conflict:
+            notes += [*conflict, BATCH_CONFLICT_NOTE]
     else:
         d_x, d_g = [r.x - sol.x for r in responses], [r.g - sol.g for r in responses]
     if responses:
